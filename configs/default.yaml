@@ -1,0 +1,30 @@
+# The recipe of the shipped default model (pacp_codec/pretrained/mae_default.safetensors).
+# Relative data paths are resolved against this file's folder; log.out against the working directory.
+model:
+  N: 96
+  M: 160
+  hidden: 64
+  lmbda_min: 0.0018    # CompressAI's MSE quality 1
+  lmbda_max: 0.0932    # CompressAI's MSE quality 7
+data:
+  train: ../../shared/data/cid22/train
+  val: ../../shared/data/cid22/val
+  crop: 128
+optim:
+  seed: 0
+  batch_size: 8
+  max_steps: 24000
+  lr: 3.0e-4
+  aux_lr: 1.0e-3
+  lr_milestones: [0.8, 0.93]
+  lr_gamma: 0.3
+  clip_grad: 1.0
+  distortion: mse
+  lmbdas: [0.0018, 0.0035, 0.0067, 0.0130, 0.0250, 0.0483, 0.0932]
+  lmbda_sampling: log_uniform
+log:
+  out: runs/default
+  log_every: 100
+  val_every: 1000
+  ckpt_every: 1000
+  val_lmbdas: 6

@@ -1,0 +1,114 @@
+"""Saving and loading models and training state, atomically and without pickle.
+
+Two kinds of file:
+
+* a **model file** (``.safetensors``): the weights, with the architecture and
+  provenance in the safetensors metadata. This is what ships and what the
+  codec loads. safetensors holds raw tensors only, so loading one cannot run code.
+* a **training checkpoint** (``.pt``): model, optimisers, scheduler, step and
+  random state, for ``--resume``. Read with ``torch.load(weights_only=True)``,
+  which refuses pickled code.
+
+Both are written to a temporary file in the target folder, flushed, and renamed
+over the target, so a crash leaves the previous file intact.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pickle
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, safe_open, save_file
+
+from .errors import CheckpointError
+from .fileio import atomic_write
+from .models import MAEConfig, ModulatedAutoencoder
+
+MODEL_FORMAT = "pacp-mae"
+
+
+def model_id(model: ModulatedAutoencoder) -> bytes:
+    """8-byte identity of a model's weights and entropy tables (goes into every bitstream)."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(model.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.digest()[:8]
+
+
+def save_model(model: ModulatedAutoencoder, path: str | os.PathLike, **provenance: Any) -> None:
+    """Writes weights + CDF tables of ``model`` to a safetensors model file."""
+    model.update(force=True)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    metadata = {
+        "format": MODEL_FORMAT,
+        "config": json.dumps(model.config.to_dict()),
+        "provenance": json.dumps(provenance, default=str),
+    }
+    atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata=metadata))
+
+
+def _model_from_state(config: dict, state: dict, source: Path, update: bool) -> ModulatedAutoencoder:
+    try:
+        model = ModulatedAutoencoder(MAEConfig.from_dict(config))
+        model.load_state_dict(state)
+    except (ValueError, RuntimeError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"{source}: weights do not fit the model it describes ({exc})") from None
+    if update:
+        model.update(force=True)
+    return model.eval()
+
+
+def load_model(path: str | os.PathLike) -> tuple[ModulatedAutoencoder, dict]:
+    """Loads a model file (``.safetensors``) or a training checkpoint (``.pt``).
+
+    Returns the model in eval mode with its entropy coder tables ready, and the
+    provenance metadata.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    if path.suffix == ".pt":
+        state = load_training_state(path)
+        try:
+            config, weights = state["model_config"], state["model"]
+        except (KeyError, TypeError):
+            raise CheckpointError(f"{path}: not a pacp training checkpoint") from None
+        return _model_from_state(config, weights, path, update=True), {"step": state.get("step")}
+    try:
+        with safe_open(str(path), framework="pt") as fh:
+            metadata = fh.metadata() or {}
+        if metadata.get("format") != MODEL_FORMAT:
+            raise CheckpointError(f"{path}: not a pacp model file (format {metadata.get('format')!r})")
+        config = json.loads(metadata["config"])
+        provenance = json.loads(metadata.get("provenance", "{}"))
+        weights = load_file(str(path))
+    except CheckpointError:
+        raise
+    except (SafetensorError, OSError, ValueError, KeyError) as exc:
+        raise CheckpointError(f"{path}: unreadable model file ({exc})") from None
+    return _model_from_state(config, weights, path, update=False), provenance
+
+
+def save_training_state(state: dict, path: str | os.PathLike) -> None:
+    """Atomically writes a training checkpoint (plain tensors and containers only)."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, lambda tmp: torch.save(state, tmp))
+
+
+def load_training_state(path: str | os.PathLike) -> dict:
+    """Reads a training checkpoint with ``weights_only=True``: no pickled code runs."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as exc:
+        raise CheckpointError(f"{path}: not a loadable training checkpoint ({exc})") from None

@@ -1,0 +1,53 @@
+"""The ``pacp`` command line.
+
+Every sub-command lives next to the code it drives and registers itself here
+with ``add_arguments``/``run``. Errors caused by the user's input
+(:class:`~pacp_codec.errors.PacpError`) are printed as one line and exit with
+status 2; nothing is left half-written, since every output is written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import warnings
+
+from .errors import PacpError
+
+#: sub-command -> (module with add_arguments/run, one-line help)
+COMMANDS = {
+    "encode": ("pacp_codec.commands.encode", "compress an image into a .pacp file"),
+    "decode": ("pacp_codec.commands.decode", "decode a .pacp file into an image"),
+    "info": ("pacp_codec.commands.info", "show the header of a .pacp file"),
+    "train": ("pacp_training.cli", "train the modulated autoencoder from a YAML config"),
+    "optimize": ("pacp_optimizer.cli", "priority-aware link/rate allocation (Algorithm 2) for a scenario, or the paper's sweeps"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pacp", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(module=module)
+        importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
+    warnings.formatwarning = lambda msg, cat, *a, **k: f"warning: {msg}\n"
+    args = build_parser().parse_args(argv)
+    try:
+        return importlib.import_module(args.module).run(args)
+    except PacpError as exc:
+        print(f"pacp {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"pacp {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""The codec API: images in, real ``.pacp`` bytes out, and back.
+
+>>> codec = Codec.from_checkpoint()           # the shipped default model
+>>> data = codec.compress(image, lmbda=0.01)  # (H, W, 3) uint8 -> bytes
+>>> image2 = codec.decompress(data)           # bytes -> (H, W, 3) uint8
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import bitstream
+from .checkpoint import load_model, model_id
+from .errors import BitstreamError, ImageError
+from .image import load_image, pad_to_multiple, to_tensor, to_uint8
+from .models import STRIDE, ModulatedAutoencoder
+
+PRETRAINED_DIR = Path(__file__).parent / "pretrained"
+DEFAULT_CHECKPOINT = PRETRAINED_DIR / "mae_default.safetensors"
+
+
+def bits_per_pixel(data: bytes, height: int, width: int) -> float:
+    """bpp as this project defines it: the whole file, in bits, over the pixel count."""
+    return 8.0 * len(data) / (height * width)
+
+
+class Codec:
+    """Compresses images with a :class:`ModulatedAutoencoder` at any λ of its trained range."""
+
+    def __init__(self, model: ModulatedAutoencoder, provenance: dict | None = None) -> None:
+        self.model = model.eval()
+        self.provenance = provenance or {}
+        self.model_id = model_id(model)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike | None = None) -> Codec:
+        """Loads a model file or training checkpoint; ``None`` means the shipped default model."""
+        model, provenance = load_model(DEFAULT_CHECKPOINT if path is None else path)
+        return cls(model, provenance)
+
+    @property
+    def lmbda_range(self) -> tuple[float, float]:
+        return self.model.lmbda_range
+
+    def check_lmbda(self, lmbda: float) -> float:
+        """Returns ``lmbda`` as coded (float32); outside the trained range it is clamped with a warning."""
+        if not isinstance(lmbda, (int, float)) or not math.isfinite(lmbda) or lmbda <= 0:
+            raise ValueError(f"λ must be a positive number, got {lmbda!r}")
+        lo, hi = self.lmbda_range
+        coded = bitstream.float32(lmbda)
+        lo32, hi32 = bitstream.float32(lo), bitstream.float32(hi)
+        if not lo32 <= coded <= hi32:
+            coded = min(max(coded, lo32), hi32)
+            warnings.warn(
+                f"λ={lmbda:g} is outside the model's trained range [{lo:g}, {hi:g}]; using λ={coded:g}",
+                stacklevel=3,
+            )
+        return coded
+
+    @staticmethod
+    def _as_array(image) -> np.ndarray:
+        if isinstance(image, (str, os.PathLike)):
+            return load_image(image)
+        array = np.asarray(image)
+        if array.dtype != np.uint8 or array.ndim != 3 or array.shape[2] != 3:
+            raise ImageError(
+                f"expected an (H, W, 3) uint8 RGB array, got shape {array.shape} dtype {array.dtype} "
+                "(use pacp_codec.image.load_image to convert files of other modes)"
+            )
+        h, w = array.shape[:2]
+        if not (0 < h <= bitstream.MAX_SIDE and 0 < w <= bitstream.MAX_SIDE):
+            raise ImageError(f"image size {w}x{h} out of bounds (1 to {bitstream.MAX_SIDE} px a side)")
+        return array
+
+    def compress(self, image, lmbda: float) -> bytes:
+        """Encodes an (H, W, 3) uint8 array (or an image file path) into a complete ``.pacp`` file."""
+        array = self._as_array(image)
+        lmbda = self.check_lmbda(lmbda)
+        h, w = array.shape[:2]
+        x, (pad_b, pad_r) = pad_to_multiple(to_tensor(array), STRIDE)
+        out = self.model.compress(x, lmbda)
+        header = bitstream.Header(self.model_id, lmbda, h, w, pad_b, pad_r)
+        return bitstream.pack(header, out["strings"][0][0])
+
+    def read_header(self, data: bytes) -> bitstream.Header:
+        """Validates a file against this model and returns its header."""
+        header, _ = self._parse(data)
+        return header
+
+    def _parse(self, data: bytes) -> tuple[bitstream.Header, bytes]:
+        header, payload = bitstream.unpack(data, STRIDE)
+        if header.model_id != self.model_id:
+            raise BitstreamError(
+                f"file was made by model {header.model_id.hex()}, this model is {self.model_id.hex()}: "
+                "decode it with the checkpoint that encoded it"
+            )
+        lo, hi = (bitstream.float32(v) for v in self.lmbda_range)
+        if not lo <= header.lmbda <= hi:
+            raise BitstreamError(f"λ={header.lmbda:g} in the file is outside the model's range [{lo:g}, {hi:g}]")
+        return header, payload
+
+    def decompress(self, data: bytes) -> np.ndarray:
+        """Decodes a ``.pacp`` file into an (H, W, 3) uint8 array."""
+        header, payload = self._parse(data)
+        shape = ((header.height + header.pad_bottom) // STRIDE, (header.width + header.pad_right) // STRIDE)
+        y_hat = self.model.decode_latent([[payload]], shape)
+        # Accept only payloads the encoder could have produced: re-encoding the
+        # decoded symbols must give the same bytes back.
+        if self.model.entropy_bottleneck.compress(y_hat)[0] != payload:
+            raise BitstreamError("corrupt payload: it does not decode to a valid latent")
+        with torch.no_grad():
+            x_hat = self.model.synthesis(y_hat, header.lmbda).clamp_(0, 1)
+        return to_uint8(x_hat[..., : header.height, : header.width])

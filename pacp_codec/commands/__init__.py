@@ -1,0 +1,1 @@
+"""Sub-commands of ``pacp`` that drive the codec itself (encode, decode, info)."""

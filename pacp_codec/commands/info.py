@@ -1,0 +1,32 @@
+"""``pacp info FILE.pacp``: show a file's header and rate without decoding it."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", help="the .pacp file")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..bitstream import unpack
+    from ..codec import bits_per_pixel
+    from ..errors import BitstreamError
+    from ..models import STRIDE
+
+    path = Path(args.input)
+    if not path.is_file():
+        raise BitstreamError(f"{path}: no such file")
+    data = path.read_bytes()
+    try:
+        header, payload = unpack(data, STRIDE)
+    except BitstreamError as exc:
+        raise BitstreamError(f"{path}: {exc}") from None
+    print(
+        f"{path}: {header.width}x{header.height}, λ={header.lmbda:.6g}, model {header.model_id.hex()}, "
+        f"{len(data)} bytes ({len(payload)} payload), {bits_per_pixel(data, header.height, header.width):.4f} bpp, "
+        f"compression ratio r={bits_per_pixel(data, header.height, header.width) / 24:.5f}"
+    )
+    return 0

@@ -1,0 +1,143 @@
+"""The modulated autoencoder (MAE) of the paper's appendix "Network Structure Details".
+
+Encoder:  x -> conv 9x9/4 -> GDN -> ×m1(λ) -> conv 5x5/2 -> GDN -> ×m2(λ)
+            -> conv 5x5/2 -> GDN -> ×m3(λ) = y
+Decoder:  ŷ -> IGDN -> ×d1(λ) -> deconv 5x5/2 -> IGDN -> ×d2(λ)
+            -> deconv 5x5/2 -> IGDN -> ×d3(λ) -> deconv 9x9/4 = x̂
+
+``y`` is coded with CompressAI's factorized ``EntropyBottleneck``: additive
+uniform noise during training, rounding and the range coder in
+``compress``/``decompress``. One set of weights serves every λ in the trained
+range, which is the multi-R-D problem of the paper's eq. (optimized multi R-D):
+``min R(ŷ; θ, λ) + λ · D(x, x̂; θ, ξ, λ)`` over λ.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import torch
+from compressai.entropy_models import EntropyBottleneck
+from compressai.layers import GDN
+from compressai.models import CompressionModel
+from compressai.models.utils import conv, deconv
+from torch import Tensor, nn
+
+from .entropy import IsolatedEntropyCoder
+from .layers import ModulationNetwork
+
+#: The network's total down-sampling factor (4 · 2 · 2); inputs are padded to it.
+STRIDE = 16
+
+
+@dataclass(frozen=True)
+class MAEConfig:
+    """Architecture of a :class:`ModulatedAutoencoder`; stored in every checkpoint."""
+
+    N: int = 128  # channels of the two hidden stages (F1 = F2 in the paper)
+    M: int = 192  # channels of the latent (F3)
+    hidden: int = 64  # width of the modulation networks' fully connected layers
+    lmbda_min: float = 0.0018
+    lmbda_max: float = 0.0932
+
+    def __post_init__(self) -> None:
+        for name in ("N", "M", "hidden"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"model.{name} must be a positive integer, got {value!r}")
+        if not (0 < self.lmbda_min < self.lmbda_max):
+            raise ValueError(
+                f"model λ range must satisfy 0 < lmbda_min < lmbda_max, "
+                f"got {self.lmbda_min}, {self.lmbda_max}"
+            )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> MAEConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown model settings: {sorted(unknown)} (known: {sorted(known)})")
+        return cls(**data)
+
+
+class ModulatedAutoencoder(CompressionModel):
+    """Variable-rate GDN autoencoder with λ-modulated stages (Yang et al. 2020, PACP appendix)."""
+
+    def __init__(self, config: MAEConfig | None = None) -> None:
+        super().__init__()
+        self.config = config = config or MAEConfig()
+        N, M = config.N, config.M
+        lmbda_range = (config.lmbda_min, config.lmbda_max)
+        # Half the log-range of λ: the latent gain that an MSE-optimal uniform
+        # quantiser would apply (step ∝ 1/sqrt(λ)), see ModulationNetwork.
+        latent_gain = 0.5 * math.log(config.lmbda_max / config.lmbda_min)
+
+        self.g_a = nn.ModuleList([conv(3, N, 9, 4), conv(N, N, 5, 2), conv(N, M, 5, 2)])
+        self.gdn = nn.ModuleList([GDN(N), GDN(N), GDN(M)])
+        self.modulation = ModulationNetwork(
+            [N, N, M], lmbda_range, config.hidden, gain_init=[0.0, 0.0, latent_gain]
+        )
+
+        self.igdn = nn.ModuleList([GDN(M, inverse=True), GDN(N, inverse=True), GDN(N, inverse=True)])
+        self.g_s = nn.ModuleList([deconv(M, N, 5, 2), deconv(N, N, 5, 2), deconv(N, 3, 9, 4)])
+        self.demodulation = ModulationNetwork(
+            [M, N, N], lmbda_range, config.hidden, gain_init=[-latent_gain, 0.0, 0.0]
+        )
+
+        self.entropy_bottleneck = EntropyBottleneck(M)
+        eb = self.entropy_bottleneck
+        eb.entropy_coder = IsolatedEntropyCoder(eb.entropy_coder)
+
+    @property
+    def lmbda_range(self) -> tuple[float, float]:
+        return (self.config.lmbda_min, self.config.lmbda_max)
+
+    def _lmbda_vector(self, lmbda: Tensor | float, batch: int, device: torch.device) -> Tensor:
+        lmbda = torch.as_tensor(lmbda, dtype=torch.float32, device=device).reshape(-1)
+        if lmbda.numel() == 1:
+            lmbda = lmbda.expand(batch)
+        if lmbda.numel() != batch:
+            raise ValueError(f"need one λ or one per image: got {lmbda.numel()} for {batch} images")
+        return lmbda
+
+    def analysis(self, x: Tensor, lmbda: Tensor | float) -> Tensor:
+        """Encoder transform f(x; θ, λ): image in [0, 1] -> latent y."""
+        scales = self.modulation(self._lmbda_vector(lmbda, x.shape[0], x.device))
+        for conv_layer, gdn, m in zip(self.g_a, self.gdn, scales):
+            x = gdn(conv_layer(x)) * m
+        return x
+
+    def synthesis(self, y_hat: Tensor, lmbda: Tensor | float) -> Tensor:
+        """Decoder transform H(ŷ; ξ, λ): quantised latent -> image (not clamped)."""
+        scales = self.demodulation(self._lmbda_vector(lmbda, y_hat.shape[0], y_hat.device))
+        for igdn, d, deconv_layer in zip(self.igdn, scales, self.g_s):
+            y_hat = deconv_layer(igdn(y_hat) * d)
+        return y_hat
+
+    def forward(self, x: Tensor, lmbda: Tensor | float) -> dict:
+        """Training pass: noisy quantisation, returns x̂ and the latent likelihoods."""
+        y = self.analysis(x, lmbda)
+        y_hat, y_likelihoods = self.entropy_bottleneck(y)
+        return {"x_hat": self.synthesis(y_hat, lmbda), "likelihoods": {"y": y_likelihoods}}
+
+    @torch.no_grad()
+    def compress(self, x: Tensor, lmbda: Tensor | float) -> dict:
+        """Rounds the latent and range-codes it; ``x`` must be padded to :data:`STRIDE`."""
+        y = self.analysis(x, lmbda)
+        strings = self.entropy_bottleneck.compress(y)
+        return {"strings": [strings], "shape": tuple(y.shape[-2:])}
+
+    @torch.no_grad()
+    def decode_latent(self, strings: list, shape: tuple[int, int]) -> Tensor:
+        """Range-decodes the rounded latent ŷ of shape (1, M, *shape)."""
+        return self.entropy_bottleneck.decompress(strings[0], shape)
+
+    @torch.no_grad()
+    def decompress(self, strings: list, shape: tuple[int, int], lmbda: Tensor | float) -> dict:
+        """Inverse of :meth:`compress`; returns x̂ clamped to [0, 1]."""
+        y_hat = self.decode_latent(strings, shape)
+        return {"x_hat": self.synthesis(y_hat, lmbda).clamp_(0, 1)}

@@ -1,0 +1,39 @@
+"""``pacp train``: argument parsing for :mod:`pacp_training.train`."""
+
+from __future__ import annotations
+
+import argparse
+
+
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, help="training config (YAML), e.g. configs/default.yaml")
+    p.add_argument("--out", help="output folder (overrides log.out)")
+    p.add_argument("--max-steps", type=int, help="total steps (overrides optim.max_steps)")
+    p.add_argument("--train-data", help="folder of training images (overrides data.train)")
+    p.add_argument("--val-data", help="folder of validation images (overrides data.val)")
+    p.add_argument("--resume", metavar="CKPT", help="continue from a training checkpoint (OUT/checkpoint.pt)")
+    p.add_argument("--threads", type=int, help="CPU threads for PyTorch (default: PyTorch's choice)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from .config import load_config
+    from .train import Trainer
+
+    import torch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    cfg = load_config(
+        args.config,
+        {
+            "log.out": args.out, "optim.max_steps": args.max_steps,
+            "data.train": args.train_data, "data.val": args.val_data,
+        },
+    )
+    trainer = Trainer(cfg, resume=args.resume)
+    path = trainer.run()
+    if trainer.rank == 0:
+        print(f"model written to {path}")
+    return 0

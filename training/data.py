@@ -1,0 +1,82 @@
+"""In-memory image sets and the random crops that training draws from them.
+
+The training sets of this project are small (CID22: 209 images of 512x512), so
+every image is decoded once into a uint8 tensor and crops are cut on the fly:
+the data side of a training step costs far less than the model's step, and no
+worker processes are needed.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import torch
+
+from pacp_codec.errors import ConfigError, ImageError
+from pacp_codec.image import load_image
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
+
+
+def list_images(folder: str | Path) -> list[Path]:
+    """Image files directly inside ``folder``, sorted; non-image files are ignored."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ConfigError(f"{folder}: not a folder")
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise ConfigError(f"{folder}: contains no image files ({', '.join(sorted(IMAGE_SUFFIXES))})")
+    return files
+
+
+def load_folder(folder: str | Path, min_side: int = 0, limit: int = 0) -> list[torch.Tensor]:
+    """Decodes the images of ``folder`` into (3, H, W) uint8 tensors.
+
+    Images with a side below ``min_side`` and unreadable files are skipped with
+    a warning; a folder left with no usable image is a :class:`ConfigError`.
+    """
+    images = []
+    for path in list_images(folder):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # greyscale/alpha conversions are expected here
+                array = load_image(path)
+        except ImageError as exc:
+            warnings.warn(f"skipping {exc}", stacklevel=2)
+            continue
+        if min(array.shape[:2]) < min_side:
+            warnings.warn(f"skipping {path}: smaller than the {min_side} px crop", stacklevel=2)
+            continue
+        images.append(torch.from_numpy(array).permute(2, 0, 1).contiguous())
+        if limit and len(images) >= limit:
+            break
+    if not images:
+        raise ConfigError(f"{folder}: no usable image (need RGB/greyscale images of at least {min_side} px)")
+    return images
+
+
+class RandomCrops:
+    """Batches of random square crops with random horizontal flips, from one generator.
+
+    All randomness comes from ``generator``, whose state is saved in training
+    checkpoints, so a resumed run draws exactly the crops it would have drawn.
+    """
+
+    def __init__(self, images: list[torch.Tensor], crop: int, generator: torch.Generator) -> None:
+        self.images = images
+        self.crop = crop
+        self.generator = generator
+
+    def _randint(self, high: int) -> int:
+        return int(torch.randint(high, (1,), generator=self.generator))
+
+    def batch(self, size: int) -> torch.Tensor:
+        out = torch.empty(size, 3, self.crop, self.crop, dtype=torch.uint8)
+        for b in range(size):
+            img = self.images[self._randint(len(self.images))]
+            _, h, w = img.shape
+            top, left = self._randint(h - self.crop + 1), self._randint(w - self.crop + 1)
+            patch = img[:, top : top + self.crop, left : left + self.crop]
+            out[b] = patch.flip(-1) if self._randint(2) else patch
+        return out.float().div_(255.0)

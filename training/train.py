@@ -1,0 +1,321 @@
+"""Multi-λ training of the modulated autoencoder (``pacp train``).
+
+One model is trained for every λ in the configured range at once: each sample
+of a batch gets its own λ (log-uniform over the range, or one of a discrete
+set), and the loss is the λ-weighted R-D loss of each sample. Runs on one
+process, or on several through ``torchrun`` (gradients are averaged across
+processes with ``torch.distributed``, gloo or NCCL).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import random
+import time
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+from pacp_codec.checkpoint import load_training_state, save_model, save_training_state
+from pacp_codec.errors import CheckpointError, PacpError
+from pacp_codec.image import pad_to_multiple
+from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
+
+from .config import TrainConfig
+from .data import RandomCrops, load_folder
+from .losses import bits_per_pixel, rate_distortion_loss
+
+CHECKPOINT_NAME = "checkpoint.pt"
+MODEL_NAME = "model.safetensors"
+
+
+class TrainingDiverged(PacpError):
+    """The loss stayed non-finite or exploding through every allowed rollback."""
+
+
+def log_spaced(lo: float, hi: float, n: int) -> list[float]:
+    """``n`` values from ``lo`` to ``hi``, evenly spaced in log scale."""
+    if n == 1:
+        return [math.sqrt(lo * hi)]
+    return [math.exp(math.log(lo) + i * (math.log(hi) - math.log(lo)) / (n - 1)) for i in range(n)]
+
+
+@torch.no_grad()
+def validate(model: ModulatedAutoencoder, images: list[torch.Tensor], lmbdas: list[float]) -> dict:
+    """Per λ: mean estimated bpp (rounded latent, model likelihoods) and mean PSNR.
+
+    The latent is rounded as in real coding (eval mode), so the rate is the
+    entropy model's estimate of the real file size, close to it within the
+    range coder's overhead; ``pacp eval`` measures real bytes.
+    """
+    was_training = model.training
+    model.eval()
+    results = {}
+    for lmbda in lmbdas:
+        bpps, psnrs = [], []
+        for img in images:
+            x = img[None].float().div(255.0)
+            h, w = x.shape[-2:]
+            padded, _ = pad_to_multiple(x, STRIDE)
+            out = model(padded, lmbda)
+            bpps.append(float(bits_per_pixel(out["likelihoods"], h * w)))
+            x_hat = out["x_hat"][..., :h, :w].clamp(0, 1).mul(255).round()
+            mse = torch.mean((x_hat - img[None].float()) ** 2).item()
+            psnr = 10 * math.log10(255.0**2 / mse) if mse > 0 else float("inf")
+            psnrs.append(psnr)
+        results[lmbda] = {"bpp": sum(bpps) / len(bpps), "psnr": sum(psnrs) / len(psnrs)}
+    model.train(was_training)
+    return results
+
+
+class Trainer:
+    """Owns the model, optimisers, random state and the loop; see :meth:`run`."""
+
+    def __init__(self, cfg: TrainConfig, resume: str | None = None) -> None:
+        self.cfg = cfg
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        if self.world > 1 and not dist.is_initialized():
+            dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        self.device = torch.device(
+            f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if torch.cuda.is_available() else "cpu"
+        )
+        self.out = Path(cfg.log.out)
+        o = cfg.optim
+
+        torch.manual_seed(o.seed)  # identical initial weights on every process
+        self.model = ModulatedAutoencoder(cfg.model).to(self.device)
+        main_params = [p for n, p in self.model.named_parameters() if not n.endswith(".quantiles")]
+        aux_params = [p for n, p in self.model.named_parameters() if n.endswith(".quantiles")]
+        self.opt = torch.optim.Adam(main_params, lr=o.lr)
+        self.aux_opt = torch.optim.Adam(aux_params, lr=o.aux_lr)
+        self.generator = torch.Generator().manual_seed(o.seed * 1000 + self.rank)
+        torch.manual_seed(o.seed * 1000 + self.rank + 1)  # quantisation noise differs per process
+        self.step = 0
+        self.lr_scale = 1.0  # halved by each rollback
+        self.rollbacks = 0
+        self.loss_ema: float | None = None
+        if resume:
+            self._load(resume)
+        self.snapshot = self._state()
+
+        self.train_images = load_folder(cfg.data.train, min_side=cfg.data.crop)
+        self.crops = RandomCrops(self.train_images, cfg.data.crop, self.generator)
+        self.val_images = []
+        if cfg.data.val:
+            self.val_images = load_folder(cfg.data.val, limit=cfg.data.val_max_images)
+            if cfg.data.val_crop:
+                self.val_images = [self._centre_crop(i, cfg.data.val_crop) for i in self.val_images]
+        self.val_lmbdas = log_spaced(cfg.model.lmbda_min, cfg.model.lmbda_max, cfg.log.val_lmbdas)
+        self.writer = SummaryWriter(str(self.out / "tb")) if self.rank == 0 else None
+
+    @staticmethod
+    def _centre_crop(img: torch.Tensor, side: int) -> torch.Tensor:
+        _, h, w = img.shape
+        top, left = max(0, (h - side) // 2), max(0, (w - side) // 2)
+        return img[:, top : top + side, left : left + side].contiguous()
+
+    # ----------------------------------------------------------------- state
+    def _gather(self, obj):
+        if self.world == 1:
+            return [obj]
+        out = [None] * self.world
+        dist.all_gather_object(out, obj)
+        return out
+
+    def _state(self) -> dict:
+        return {
+            "step": self.step,
+            "model_config": self.cfg.model.to_dict(),
+            "train_config": self.cfg.to_dict(),
+            "model": copy.deepcopy(self.model.state_dict()),
+            "opt": copy.deepcopy(self.opt.state_dict()),
+            "aux_opt": copy.deepcopy(self.aux_opt.state_dict()),
+            "lr_scale": self.lr_scale,
+            "rollbacks": self.rollbacks,
+            "loss_ema": self.loss_ema,
+            "generator": self._gather(self.generator.get_state()),
+            "torch_rng": self._gather(torch.get_rng_state()),
+            "python_rng": random.getstate(),
+            "world_size": self.world,
+        }
+
+    def _restore(self, state: dict) -> None:
+        self.model.load_state_dict(state["model"])
+        self.opt.load_state_dict(state["opt"])
+        self.aux_opt.load_state_dict(state["aux_opt"])
+        self.step = int(state["step"])
+        self.lr_scale = float(state["lr_scale"])
+        self.rollbacks = int(state["rollbacks"])
+        self.loss_ema = state["loss_ema"]
+        self.generator.set_state(state["generator"][self.rank])
+        torch.set_rng_state(state["torch_rng"][self.rank])
+        random.setstate(state["python_rng"])
+
+    def _load(self, path: str) -> None:
+        state = load_training_state(path)
+        try:
+            if MAEConfig.from_dict(state["model_config"]) != self.cfg.model:
+                raise CheckpointError(
+                    f"{path}: checkpoint model {state['model_config']} differs from the config's "
+                    f"{self.cfg.model.to_dict()}"
+                )
+            if int(state["world_size"]) != self.world:
+                raise CheckpointError(
+                    f"{path}: saved by {state['world_size']} process(es), resumed with {self.world}"
+                )
+            self._restore(state)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"{path}: not a pacp training checkpoint ({exc})") from None
+
+    def save(self) -> None:
+        state = self._state()
+        self.snapshot = state
+        if self.rank == 0:
+            save_training_state(state, self.out / CHECKPOINT_NAME)
+
+    # ------------------------------------------------------------------ step
+    def _lr(self) -> float:
+        o = self.cfg.optim
+        passed = sum(self.step >= int(m * o.max_steps) for m in o.lr_milestones)
+        return o.lr * (o.lr_gamma**passed) * self.lr_scale
+
+    def _sample_lmbdas(self, n: int) -> torch.Tensor:
+        o = self.cfg.optim
+        if o.lmbda_sampling == "discrete":
+            idx = torch.randint(len(o.lmbdas), (n,), generator=self.generator)
+            return torch.tensor(o.lmbdas)[idx]
+        lo, hi = math.log(min(o.lmbdas)), math.log(max(o.lmbdas))
+        return torch.exp(lo + (hi - lo) * torch.rand(n, generator=self.generator))
+
+    def _all_reduce_grads(self, params) -> None:
+        for p in params:
+            if p.grad is not None:
+                dist.all_reduce(p.grad)
+                p.grad /= self.world
+
+    def _train_step(self, x: torch.Tensor, lmbda: torch.Tensor) -> dict | None:
+        """One optimiser step; returns its metrics, or None if the step was rejected."""
+        o = self.cfg.optim
+        for group in self.opt.param_groups:
+            group["lr"] = self._lr()
+        out = self.model(x, lmbda)
+        losses = rate_distortion_loss(out, x, lmbda, o.distortion)
+        self.opt.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        stats = torch.stack([losses["loss"].detach(), losses["bpp"].detach(), losses["mse"].detach()])
+        if self.world > 1:
+            self._all_reduce_grads(p for g in self.opt.param_groups for p in g["params"])
+            dist.all_reduce(stats)
+            stats /= self.world
+        loss = float(stats[0])
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(self.model.parameters(), o.clip_grad))
+        exploding = self.loss_ema is not None and self.step > 200 and loss > 10 * self.loss_ema
+        if not (math.isfinite(loss) and math.isfinite(grad_norm)) or exploding:
+            self.opt.zero_grad(set_to_none=True)
+            return None
+        self.opt.step()
+
+        aux = self.model.aux_loss()
+        self.aux_opt.zero_grad(set_to_none=True)
+        aux.backward()
+        if self.world > 1:
+            self._all_reduce_grads(p for g in self.aux_opt.param_groups for p in g["params"])
+        self.aux_opt.step()
+        self.loss_ema = loss if self.loss_ema is None else 0.99 * self.loss_ema + 0.01 * loss
+        return {"loss": loss, "bpp": float(stats[1]), "mse": float(stats[2]), "aux": float(aux.detach())}
+
+    def _rollback(self) -> None:
+        self.rollbacks += 1
+        if self.rollbacks > self.cfg.optim.max_rollbacks:
+            raise TrainingDiverged(
+                f"training diverged at step {self.step}: non-finite or exploding loss for "
+                f"{self.cfg.optim.max_bad_steps} steps after {self.cfg.optim.max_rollbacks} rollbacks; "
+                f"the last good checkpoint is {self.out / CHECKPOINT_NAME}"
+            )
+        rollbacks = self.rollbacks
+        bad_step = self.step
+        self._restore(self.snapshot)
+        self.rollbacks = rollbacks
+        self.lr_scale *= 0.5
+        tqdm.write(
+            f"step {bad_step}: loss non-finite or exploding; rolled back to step {self.step}, "
+            f"learning rate scale now {self.lr_scale}"
+        )
+
+    # ------------------------------------------------------------------ loop
+    def _log_validation(self) -> None:
+        if self.rank != 0 or not self.val_images:
+            return
+        results = validate(self.model, self.val_images, self.val_lmbdas)
+        for lmbda, r in results.items():
+            self.writer.add_scalar(f"val_bpp/lmbda_{lmbda:.4g}", r["bpp"], self.step)
+            self.writer.add_scalar(f"val_psnr/lmbda_{lmbda:.4g}", r["psnr"], self.step)
+        lo, hi = results[self.val_lmbdas[0]], results[self.val_lmbdas[-1]]
+        self.writer.add_scalar("val/bpp_spread", hi["bpp"] / max(lo["bpp"], 1e-9), self.step)
+        summary = " ".join(f"{r['bpp']:.3f}/{r['psnr']:.2f}" for r in results.values())
+        tqdm.write(f"step {self.step} val bpp/PSNR per λ {['%.4g' % v for v in self.val_lmbdas]}: {summary}")
+        with torch.no_grad():
+            self.model.eval()
+            img = self.val_images[0][None].float().div(255.0)
+            padded, _ = pad_to_multiple(img, STRIDE)
+            h, w = img.shape[-2:]
+            recs = [self.model(padded, lm)["x_hat"][..., :h, :w].clamp(0, 1) for lm in (self.val_lmbdas[0], self.val_lmbdas[-1])]
+            self.model.train()
+        self.writer.add_images("val/original_lowest_highest_lambda", torch.cat([img] + recs), self.step)
+
+    def run(self) -> Path:
+        """Trains to ``max_steps``; returns the path of the final model file."""
+        o, lg = self.cfg.optim, self.cfg.log
+        self.model.train()
+        bad = 0
+        window = {"loss": 0.0, "bpp": 0.0, "mse": 0.0, "n": 0, "model_s": 0.0, "t0": time.perf_counter()}
+        bar = tqdm(total=o.max_steps, initial=self.step, disable=self.rank != 0, unit="step", dynamic_ncols=True)
+        while self.step < o.max_steps:
+            x = self.crops.batch(o.batch_size).to(self.device)
+            lmbda = self._sample_lmbdas(o.batch_size).to(self.device)
+            t_model = time.perf_counter()
+            metrics = self._train_step(x, lmbda)
+            window["model_s"] += time.perf_counter() - t_model
+            if metrics is None:
+                bad += 1
+                if bad >= o.max_bad_steps:
+                    self._rollback()
+                    bad = 0
+                continue
+            bad = 0
+            self.step += 1
+            bar.update(1)
+            for k in ("loss", "bpp", "mse"):
+                window[k] += metrics[k]
+            window["n"] += 1
+            if self.step % lg.log_every == 0 and self.rank == 0:
+                n = window["n"]
+                wall = time.perf_counter() - window["t0"]
+                psnr = 10 * math.log10(1.0 / max(window["mse"] / n, 1e-12))
+                bar.set_postfix(loss=f"{window['loss'] / n:.3f}", bpp=f"{window['bpp'] / n:.3f}", psnr=f"{psnr:.2f}")
+                for k, v in {
+                    "train/loss": window["loss"] / n, "train/bpp": window["bpp"] / n,
+                    "train/psnr": psnr, "train/aux_loss": metrics["aux"], "train/lr": self._lr(),
+                    "time/steps_per_s": n / wall, "time/overhead_share": 1 - window["model_s"] / wall,
+                }.items():
+                    self.writer.add_scalar(k, v, self.step)
+                window = {"loss": 0.0, "bpp": 0.0, "mse": 0.0, "n": 0, "model_s": 0.0, "t0": time.perf_counter()}
+            if self.step % lg.val_every == 0 or self.step == o.max_steps:
+                self._log_validation()
+            if self.step % lg.ckpt_every == 0 or self.step == o.max_steps:
+                self.save()
+        bar.close()
+        model_path = self.out / MODEL_NAME
+        if self.rank == 0:
+            save_model(self.model.cpu(), model_path, step=self.step, config=self.cfg.source,
+                       train_config=self.cfg.to_dict())
+            self.writer.close()
+        if self.world > 1:
+            dist.barrier()
+        return model_path
