@@ -13,7 +13,7 @@ data:
 optim:
   seed: 0
   batch_size: 8
-  max_steps: 24000
+  max_steps: 16000
   lr: 3.0e-4
   aux_lr: 1.0e-3
   lr_milestones: [0.8, 0.93]
@@ -22,6 +22,7 @@ optim:
   distortion: mse
   lmbdas: [0.0018, 0.0035, 0.0067, 0.0130, 0.0250, 0.0483, 0.0932]
   lmbda_sampling: log_uniform
+  quantization: mixed  # see README "Training recipe": rounding mismatch of the noise proxy at low rates
 log:
   out: runs/default
   log_every: 100

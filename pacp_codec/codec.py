@@ -37,12 +37,17 @@ class Codec:
         self.model = model.eval()
         self.provenance = provenance or {}
         self.model_id = model_id(model)
+        #: the file the model was loaded from (set by :meth:`from_checkpoint`); its λ table lies beside it
+        self.checkpoint_path: Path | None = None
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike | None = None) -> Codec:
         """Loads a model file or training checkpoint; ``None`` means the shipped default model."""
-        model, provenance = load_model(DEFAULT_CHECKPOINT if path is None else path)
-        return cls(model, provenance)
+        path = Path(DEFAULT_CHECKPOINT if path is None else path)
+        model, provenance = load_model(path)
+        codec = cls(model, provenance)
+        codec.checkpoint_path = path
+        return codec
 
     @property
     def lmbda_range(self) -> tuple[float, float]:
@@ -87,6 +92,23 @@ class Codec:
         out = self.model.compress(x, lmbda)
         header = bitstream.Header(self.model_id, lmbda, h, w, pad_b, pad_r)
         return bitstream.pack(header, out["strings"][0][0])
+
+    def compress_to_rate(self, image, *, bpp: float | None = None, ratio: float | None = None,
+                         exact: bool = False, lut=None, tolerance: float | None = None):
+        """Encodes ``image`` to a target rate: ``bpp``, or compression ratio ``ratio`` = bpp / 24.
+
+        Table mode (default) takes λ = G(r) from the λ table (paper, eq.
+        "optimized multi R-D") and encodes once; ``exact=True`` bisects λ per
+        image to within 2 % of the byte budget, or returns the closest
+        achievable size. ``lut`` is a :class:`~pacp_codec.lut.LambdaTable` or
+        its path; ``None`` uses the table beside the checkpoint. Returns a
+        :class:`~pacp_codec.lut.RateResult` (``.data`` is the ``.pacp`` file).
+        See :func:`pacp_codec.lut.compress_to_rate`.
+        """
+        from . import lut as _lut
+
+        tol = _lut.EXACT_TOLERANCE if tolerance is None else tolerance
+        return _lut.compress_to_rate(self, image, bpp=bpp, ratio=ratio, exact=exact, lut=lut, tolerance=tol)
 
     def read_header(self, data: bytes) -> bitstream.Header:
         """Validates a file against this model and returns its header."""

@@ -22,6 +22,7 @@ from compressai.entropy_models import EntropyBottleneck
 from compressai.layers import GDN
 from compressai.models import CompressionModel
 from compressai.models.utils import conv, deconv
+from compressai.ops import quantize_ste
 from torch import Tensor, nn
 
 from .entropy import IsolatedEntropyCoder
@@ -118,11 +119,25 @@ class ModulatedAutoencoder(CompressionModel):
             y_hat = deconv_layer(igdn(y_hat) * d)
         return y_hat
 
-    def forward(self, x: Tensor, lmbda: Tensor | float) -> dict:
-        """Training pass: noisy quantisation, returns x̂ and the latent likelihoods."""
+    def forward(self, x: Tensor, lmbda: Tensor | float, quantization: str = "noise") -> dict:
+        """Training pass: returns x̂ and the latent likelihoods.
+
+        The rate always comes from the entropy bottleneck's additive uniform
+        noise proxy ỹ = y + U(-1/2, 1/2) (paper, appendix "Fine-tuning Phase").
+        ``quantization`` picks what the decoder sees in training mode:
+        ``"noise"``, the same ỹ, as in the paper; or ``"mixed"``, the rounded
+        ŷ = round(y - μ) + μ with a straight-through gradient, which is what it
+        sees at test time (Minnen & Singh, 2020). In eval mode the latent is
+        always rounded.
+        """
         y = self.analysis(x, lmbda)
-        y_hat, y_likelihoods = self.entropy_bottleneck(y)
-        return {"x_hat": self.synthesis(y_hat, lmbda), "likelihoods": {"y": y_likelihoods}}
+        y_tilde, y_likelihoods = self.entropy_bottleneck(y)
+        if quantization == "mixed" and self.training:
+            medians = self.entropy_bottleneck.quantiles[:, 0, 1].detach().view(1, -1, 1, 1)
+            y_tilde = quantize_ste(y - medians) + medians
+        elif quantization not in ("noise", "mixed"):
+            raise ValueError(f"quantization must be 'noise' or 'mixed', got {quantization!r}")
+        return {"x_hat": self.synthesis(y_tilde, lmbda), "likelihoods": {"y": y_likelihoods}}
 
     @torch.no_grad()
     def compress(self, x: Tensor, lmbda: Tensor | float) -> dict:

@@ -40,6 +40,7 @@ class OptimConfig:
     distortion: str = "mse"  # "mse": R + λ·255²·MSE; "ms-ssim": R + λ·(1 - MS-SSIM)
     lmbdas: list = field(default_factory=lambda: [0.0018, 0.0035, 0.0067, 0.013, 0.025, 0.0483])
     lmbda_sampling: str = "log_uniform"  # or "discrete": one of `lmbdas` per sample
+    quantization: str = "noise"  # decoder input in training: "noise" (paper) or "mixed" (rounded, STE)
     max_bad_steps: int = 20  # consecutive non-finite/exploding steps before a rollback
     max_rollbacks: int = 3
 
@@ -130,6 +131,8 @@ def _validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"optim.distortion must be 'mse' or 'ms-ssim', got {o.distortion!r}")
     if o.distortion == "ms-ssim" and d.crop < 176:
         raise ConfigError("optim.distortion 'ms-ssim' needs data.crop >= 176 (5 MS-SSIM scales)")
+    if o.quantization not in ("noise", "mixed"):
+        raise ConfigError(f"optim.quantization must be 'noise' or 'mixed', got {o.quantization!r}")
     if o.lmbda_sampling not in ("log_uniform", "discrete"):
         raise ConfigError(f"optim.lmbda_sampling must be 'log_uniform' or 'discrete', got {o.lmbda_sampling!r}")
     if not o.lmbdas or any(v <= 0 for v in o.lmbdas):

@@ -204,7 +204,7 @@ class Trainer:
         o = self.cfg.optim
         for group in self.opt.param_groups:
             group["lr"] = self._lr()
-        out = self.model(x, lmbda)
+        out = self.model(x, lmbda, o.quantization)
         losses = rate_distortion_loss(out, x, lmbda, o.distortion)
         self.opt.zero_grad(set_to_none=True)
         losses["loss"].backward()

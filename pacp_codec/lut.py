@@ -1,0 +1,427 @@
+"""The λ lookup table G(r) and rate targeting: a compression ratio or bpp in, a file of that size out.
+
+The paper's eq. "optimized multi R-D" trains one model for every trade-off and
+picks the trade-off of a link from its compression ratio ``r`` through an R-D
+mapping ``λ = G(r)`` "which utilizes a lookup table" and has no closed form.
+:class:`LambdaTable` is that table, measured on a calibration set
+(``pacp lut``) for one model.
+
+Definitions, the same everywhere in the project:
+
+* bpp = 8 · len(whole .pacp file) / (H · W)  (:func:`pacp_codec.codec.bits_per_pixel`);
+* compression ratio r = compressed bits / raw bits of the 8-bit RGB image
+  = bpp / 24 (:func:`ratio_from_bpp`, :func:`bpp_from_ratio`).
+
+The table stores, for a grid of λ over the model's trained range, the mean bpp
+over the calibration images. It is kept strictly increasing (a measured point
+that does not raise the rate is dropped, with a warning, when the table is
+built) and is interpolated piecewise linearly in (log λ, log bpp), so both
+directions - λ → bpp and bpp (or r) → λ - are exact inverses of each other.
+
+Rate targeting (:func:`compress_to_rate`, also :meth:`Codec.compress_to_rate`):
+
+* **table mode**: λ = G(r) from the table, one encode; the size lands near the
+  target on average over images like the calibration set.
+* **exact mode**: a per-image bisection on the continuous λ, in log λ, that
+  stops as soon as the file is within ``tolerance`` (2 %) of the byte budget
+  ``bpp · H · W / 8``; when no λ of the model's range gets there it returns the
+  closest size it found and says so.
+
+A target outside the range (of the table in table mode, of what the model can
+produce for the image in exact mode) is clamped to the nearest achievable point
+and reported by a :class:`RateTargetWarning`, never silently.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import math
+import os
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .codec import Codec, bits_per_pixel
+from .errors import ConfigError
+from .fileio import atomic_write_text
+
+#: Raw bits per pixel of an 8-bit RGB image: the denominator of the compression ratio.
+RAW_BITS_PER_PIXEL = 24
+#: Exact mode's default tolerance on the byte budget (relative).
+EXACT_TOLERANCE = 0.02
+#: Exact mode stops bisecting after this many encodes (one more may try an end of
+#: the λ range) and returns the closest size found.
+EXACT_MAX_ENCODES = 16
+LUT_FORMAT = "pacp-lut"
+LUT_VERSION = 1
+
+
+class LutError(ConfigError):
+    """A λ table is missing, unreadable, or was measured with another model."""
+
+
+class RateTargetWarning(UserWarning):
+    """A rate target could not be met as asked: it was clamped to what is achievable."""
+
+
+def ratio_from_bpp(bpp: float) -> float:
+    """Compression ratio r = bpp / 24 (compressed bits over raw 8-bit RGB bits)."""
+    return bpp / RAW_BITS_PER_PIXEL
+
+
+def bpp_from_ratio(ratio: float) -> float:
+    """Inverse of :func:`ratio_from_bpp`: bpp = 24 · r."""
+    return ratio * RAW_BITS_PER_PIXEL
+
+
+def default_table_path(checkpoint: str | os.PathLike) -> Path:
+    """Where the table of a model file lives: ``NAME_lut.json`` beside ``NAME.safetensors``."""
+    checkpoint = Path(checkpoint)
+    return checkpoint.with_name(f"{checkpoint.stem}_lut.json")
+
+
+def _positive(value: float, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{what} must be a positive number, got {value!r}")
+    return float(value)
+
+
+def _interp(x: float, xs: list[float], ys: list[float]) -> float:
+    """Piecewise linear interpolation of increasing ``xs``; ``x`` must lie in [xs[0], xs[-1]]."""
+    i = min(max(bisect.bisect_right(xs, x) - 1, 0), len(xs) - 2)
+    t = (x - xs[i]) / (xs[i + 1] - xs[i])
+    return ys[i] + t * (ys[i + 1] - ys[i])
+
+
+@dataclass(frozen=True)
+class LambdaTable:
+    """G(r): a strictly increasing table of (λ, mean bpp) for one model, interpolated in log-log.
+
+    ``model_id`` is the hex identity of the model it was measured with
+    (:func:`pacp_codec.checkpoint.model_id`); ``info`` records how it was measured.
+    """
+
+    model_id: str
+    lmbdas: tuple[float, ...]
+    bpps: tuple[float, ...]
+    info: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        if len(self.lmbdas) != len(self.bpps) or len(self.lmbdas) < 2:
+            raise LutError(f"a λ table needs at least 2 (λ, bpp) points, got {len(self.lmbdas)} λ and {len(self.bpps)} bpp")
+        for name, values in (("λ", self.lmbdas), ("bpp", self.bpps)):
+            if not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in values):
+                raise LutError(f"λ table: every {name} must be a positive number")
+            if any(b <= a for a, b in zip(values, values[1:])):
+                raise LutError(f"λ table: {name} values must be strictly increasing")
+        object.__setattr__(self, "_log_l", [math.log(v) for v in self.lmbdas])
+        object.__setattr__(self, "_log_b", [math.log(v) for v in self.bpps])
+
+    @property
+    def lmbda_range(self) -> tuple[float, float]:
+        return self.lmbdas[0], self.lmbdas[-1]
+
+    @property
+    def bpp_range(self) -> tuple[float, float]:
+        return self.bpps[0], self.bpps[-1]
+
+    @property
+    def ratio_range(self) -> tuple[float, float]:
+        return ratio_from_bpp(self.bpps[0]), ratio_from_bpp(self.bpps[-1])
+
+    def bpp_for_lmbda(self, lmbda: float) -> float:
+        """Mean rate (bpp) the table predicts at ``lmbda``; λ outside the table is clamped with a warning."""
+        lmbda = _positive(lmbda, "λ")
+        lo, hi = self.lmbda_range
+        if not lo <= lmbda <= hi:
+            clamped = min(max(lmbda, lo), hi)
+            warnings.warn(f"λ={lmbda:g} is outside the table's range [{lo:g}, {hi:g}]; clamped to λ={clamped:g}",
+                          RateTargetWarning, stacklevel=2)
+            lmbda = clamped
+        return math.exp(_interp(math.log(lmbda), self._log_l, self._log_b))
+
+    def ratio_for_lmbda(self, lmbda: float) -> float:
+        """Compression ratio r = bpp / 24 the table predicts at ``lmbda``."""
+        return ratio_from_bpp(self.bpp_for_lmbda(lmbda))
+
+    def clamp_bpp(self, bpp: float) -> tuple[float, bool]:
+        """``bpp`` clamped to the table's range, and whether it had to be (with a warning that says so)."""
+        bpp = _positive(bpp, "target bpp")
+        lo, hi = self.bpp_range
+        if lo <= bpp <= hi:
+            return bpp, False
+        clamped = min(max(bpp, lo), hi)
+        warnings.warn(
+            f"target {bpp:.4g} bpp (r={ratio_from_bpp(bpp):.4g}) is outside the model's range "
+            f"[{lo:.4g}, {hi:.4g}] bpp (r in [{ratio_from_bpp(lo):.4g}, {ratio_from_bpp(hi):.4g}]); "
+            f"clamped to {clamped:.4g} bpp",
+            RateTargetWarning, stacklevel=3,
+        )
+        return clamped, True
+
+    def lmbda_for_bpp(self, bpp: float) -> float:
+        """λ whose mean rate is ``bpp``; a target outside the table is clamped with a :class:`RateTargetWarning`."""
+        bpp, _ = self.clamp_bpp(bpp)
+        return math.exp(_interp(math.log(bpp), self._log_b, self._log_l))
+
+    def lmbda_for_ratio(self, ratio: float) -> float:
+        """G(r) of eq. "optimized multi R-D": λ for compression ratio r = bpp / 24."""
+        return self.lmbda_for_bpp(bpp_from_ratio(_positive(ratio, "compression ratio")))
+
+    def check_model(self, model_id_hex: str) -> None:
+        """Raises :class:`LutError` unless the table was measured with the model ``model_id_hex``."""
+        if self.model_id != model_id_hex:
+            source = self.info.get("path", "the λ table")
+            raise LutError(
+                f"{source} was measured with model {self.model_id}, this model is {model_id_hex}: "
+                "build a table for this model with `pacp lut`"
+            )
+
+    def to_dict(self) -> dict:
+        info = {k: v for k, v in self.info.items() if k != "path"}
+        return {
+            "format": LUT_FORMAT,
+            "version": LUT_VERSION,
+            "model_id": self.model_id,
+            "definition": "bpp = 8 * bytes of the whole .pacp file / (H * W); compression ratio r = bpp / 24; "
+                          "bpp is the mean over the calibration images; interpolation is linear in (log λ, log bpp)",
+            "points": [{"lmbda": l, "bpp": b, "ratio": ratio_from_bpp(b)} for l, b in zip(self.lmbdas, self.bpps)],
+            **info,
+        }
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Writes the table as JSON, atomically."""
+        atomic_write_text(path, json.dumps(self.to_dict(), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> LambdaTable:
+        """Reads a table written by :meth:`save`; raises :class:`LutError` on anything else."""
+        path = Path(path)
+        if not path.is_file():
+            raise LutError(f"{path}: no such λ table")
+        try:
+            return cls._from_dict(json.loads(path.read_text(encoding="utf-8")), path)
+        except LutError as exc:
+            raise LutError(f"{path}: {exc}") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise LutError(f"{path}: unreadable λ table ({exc})") from None
+
+    @classmethod
+    def _from_dict(cls, data: dict, path: Path) -> LambdaTable:
+        if data.get("format") != LUT_FORMAT or data.get("version") != LUT_VERSION:
+            raise LutError(f"not a pacp λ table (format {data.get('format')!r}, version {data.get('version')!r})")
+        points = data["points"]
+        skip = ("format", "version", "model_id", "points", "definition")
+        return cls(
+            model_id=str(data["model_id"]),
+            lmbdas=tuple(float(p["lmbda"]) for p in points),
+            bpps=tuple(float(p["bpp"]) for p in points),
+            info={k: v for k, v in data.items() if k not in skip} | {"path": str(path)},
+        )
+
+
+def build_table(codec: Codec, images, lmbdas: list[float], progress=None, **info) -> LambdaTable:
+    """Measures mean real bpp over ``images`` at each λ and returns the monotone table.
+
+    ``images`` are (H, W, 3) uint8 arrays; ``progress`` (optional) is called once
+    per encode. Points whose rate does not exceed the previous kept point are
+    dropped with a warning (the interim or an under-trained model may be
+    non-monotone); ``info`` is stored in the table (e.g. the calibration folder).
+    """
+    images = list(images)
+    if not images:
+        raise LutError("no calibration images")
+    lmbdas = sorted({codec.check_lmbda(l) for l in lmbdas})
+    if len(lmbdas) < 2:
+        raise LutError("a λ table needs at least 2 distinct λ")
+    measured = []
+    for lmbda in lmbdas:
+        total = 0.0
+        for image in images:
+            total += bits_per_pixel(codec.compress(image, lmbda), *image.shape[:2])
+            if progress is not None:
+                progress()
+        measured.append((lmbda, total / len(images)))
+    kept, dropped = [measured[0]], []
+    for lmbda, bpp in measured[1:]:
+        (kept if bpp > kept[-1][1] else dropped).append((lmbda, bpp))
+    if dropped:
+        warnings.warn(
+            "rate does not increase with λ at " + ", ".join(f"λ={l:.4g} ({b:.4f} bpp)" for l, b in dropped)
+            + "; those points are left out of the table", RateTargetWarning, stacklevel=2,
+        )
+    return LambdaTable(
+        model_id=codec.model_id.hex(),
+        lmbdas=tuple(l for l, _ in kept),
+        bpps=tuple(b for _, b in kept),
+        info={
+            "lmbda_range": list(codec.lmbda_range),
+            "calibration_images": len(images),
+            "measured": [{"lmbda": l, "bpp": b} for l, b in measured],
+            **info,
+        },
+    )
+
+
+@dataclass(frozen=True)
+class RateResult:
+    """The outcome of :func:`compress_to_rate`: the file and how close it came to the target."""
+
+    data: bytes
+    lmbda: float
+    target_bpp: float
+    bpp: float
+    mode: str  # "table" or "exact"
+    encodes: int
+    seconds: float
+    #: table mode: the target was outside the table and clamped; exact mode: the budget was not met
+    clamped: bool
+    #: exact mode only: the size is within ``tolerance`` of the byte budget
+    within_tolerance: bool | None = None
+    tolerance: float | None = None
+
+    @property
+    def ratio(self) -> float:
+        return ratio_from_bpp(self.bpp)
+
+    @property
+    def relative_error(self) -> float:
+        """(achieved - requested) / requested, on bpp (equivalently on bytes)."""
+        return (self.bpp - self.target_bpp) / self.target_bpp
+
+    def describe(self) -> str:
+        """One human-readable line on how the target was met."""
+        head = f"target {self.target_bpp:.4f} bpp (r={ratio_from_bpp(self.target_bpp):.5f}), achieved {self.bpp:.4f} bpp ({self.relative_error:+.1%})"
+        if self.mode == "table":
+            return f"table mode: {head}{', target clamped to the table range' if self.clamped else ''}"
+        if self.within_tolerance:
+            verdict = f"within {self.tolerance:.0%} of the byte budget"
+        else:
+            verdict = f"not reachable within {self.tolerance:.0%}: closest achievable size"
+        return f"exact mode: {head}, {verdict} after {self.encodes} encodes"
+
+
+def _exact_search(codec: Codec, image, budget: float, tolerance: float, first_lmbda: float | None) -> tuple[bytes, float, int, bool]:
+    """Bisection on log λ for a file within ``tolerance`` of ``budget`` bytes.
+
+    Returns (data, λ, encodes, within tolerance). The rate of the model rises
+    with λ, so a file that is too small moves the lower end of the bracket up
+    and one that is too large moves the upper end down; the first probe is the
+    table's guess when there is one, else the middle of the range in log λ.
+    If the budget is not met, an end of the model's range that the bracket
+    never left is tried too (the budget may lie beyond it), and the closest
+    size found is returned.
+    """
+    lo_l, hi_l = (codec.check_lmbda(v) for v in codec.lmbda_range)
+    lo, hi = math.log(lo_l), math.log(hi_l)
+    tried: dict[float, bytes] = {}
+
+    def encode(log_l: float) -> float:
+        lmbda = codec.check_lmbda(min(max(math.exp(log_l), lo_l), hi_l))
+        if lmbda not in tried:
+            tried[lmbda] = codec.compress(image, lmbda)
+        return lmbda
+
+    def met(lmbda: float) -> bool:
+        return abs(len(tried[lmbda]) - budget) <= tolerance * budget
+
+    a, b = lo, hi
+    x = math.log(first_lmbda) if first_lmbda is not None else 0.5 * (lo + hi)
+    for _ in range(EXACT_MAX_ENCODES):
+        lmbda = encode(x)
+        if met(lmbda):
+            return tried[lmbda], lmbda, len(tried), True
+        if len(tried[lmbda]) < budget:
+            a = x
+        else:
+            b = x
+        if b - a < 1e-6:  # finer than float32 resolves λ
+            break
+        x = 0.5 * (a + b)
+    if a == lo:
+        encode(lo)
+    if b == hi:
+        encode(hi)
+    lmbda = min(tried, key=lambda l: abs(len(tried[l]) - budget))
+    return tried[lmbda], lmbda, len(tried), met(lmbda)
+
+
+def load_table_for(codec: Codec, lut: LambdaTable | str | os.PathLike | None = None, required: bool = True) -> LambdaTable | None:
+    """The λ table to use with ``codec``, checked against its model.
+
+    ``lut`` may be a table, a path, or ``None`` for the table shipped beside the
+    codec's checkpoint (:func:`default_table_path`). A missing default table is
+    an error when ``required`` (table mode), else ``None`` (exact mode can
+    search without one).
+    """
+    if isinstance(lut, LambdaTable):
+        table = lut
+    elif lut is not None:
+        table = LambdaTable.load(lut)
+    else:
+        path = default_table_path(codec.checkpoint_path) if codec.checkpoint_path is not None else None
+        if path is None or not path.is_file():
+            if not required:
+                return None
+            where = f"beside the checkpoint (expected {path})" if path else "for a model not loaded from a file"
+            raise LutError(
+                f"no λ table {where}: build one with `pacp lut --data DIR --out {path or 'lut.json'}`, "
+                "pass one with --lut, or use exact mode (--exact)"
+            )
+        table = LambdaTable.load(path)
+    table.check_model(codec.model_id.hex())
+    return table
+
+
+def compress_to_rate(
+    codec: Codec,
+    image,
+    *,
+    bpp: float | None = None,
+    ratio: float | None = None,
+    exact: bool = False,
+    lut: LambdaTable | str | os.PathLike | None = None,
+    tolerance: float = EXACT_TOLERANCE,
+) -> RateResult:
+    """Compresses ``image`` to a target rate given as ``bpp`` or compression ``ratio`` (r = bpp / 24).
+
+    ``lut`` is resolved by :func:`load_table_for` (default: the table beside the
+    checkpoint) and must have been measured with the codec's model. Table mode
+    (``exact=False``) needs it and encodes once at λ = G(r). Exact mode bisects
+    λ per image until the file is within ``tolerance`` of the byte budget; the
+    table, when there is one, gives the first guess. Out-of-range targets are
+    clamped with a :class:`RateTargetWarning`.
+    """
+    if (bpp is None) == (ratio is None):
+        raise ValueError("give exactly one of bpp= and ratio=")
+    target = _positive(bpp, "target bpp") if bpp is not None else bpp_from_ratio(_positive(ratio, "compression ratio"))
+    if not 0 < tolerance < 1:
+        raise ValueError(f"tolerance must be in (0, 1), got {tolerance!r}")
+    array = codec._as_array(image)
+    h, w = array.shape[:2]
+    table = load_table_for(codec, lut, required=not exact)
+    start = time.perf_counter()
+    if not exact:
+        clamped_bpp, clamped = table.clamp_bpp(target)
+        lmbda = codec.check_lmbda(table.lmbda_for_bpp(clamped_bpp))
+        data = codec.compress(array, lmbda)
+        return RateResult(data, lmbda, target, bits_per_pixel(data, h, w), "table", 1, time.perf_counter() - start, clamped)
+    first = None
+    if table is not None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RateTargetWarning)  # exact mode judges reachability itself
+            first = table.lmbda_for_bpp(target)
+    budget = target * h * w / 8
+    data, lmbda, encodes, met = _exact_search(codec, array, budget, tolerance, first)
+    result = RateResult(data, lmbda, target, bits_per_pixel(data, h, w), "exact", encodes,
+                        time.perf_counter() - start, not met, met, tolerance)
+    if not met:
+        warnings.warn(
+            f"{w}x{h} image: no λ in the model's range gives {budget:.0f} bytes ({target:.4g} bpp) within "
+            f"{tolerance:.0%}; closest achievable is {len(data)} bytes ({result.bpp:.4g} bpp, "
+            f"{result.relative_error:+.1%}) at λ={lmbda:.4g}",
+            RateTargetWarning, stacklevel=2,
+        )
+    return result

@@ -1,0 +1,45 @@
+"""Shared fixtures: the shipped default codec, sample images, a second model."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLES = REPO / "samples"
+
+warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
+
+
+@pytest.fixture(scope="session")
+def codec():
+    from pacp_codec.codec import Codec
+
+    return Codec.from_checkpoint()
+
+
+@pytest.fixture(scope="session")
+def sample_image() -> np.ndarray:
+    from pacp_codec.image import load_image
+
+    return load_image(SAMPLES / "dashcam_000.png")
+
+
+@pytest.fixture(scope="session")
+def other_model_file(tmp_path_factory) -> Path:
+    """A model file with the default architecture but different (random) weights."""
+    import torch
+
+    from pacp_codec.checkpoint import save_model
+    from pacp_codec.codec import Codec
+
+    torch.manual_seed(123)
+    from pacp_codec.models import ModulatedAutoencoder
+
+    model = ModulatedAutoencoder(Codec.from_checkpoint().model.config)
+    path = tmp_path_factory.mktemp("other") / "other.safetensors"
+    save_model(model, path)
+    return path

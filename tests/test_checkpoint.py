@@ -1,0 +1,60 @@
+"""Checkpoints load without running pickled code and are written atomically."""
+
+from __future__ import annotations
+
+import os
+import pickle
+
+import pytest
+import torch
+
+from pacp_codec.checkpoint import load_model, load_training_state, save_training_state
+from pacp_codec.codec import DEFAULT_CHECKPOINT
+from pacp_codec.errors import CheckpointError
+
+
+class _Exploit:
+    def __reduce__(self):
+        return (os.system, ("touch pwned_marker",))
+
+
+def test_pickled_code_is_not_executed(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "evil.pt"
+    with open(path, "wb") as fh:
+        pickle.dump({"model": _Exploit()}, fh)
+    with pytest.raises(CheckpointError, match="not a loadable training checkpoint"):
+        load_training_state(path)
+    with pytest.raises(CheckpointError):
+        load_model(path)
+    assert not (tmp_path / "pwned_marker").exists()
+
+
+def test_unreadable_and_foreign_model_files(tmp_path):
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_model(tmp_path / "missing.safetensors")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x00" * 100)
+    with pytest.raises(CheckpointError, match="unreadable model file"):
+        load_model(junk)
+    from safetensors.torch import save_file
+
+    foreign = tmp_path / "foreign.safetensors"
+    save_file({"w": torch.zeros(2)}, str(foreign), metadata={"format": "something-else"})
+    with pytest.raises(CheckpointError, match="not a pacp model file"):
+        load_model(foreign)
+
+
+def test_shipped_model_loads(codec):
+    model, provenance = load_model(DEFAULT_CHECKPOINT)
+    assert model.config == codec.model.config
+    assert "step" in provenance
+
+
+def test_failed_write_keeps_previous_file(tmp_path):
+    path = tmp_path / "state.pt"
+    save_training_state({"step": 1}, path)
+    with pytest.raises(Exception):
+        save_training_state({"step": 2, "bad": lambda: 0}, path)  # a lambda cannot be pickled
+    assert load_training_state(path)["step"] == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["state.pt"]

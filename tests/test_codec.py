@@ -1,0 +1,115 @@
+"""Round trips, rate behaviour and determinism of the codec on the shipped model."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from pacp_codec import bitstream
+from pacp_codec.codec import bits_per_pixel
+from pacp_codec.errors import ImageError
+from pacp_codec.image import load_image
+
+
+def psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)
+    return 10 * math.log10(255.0**2 / mse)
+
+
+@pytest.mark.parametrize("size", [(270, 480), (17, 33), (1, 1), (16, 16), (100, 7)])
+def test_round_trip_any_size(codec, sample_image, size):
+    h, w = size
+    image = np.ascontiguousarray(sample_image[:h, :w])
+    data = codec.compress(image, 0.01)
+    out = codec.decompress(data)
+    assert out.shape == image.shape and out.dtype == np.uint8
+    header = codec.read_header(data)
+    assert (header.height, header.width) == (h, w)
+    assert header.pad_bottom == (-h) % 16 and header.pad_right == (-w) % 16
+
+
+def _save(tmp_path, name, img: Image.Image):
+    path = tmp_path / name
+    img.save(path)
+    return path
+
+
+def test_every_input_kind_round_trips(codec, sample_image, tmp_path):
+    rgb = Image.fromarray(sample_image[:64, :96])
+    kinds = {
+        "rgb.png": (rgb, None),
+        "rgba.png": (rgb.convert("RGBA"), "alpha channel dropped"),
+        "grey.png": (rgb.convert("L"), None),
+        "palette.png": (rgb.convert("P", palette=Image.Palette.ADAPTIVE), None),
+        "grey16.png": (Image.fromarray((np.asarray(rgb.convert("L")).astype(np.uint16) * 257)), "16-bit"),
+        "photo.jpg": (rgb, None),
+    }
+    for name, (img, warning) in kinds.items():
+        path = _save(tmp_path, name, img)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            array = load_image(path)
+        messages = " ".join(str(w.message) for w in caught)
+        if warning:
+            assert warning in messages, name
+        assert array.shape == (64, 96, 3) and array.dtype == np.uint8, name
+        out = codec.decompress(codec.compress(array, 0.02))
+        assert out.shape == array.shape, name
+        assert psnr(array, out) > 20, name
+    grey = load_image(tmp_path / "grey.png")
+    assert np.array_equal(grey[..., 0], grey[..., 1]) and np.array_equal(grey[..., 1], grey[..., 2])
+    assert np.array_equal(load_image(tmp_path / "grey16.png"), grey)
+
+
+def test_bad_images_are_refused(codec, tmp_path):
+    (tmp_path / "notes.png").write_text("not an image")
+    with pytest.raises(ImageError, match="not a readable image"):
+        load_image(tmp_path / "notes.png")
+    with pytest.raises(ImageError, match="no such image"):
+        load_image(tmp_path / "missing.png")
+    with pytest.raises(ImageError, match="uint8 RGB array"):
+        codec.compress(np.zeros((8, 8), dtype=np.uint8), 0.01)
+    with pytest.raises(ImageError, match="uint8 RGB array"):
+        codec.compress(np.zeros((8, 8, 3), dtype=np.float32), 0.01)
+
+
+def test_bpp_is_whole_file(codec, sample_image):
+    data = codec.compress(sample_image, 0.01)
+    h, w = sample_image.shape[:2]
+    assert bits_per_pixel(data, h, w) == 8 * len(data) / (h * w)
+    header, payload = bitstream.unpack(data, 16)
+    assert len(data) == bitstream.HEADER_SIZE + len(payload) + bitstream.CRC_SIZE
+
+
+def test_same_file_decodes_identically(codec, sample_image):
+    data = codec.compress(sample_image, 0.005)
+    assert codec.compress(sample_image, 0.005) == data
+    first = codec.decompress(data)
+    for _ in range(3):
+        assert np.array_equal(codec.decompress(data), first)
+
+
+def test_rate_falls_with_lambda_including_untrained_values(codec, sample_image):
+    lo, hi = codec.lmbda_range
+    lmbdas = [lo * (hi / lo) ** (i / 7) for i in range(8)]  # mostly between trained values
+    sizes = [len(codec.compress(sample_image, lm)) for lm in lmbdas]
+    assert sizes == sorted(sizes), sizes
+    assert sizes[-1] > 1.5 * sizes[0], sizes
+    quality = [psnr(sample_image, codec.decompress(codec.compress(sample_image, lm))) for lm in (lo, hi)]
+    assert quality[1] > quality[0] + 1.0, quality
+
+
+def test_lambda_outside_range_is_clamped_with_warning(codec, sample_image):
+    lo, hi = codec.lmbda_range
+    with pytest.warns(UserWarning, match="outside the model's trained range"):
+        high = codec.compress(sample_image, hi * 10)
+    assert codec.read_header(high).lmbda == bitstream.float32(hi)
+    with pytest.warns(UserWarning, match="outside the model's trained range"):
+        low = codec.compress(sample_image, lo / 10)
+    assert low == codec.compress(sample_image, lo)
+    with pytest.raises(ValueError, match="positive number"):
+        codec.compress(sample_image, float("nan"))

@@ -1,0 +1,122 @@
+"""``pacp optimize``: exit codes, one-line errors, output files that parse and re-verify from the JSON alone."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = ROOT / "configs" / "scenarios" / "small.yaml"
+
+
+def pacp(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "pacp_codec.cli", "optimize", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def allocation(tmp_path_factory):
+    out = tmp_path_factory.mktemp("opt")
+    res = pacp("--scenario", SMALL, "--out", out)
+    assert res.returncode == 0, res.stderr
+    return out, json.loads((out / "allocation.json").read_text())
+
+
+def test_outputs_exist_and_parse(allocation):
+    out, doc = allocation
+    assert (out / "scenario.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert doc["format"] == "pacp-allocation/1"
+    assert {"K", "r_min", "r_max", "eta", "omega1", "omega2"} <= set(doc["params"])
+    assert {"id", "x", "y", "theta", "A", "F_over_beta", "E_T", "eps", "tau_c", "tau_t", "P_t"} <= set(doc["vehicles"][0])
+    assert {"tx", "rx", "s", "C", "L", "P", "d", "r", "u"} <= set(doc["links"][0])
+    assert {"total", "quality", "coverage"} <= set(doc["utility"])
+    assert {"iterations", "solver", "time", "slack", "units", "baselines"} <= set(doc)
+    for key in ("A", "C", "d", "u", "E_T", "P_t", "F_over_beta"):
+        assert key in doc["units"]
+    assert set(doc["baselines"]) == {"DMDDA", "FTS", "No Fusion"}
+    # Every candidate link is listed: every ordered pair of vehicles in range.
+    n, rng = len(doc["vehicles"]), yaml.safe_load(SMALL.read_text())["channel"]["comm_range_m"]
+    pairs = sum(
+        1 for a in doc["vehicles"] for b in doc["vehicles"]
+        if a["id"] != b["id"] and math.hypot(a["x"] - b["x"], a["y"] - b["y"]) <= rng
+    )
+    assert len(doc["links"]) == pairs and n == 5
+
+
+def test_an_independent_checker_can_reverify_the_json(allocation):
+    _, doc = allocation
+    p, veh, tol = doc["params"], {v["id"]: v for v in doc["vehicles"]}, 1e-6
+    chosen = [l for l in doc["links"] if l["s"]]
+    assert 0 < len(chosen) <= p["K"]
+    for l in chosen:
+        assert l["u"] <= l["C"] + tol and l["d"] <= veh[l["tx"]]["A"] + tol
+        assert abs(l["u"] - l["r"] * l["d"]) <= tol
+        assert p["r_min"] - tol <= l["r"] <= p["r_max"] + tol
+        assert l["r"] * math.exp(l["L"]) >= p["eta"] - tol
+    for l in doc["links"]:
+        if not l["s"]:
+            assert l["u"] == 0 and l["d"] == 0 and l["r"] is None
+    for j, v in veh.items():
+        into = [l for l in chosen if l["rx"] == j]
+        load = sum(l["u"] for l in into)
+        assert v["A"] + load <= v["F_over_beta"] + tol
+        energy = sum(v["tau_t"] * veh[l["tx"]]["P_t"] for l in into) + (v["A"] + load) * v["eps"] * v["tau_c"]
+        assert energy <= v["E_T"] + tol
+    quality = p["omega1"] * sum(l["P"] * l["d"] for l in chosen)
+    coverage = p["omega2"] * sum(doc["utility"]["coverage_per_receiver_m2"])
+    assert quality == pytest.approx(doc["utility"]["quality"], rel=1e-6)
+    assert coverage == pytest.approx(doc["utility"]["coverage"], rel=1e-6)
+    assert doc["utility"]["total"] == pytest.approx(quality + coverage, rel=1e-6)
+
+
+def test_infeasible_scenario_exits_2_with_one_line_and_writes_nothing(tmp_path):
+    data = yaml.safe_load(SMALL.read_text())
+    data["compute"]["cpu_cores"] = 1
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    res = pacp("--scenario", bad, "--out", out)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "compute constraint (7)" in lines[0] and "Traceback" not in res.stderr
+    assert not out.exists()
+
+
+def test_user_errors_exit_2(tmp_path):
+    assert pacp("--out", tmp_path / "x").returncode == 2  # neither --scenario nor --sweep
+    assert pacp("--scenario", tmp_path / "missing.yaml", "--out", tmp_path / "x").returncode == 2
+    f = tmp_path / "file"
+    f.write_text("")
+    res = pacp("--scenario", SMALL, "--out", f)
+    assert res.returncode == 2 and "not a folder" in res.stderr
+    assert pacp("--sweep", "noise", "--seeds", "0", "--scenario", SMALL, "--out", tmp_path / "y").returncode == 2
+
+
+def test_sweep_writes_csv_and_png_beside_the_paper_gains(tmp_path):
+    res = pacp("--sweep", "noise", "--seeds", "2", "--scenario", SMALL, "--out", tmp_path)
+    assert res.returncode == 0, res.stderr
+    rows = list(csv.DictReader((tmp_path / "sweep_noise.csv").open()))
+    assert {r["value"] for r in rows} == {"0", "4", "8"}
+    assert {r["scheme"] for r in rows} == {"PACP", "DMDDA", "FTS", "No Fusion"}
+    assert all(int(r["n_seeds"]) == 2 and float(r["std"]) >= 0 for r in rows)
+    gains = list(csv.DictReader((tmp_path / "sweep_noise_gains.csv").open()))
+    paper = [g for g in gains if g["paper_gain_pct"]]
+    assert paper and paper[0]["baseline"] == "DMDDA" and float(paper[0]["paper_gain_pct"]) == 78.79
+    assert "paper +78.79%" in res.stdout
+    assert (tmp_path / "sweep_noise.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_lp_solver_gives_the_same_allocation(allocation, tmp_path):
+    _, doc = allocation
+    res = pacp("--scenario", SMALL, "--out", tmp_path, "--solver", "lp")
+    assert res.returncode == 0, res.stderr
+    lp = json.loads((tmp_path / "allocation.json").read_text())
+    assert [l["s"] for l in lp["links"]] == [l["s"] for l in doc["links"]]
+    assert lp["utility"]["total"] == pytest.approx(doc["utility"]["total"], rel=1e-6)
+    assert "cvxpy" in lp["solver"]
