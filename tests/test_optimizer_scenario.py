@@ -63,7 +63,7 @@ def test_energy_infeasible_is_rejected_naming_constraint_9():
     [
         (lambda d: d["compression"].update(r_min=0.96), r"constraint \(4\) is empty: r_min = 0.96 > r_max = 0.95"),
         (lambda d: d["traffic"].update(vehicles=500), r"500 vehicles do not fit on 6 lanes of 200 m"),
-        (lambda d: d["channel"].pop("tx_power_mW"), r"channel.tx_power_mW is missing \(unit: mW\)"),
+        (lambda d: d["channel"].pop("tx_power_mW"), r"channel.tx_power_mW is missing \(unit: mW; P_t\)"),
         (lambda d: d["channel"].update(tx_power_W=0.008), r"unknown key\(s\) tx_power_W"),
         (lambda d: d["channel"].update(subchannels=2.5), r"channel.subchannels must be an integer"),
         (lambda d: d["channel"].update(tx_power_mW=-1), r"channel.tx_power_mW = -1 mW: must be > 0"),

@@ -1,0 +1,124 @@
+"""``pacp optimize``: priority-aware link/rate allocation for one scenario, or the paper's sweeps.
+
+    pacp optimize --scenario configs/scenarios/paper_default.yaml --out DIR
+        -> DIR/allocation.json, DIR/scenario.png
+    pacp optimize --sweep power|bandwidth|vehicles|range|energy|noise|all [--scenario BASE] [--seeds 50] --out DIR
+        -> DIR/sweep_KIND.csv, DIR/sweep_KIND_gains.csv, DIR/sweep_KIND.png
+
+Nothing heavy is imported until :func:`run`. Every output is written to a
+temporary file beside its target and renamed, after all of a run's results are
+computed, so an error leaves no half-written file.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+_SWEEP_KINDS = ("power", "bandwidth", "vehicles", "range", "energy", "noise")
+DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "paper_default.yaml"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", help="scenario YAML to optimise (with --sweep: the base scenario; default: the paper's)")
+    p.add_argument("--sweep", choices=(*_SWEEP_KINDS, "all"), help="reproduce a sweep of the paper's figures instead")
+    p.add_argument("--seeds", type=int, default=50, help="scenarios per sweep point (default 50)")
+    p.add_argument("--seed", type=int, help="override the scenario's seed")
+    p.add_argument("--solver", choices=("knapsack", "lp"), default="knapsack",
+                   help="P1-2 solver: closed-form fractional knapsack (default) or the cvxpy LP")
+    p.add_argument("--out", default="out/optimize", help="output folder (default out/optimize)")
+
+
+def _out_dir(path: str) -> Path:
+    from pacp_codec.errors import ConfigError
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    return out
+
+
+def _optimise(args, scn, out: Path) -> None:
+    from pacp_codec.fileio import atomic_write_bytes
+
+    from .algorithm import pacp
+    from .baselines import BASELINES
+    from .output import allocation_record, json_bytes, render_scenario
+    from .problem import build_problem
+    from .verify import verify
+
+    problem = build_problem(scn)
+    alloc = pacp(problem, args.solver)
+    slack = verify(problem, alloc)
+    baselines = {}
+    for name, solve in BASELINES.items():
+        b = solve(problem)
+        baselines[name] = (b, verify(problem, b))
+    files = {
+        "allocation.json": json_bytes(allocation_record(problem, alloc, slack, baselines)),
+        "scenario.png": render_scenario(problem, alloc),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        atomic_write_bytes(out / name, data)
+    print(f"{scn.name}: N = {problem.n}, {problem.m} candidate links, K = {problem.K}")
+    print(f"PACP      U = {alloc.utility:.4f} (quality {alloc.quality:.4f}, coverage {alloc.coverage:.4f}), "
+          f"throughput {alloc.throughput:.1f} Mbit/s, {int(alloc.s.sum())} links, "
+          f"{alloc.iterations} iterations, {alloc.time_s * 1e3:.1f} ms")
+    for name, (b, _) in baselines.items():
+        print(f"{name:<9} U = {b.utility:.4f}, throughput {b.throughput:.1f} Mbit/s, {int(b.s.sum())} links")
+    print(f"wrote {out / 'allocation.json'} and {out / 'scenario.png'}")
+
+
+def _sweep(args, base, out: Path) -> None:
+    from pacp_codec.errors import ConfigError
+
+    from pacp_codec.fileio import atomic_write_bytes
+    from .sweep import gains_csv, gains_rows, render_sweep, run_sweep, summary_csv
+
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds must be ≥ 1, got {args.seeds}")
+    kinds = _SWEEP_KINDS if args.sweep == "all" else (args.sweep,)
+    results = {}
+    for kind in kinds:
+        data = run_sweep(base, kind, args.seeds, args.solver)
+        rows = gains_rows(kind, data)
+        results[kind] = {
+            f"sweep_{kind}.csv": summary_csv(kind, data).encode(),
+            f"sweep_{kind}_gains.csv": gains_csv(rows).encode(),
+            f"sweep_{kind}.png": render_sweep(kind, data, rows, args.seeds),
+        }
+        for r in rows:
+            if r["paper_gain_pct"] is not None:
+                measured = "n/a" if r["measured_gain_pct"] is None else f"{r['measured_gain_pct']:+.2f}%"
+                print(f"{kind} @ {r['value']:g}: {r['metric']} PACP vs {r['baseline']}: measured {measured}, paper +{r['paper_gain_pct']:.2f}%")
+    out.mkdir(parents=True, exist_ok=True)
+    for files in results.values():
+        for name, data in files.items():
+            atomic_write_bytes(out / name, data)
+    print(f"wrote {', '.join(sorted(n for f in results.values() for n in f))} to {out}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pacp_codec.errors import ConfigError
+
+    from .scenario import ScenarioError, load_scenario
+
+    if args.scenario is None and args.sweep is None:
+        raise ConfigError("give --scenario FILE (optimise one scenario) or --sweep KIND (reproduce a figure)")
+    path = args.scenario
+    if path is None:
+        if not DEFAULT_SCENARIO.is_file():
+            raise ScenarioError(f"no default scenario at {DEFAULT_SCENARIO}; pass --scenario")
+        path = DEFAULT_SCENARIO
+    scn = load_scenario(path)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise ConfigError(f"--seed must be ≥ 0, got {args.seed}")
+        scn = scn.replace(seed=args.seed)
+    out = _out_dir(args.out)
+    if args.sweep is not None:
+        _sweep(args, scn, out)
+    else:
+        _optimise(args, scn, out)
+    return 0

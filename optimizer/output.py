@@ -1,0 +1,194 @@
+"""What ``pacp optimize`` writes: ``allocation.json`` (inputs and decisions), ``scenario.png``, atomically.
+
+``allocation.json`` holds everything an independent checker needs to re-verify
+every constraint of P and recompute the utility from the per-receiver coverage
+areas: the parameters, every vehicle's budgets, every candidate link (chosen or
+not) with its capacity, distance, ratio floor, priority and decisions, each
+constraint's slack, and the baselines' allocations on the same instance.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .problem import Allocation, Problem
+
+FORMAT = "pacp-allocation/1"
+
+UNITS = {
+    "x": "m", "y": "m", "theta": "rad (counter-clockwise from +x, the eastbound direction)",
+    "speed": "km/h", "A": "Mbit/s", "cpu": "GHz", "F_over_beta": "Mbit/s",
+    "E_T": "J per period", "period": "s", "eps": "J/Mbit", "tau_c": "s", "tau_t": "s", "P_t": "W",
+    "region_area": "m^2", "C": "Mbit/s (one sub-channel of W/K)", "snr": "dB (one sub-channel)",
+    "distance": "m", "L": "1 (distance / comm range)", "rho": "1 (ratio floor max(r_min, eta e^-L))",
+    "P": "1", "d": "Mbit/s (raw rate)", "u": "Mbit/s (compressed rate r*d)", "r": "1 (compressed / raw)",
+    "omega1": "1/(Mbit/s)", "omega2": "1/m^2", "utility": "1", "U_r": "Mbit/s", "U_p": "m^2",
+    "throughput": "Mbit/s (sum of d over chosen links)", "air_rate": "Mbit/s (sum of u over chosen links)",
+    "W": "MHz", "comm_range": "m", "time": "s",
+    "slack.subchannels_2": "links", "slack.rate_*_3": "Mbit/s", "slack.ratio_*_4": "1", "slack.ratio_distance_5": "1",
+    "slack.compute_7": "Mbit/s", "slack.energy_9": "J per period",
+}
+
+
+def _num(v, nd: int = 9):
+    """JSON-safe number: rounded float, None for NaN/inf."""
+    v = float(v)
+    return round(v, nd) + 0.0 if math.isfinite(v) else None  # + 0.0 turns -0.0 into 0.0
+
+
+def _slack_record(sl: dict) -> dict:
+    out = {}
+    for k, v in sl.items():
+        arr = np.atleast_1d(v)
+        out[k] = [_num(x) for x in arr] if np.ndim(v) else _num(v)
+    return out
+
+
+def _utility(alloc: Allocation, problem: Problem) -> dict:
+    ut = problem.scn.utility
+    return {
+        "total": _num(alloc.utility), "quality": _num(alloc.quality), "coverage": _num(alloc.coverage),
+        "U_r": _num(alloc.quality / ut.omega1_per_Mbit_per_s) if ut.omega1_per_Mbit_per_s else None,
+        "U_p": _num(float(alloc.coverage_m2.sum())),
+        "coverage_per_receiver_m2": [_num(c) for c in alloc.coverage_m2],
+        "throughput": _num(alloc.throughput), "air_rate": _num(alloc.air_rate),
+    }
+
+
+def _chosen(problem: Problem, alloc: Allocation) -> list:
+    return [
+        {"tx": int(problem.tx[l]), "rx": int(problem.rx[l]), "u": _num(alloc.u[l]), "d": _num(alloc.d[l]), "r": _num(alloc.r[l]), "P": _num(alloc.P[l])}
+        for l in np.flatnonzero(alloc.s)
+    ]
+
+
+def allocation_record(problem: Problem, alloc: Allocation, slack: dict, baselines: dict[str, tuple[Allocation, dict]]) -> dict:
+    """The ``allocation.json`` document for PACP's allocation and the baselines'."""
+    scn = problem.scn
+    ch, cm, ut, en = scn.channel, scn.compression, scn.utility, scn.energy
+    w = problem.world
+    vehicles = [
+        {
+            "id": i, "x": _num(w.x[i], 4), "y": _num(w.y[i], 4), "theta": _num(w.theta[i], 6), "speed": _num(w.speed_kmh[i], 3),
+            "A": _num(problem.A[i]), "cpu": _num(problem.cpu_GHz[i]), "F_over_beta": _num(problem.F_over_beta[i]),
+            "E_T": _num(problem.E_T[i]), "eps": _num(problem.eps[i]), "tau_c": _num(problem.tau_c[i]),
+            "tau_t": _num(problem.tau_t[i]), "P_t": _num(problem.P_t[i]), "region_area": _num(problem.coverage.region_area_m2[i], 4),
+        }
+        for i in range(problem.n)
+    ]
+    links = [
+        {
+            "tx": int(problem.tx[l]), "rx": int(problem.rx[l]), "s": int(alloc.s[l]),
+            "C": _num(problem.C[l]), "snr": _num(problem.snr_db[l], 4), "distance": _num(problem.distance[l], 4),
+            "L": _num(problem.L[l]), "rho": _num(problem.rho[l]), "P": _num(alloc.P[l]),
+            "d": _num(alloc.d[l]), "r": _num(alloc.r[l]), "u": _num(alloc.u[l]),
+        }
+        for l in range(problem.m)
+    ]
+    return {
+        "format": FORMAT,
+        "scenario": {"name": scn.name, "source": scn.source, "seed": scn.seed},
+        "units": UNITS,
+        "params": {
+            "K": ch.subchannels, "r_min": cm.r_min, "r_max": cm.r_max, "eta": cm.eta,
+            "omega1": ut.omega1_per_Mbit_per_s, "omega2": ut.omega2_per_m2,
+            "W": ch.bandwidth_MHz, "comm_range": ch.comm_range_m, "period": en.period_s,
+            "priority_gate": scn.solver.priority_gate, "eps_P": scn.solver.eps_P,
+            "constraint_numbers": "paper equations: (2) sub-channels, (3) rate, (4)-(5) ratio, (7) compute, (9) energy",
+        },
+        "vehicles": vehicles,
+        "links": links,
+        "utility": _utility(alloc, problem),
+        "slack": _slack_record(slack),
+        "iterations": alloc.iterations,
+        "reinitialisations": alloc.reinitialisations,
+        "converged": alloc.converged,
+        "utility_history": [_num(h) for h in alloc.history],
+        "solver": alloc.solver,
+        "time": _num(alloc.time_s, 6),
+        "baselines": {
+            name: {"solver": b.solver, "utility": _utility(b, problem), "slack": _slack_record(sl), "links": _chosen(problem, b)}
+            for name, (b, sl) in baselines.items()
+        },
+    }
+
+
+def render_scenario(problem: Problem, alloc: Allocation) -> bytes:
+    """``scenario.png``: road, objects, coverage of each receiver, chosen links drawn by rate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import FancyArrowPatch, Polygon
+
+    from .world import KIND_PARKED, KIND_PEDESTRIAN
+
+    w, per = problem.world, problem.perception
+    res = per.resolution_m
+    width_in = min(max(8.0, w.length_m / 14), 24.0)
+    fig, ax = plt.subplots(figsize=(width_in, 1.4 + width_in * (2 * w.half_width_m + 6) / (w.length_m + 4)), dpi=130)
+    ax.add_patch(Polygon([[0, -w.half_width_m], [w.length_m, -w.half_width_m], [w.length_m, w.half_width_m], [0, w.half_width_m]], color="#d9d9d9", zorder=0))
+    carriage = w.lanes_per_direction * w.lane_width_m
+    ax.add_patch(Polygon([[0, -carriage], [w.length_m, -carriage], [w.length_m, carriage], [0, carriage]], color="#8c8c8c", zorder=0))
+    for k in range(-w.lanes_per_direction + 1, w.lanes_per_direction):
+        ax.plot([0, w.length_m], [k * w.lane_width_m] * 2, color="white" if k else "gold", lw=0.8 if k else 1.4, ls=(0, (6, 6)) if k else "-", zorder=1)
+
+    receivers = np.unique(problem.rx[alloc.s])
+    cmap = plt.get_cmap("tab10")
+    overlay = np.zeros((*per.grid_shape, 4))
+    for n_rx, j in enumerate(receivers):
+        c0, union = problem.coverage.union_raster(int(j), problem.tx[alloc.s & (problem.rx == j)])
+        colour = np.array(cmap(n_rx % 10))
+        colour[3] = 0.28
+        sub = overlay[:, c0 : c0 + union.shape[1]]
+        sub[union] = np.maximum(sub[union], colour)
+    ax.imshow(overlay, extent=(0, per.grid_shape[1] * res, -w.half_width_m, w.half_width_m), origin="upper", zorder=2, interpolation="nearest")
+
+    corners = w.corners()
+    for k in range(w.n_objects):
+        if k < w.n_vehicles:
+            face = cmap(int(np.flatnonzero(receivers == k)[0]) % 10) if k in receivers else "#1f3b73"
+        else:
+            face = "#555555" if w.kind[k] == KIND_PARKED else "#d62728"
+        ax.add_patch(Polygon(corners[k], closed=True, facecolor=face, edgecolor="black", lw=0.5, zorder=4))
+        if k < w.n_vehicles:
+            ax.text(w.x[k], w.y[k], str(k), color="white", fontsize=6, ha="center", va="center", zorder=6)
+        elif w.kind[k] == KIND_PEDESTRIAN:
+            ax.plot(w.x[k], w.y[k], "o", ms=2.5, color="#d62728", zorder=5)
+
+    chosen = np.flatnonzero(alloc.s)
+    d_max = max(float(alloc.d[chosen].max()), 1e-9) if chosen.size else 1.0
+    for l in chosen:
+        i, j = int(problem.tx[l]), int(problem.rx[l])
+        arrow = FancyArrowPatch(
+            (w.x[i], w.y[i]), (w.x[j], w.y[j]), arrowstyle="-|>", mutation_scale=8,
+            lw=0.6 + 2.4 * alloc.d[l] / d_max, color="#ff7f0e", connectionstyle="arc3,rad=0.18", zorder=5,
+        )
+        ax.add_patch(arrow)
+        mx, my = (w.x[i] + w.x[j]) / 2, (w.y[i] + w.y[j]) / 2
+        ax.text(mx, my + 1.2, f"{alloc.u[l]:.0f}|{alloc.d[l]:.0f} Mb/s r={alloc.r[l]:.2f}", fontsize=5, ha="center", color="#7f3b08", zorder=7)
+    ax.set_xlim(-2, w.length_m + 2)
+    ax.set_ylim(-w.half_width_m - 1, w.half_width_m + 1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(
+        f"{problem.scn.name}: {alloc.scheme} U = {alloc.utility:.3f} (quality {alloc.quality:.3f} + coverage {alloc.coverage:.3f}), "
+        f"{chosen.size}/{problem.K} links, labels u|d",
+        fontsize=8,
+    )
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def json_bytes(doc: dict) -> bytes:
+    """Strict JSON (no NaN), indented, UTF-8."""
+    return (json.dumps(doc, indent=1, ensure_ascii=False, allow_nan=False) + "\n").encode("utf-8")

@@ -1,0 +1,373 @@
+"""Scenario files: every parameter of the system model, with its unit in its key.
+
+A scenario is a YAML file (see ``configs/scenarios/``) with the sections below.
+The loader checks it completely before any work starts: every key must be
+present (there are no silent defaults, so every unit is written down), unknown
+keys are refused, and a scenario whose constraints cannot hold even before any
+link is established is rejected with a message that names the constraint (by
+its equation number in the paper) and the numbers.
+
+Units interpretation
+--------------------
+The paper's parameter table (Sec. VI-B, "Simulation Parameters") cannot be
+read literally: with F_j = 1-3 GHz and β = 100 cycles/bit, F_j/β = 10-30 Mbit/s,
+below A_j = 40 Mbit/s, so constraint (7), A_j + Σ_i r_ij s_ij d_ij ≤ F_j/β, is
+violated by every receiver before it receives anything. Every printed number is
+kept; what the table leaves out, two multipliers, is supplied, each a key of its
+own in the scenario file:
+
+* **A_j = 40 Mbit per frame**, at ``frames_per_s`` = 10 frames/s: A_j = 400 Mbit/s.
+  One frame of the OPV2V set-up the paper simulates is four 800 × 600 RGB
+  camera images, 46 Mbit raw, so "40 Mbits" is a frame; OPV2V and CARLA run at
+  10 Hz, and the paper's latency budget is 100 ms. (Read per second instead,
+  A_j = 40 Mbit/s would load a 50 MHz sub-channel, 150-700 Mbit/s inside 150 m,
+  to at most a quarter of its capacity, and no channel parameter, power,
+  bandwidth or noise, could change any allocation.)
+* **F_j = 1-3 GHz per core, ``cpu_cores`` = 64 cores**, β = 100 cycles/bit as
+  printed: F_j/β = 640-1920 Mbit/s. The headroom φ_j = F_j/β - A_j is then
+  240-1520 Mbit/s, one to ten links of ρ_ij A_i = 147-380 Mbit/s, so (7) binds
+  for slow receivers and is slack for fast ones. With ``cpu_cores: 1`` and
+  ``frames_per_s: 1`` the file is the table as printed, and the loader rejects
+  it naming constraint (7).
+* **Time base.** Rates (A_j, d_ij, u_ij = r_ij d_ij, C_ij, F_j/β) are in Mbit/s.
+  Energies are per decision period of ``energy.period_s`` = 1 s, so the energy
+  threshold E^T_j in J per period is numerically a power budget in W: the
+  table's "Power threshold 1 kW" is E^T_j = 1000 J per period, the text's
+  "typical constraint of 10 W" (energy sweep) is 10 J per period. τ^t and τ^c
+  (transmission and processing time in the period) are 1 s.
+* **ε_j** is not given in the paper; the files choose ε_j = 0.01 J/Mbit
+  (10 nJ/bit), so E^c_j = ε τ^c (A_j + Σ u) is 4 J for the local data plus
+  1.5-3.8 J per link: at the table's 1 kW constraint (9) is slack, around the
+  text's 10 W it binds. E^t_ij = τ^t P_t = 8 mJ per link.
+* **ω1 = 1e-2 per Mbit/s and ω2 = 1e-3 per m²** (the coverage term I(S_i),
+  Eq. (12), is an area in m²).
+* **Channel**: the paper's capacity formula with N0 = -174 dBm/Hz plus the
+  interference level of the noise experiment (0, 4, 8 dB), and from 3GPP
+  TR 37.885 (the highway line-of-sight path loss at 5.9 GHz with 3 dB
+  log-normal shadowing) a 9 dB receiver noise figure and 3 dBi antennas.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from pacp_codec.errors import ConfigError
+
+
+class ScenarioError(ConfigError):
+    """A scenario file is malformed, or its constraints cannot be met."""
+
+
+def _f(unit: str, lo: float | None = None, hi: float | None = None, *, open_lo: bool = False, doc: str = ""):
+    """A dataclass field with its unit and admissible range (checked by the loader)."""
+    return field(metadata={"unit": unit, "lo": lo, "hi": hi, "open_lo": open_lo, "doc": doc})
+
+
+@dataclass(frozen=True)
+class RoadConfig:
+    """The highway: ``lanes_per_direction`` lanes each way, a shoulder each side."""
+
+    length_m: float = _f("m", 0, open_lo=True, doc="road length; the 'range' sweep varies it")
+    lanes_per_direction: int = _f("1", 1, 8)
+    lane_width_m: float = _f("m", 0, open_lo=True)
+    shoulder_width_m: float = _f("m", 0)
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    """What the scenario generator places on the road."""
+
+    vehicles: int = _f("1", 1, doc="N, the connected vehicles")
+    speed_kmh: tuple = _f("km/h", 0, doc="[min, max] speed, uniform")
+    parked_cars: int = _f("1", 0)
+    pedestrians: int = _f("1", 0)
+    vehicle_length_m: float = _f("m", 0, open_lo=True)
+    vehicle_width_m: float = _f("m", 0, open_lo=True)
+    pedestrian_size_m: float = _f("m", 0, open_lo=True)
+    min_gap_m: float = _f("m", 0, doc="minimum bumper-to-bumper gap in a lane")
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """Each vehicle's perception: range, raster, and how noise grows with distance."""
+
+    range_m: float = _f("m", 0, open_lo=True)
+    resolution_m_per_px: float = _f("m/px", 0, open_lo=True)
+    noise_std_m: float = _f("m", 0, doc="position noise (std) of an object at 0 m")
+    noise_growth_m_per_m: float = _f("m/m", 0, doc="added std per metre of distance")
+    heading_noise_rad: float = _f("rad", 0)
+    min_visible_fraction: float = _f("1", 0, 1, open_lo=True, doc="of an object's 5 sample points")
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """OFDM V2V channel (Sec. III-B) with the 3GPP TR 37.885 highway LOS path loss."""
+
+    carrier_GHz: float = _f("GHz", 0, open_lo=True)
+    bandwidth_MHz: float = _f("MHz", 0, open_lo=True, doc="W")
+    subchannels: int = _f("1", 1, doc="K, for the whole network, Eq. (2)")
+    tx_power_mW: float = _f("mW", 0, open_lo=True, doc="P_t")
+    noise_psd_dBm_per_Hz: float = _f("dBm/Hz", doc="N0")
+    interference_dB: float = _f("dB", doc="added to N0 (paper: 0, 4, 8 dB)")
+    noise_figure_dB: float = _f("dB", 0)
+    antenna_gain_dBi: float = _f("dBi", doc="at each end")
+    shadowing_std_dB: float = _f("dB", 0)
+    comm_range_m: float = _f("m", 0, open_lo=True, doc="links only inside it; normalises L_ij")
+    per_snr50_dB: float = _f("dB", doc="SNR at which half of the frames are lost")
+    per_slope_dB: float = _f("dB", 0, open_lo=True, doc="width of the frame-loss curve")
+
+
+@dataclass(frozen=True)
+class ComputeConfig:
+    """Constraint (7): A_j + Σ_i u_ij ≤ F_j/β."""
+
+    local_data_Mbit_per_frame: float = _f("Mbit/frame", 0, open_lo=True, doc="A_j per frame")
+    frames_per_s: float = _f("frames/s", 0, open_lo=True)
+    cpu_GHz: tuple = _f("GHz", 0, open_lo=True, doc="[min, max] clock of F_j per core, uniform")
+    cpu_cores: int = _f("cores", 1)
+    beta_cycles_per_bit: float = _f("cycles/bit", 0, open_lo=True, doc="β")
+
+    @property
+    def A_Mbit_per_s(self) -> float:
+        """A_j in Mbit/s."""
+        return self.local_data_Mbit_per_frame * self.frames_per_s
+
+    def f_over_beta(self, cpu_ghz):
+        """F_j/β in Mbit/s for cores clocked at ``cpu_ghz`` GHz."""
+        return self.cpu_cores * cpu_ghz * 1e3 / self.beta_cycles_per_bit
+
+
+@dataclass(frozen=True)
+class EnergyConfig:
+    """Constraints (6), (8), (9): transmission and computation energy per period."""
+
+    threshold_J: float = _f("J per period", 0, open_lo=True, doc="E^T_j")
+    period_s: float = _f("s", 0, open_lo=True)
+    eps_J_per_Mbit: float = _f("J/Mbit", 0, open_lo=True, doc="ε_j")
+    tau_c_s: float = _f("s", 0, open_lo=True, doc="τ^c_j")
+    tau_t_s: float = _f("s", 0, doc="τ^t_j")
+
+
+@dataclass(frozen=True)
+class CompressionConfig:
+    """Constraints (4) and (5) on the ratio r_ij (compressed size / raw size)."""
+
+    r_min: float = _f("1", 0, 1, open_lo=True)
+    r_max: float = _f("1", 0, 1, open_lo=True)
+    eta: float = _f("1", 0, 1, open_lo=True, doc="η in r_ij e^{L_ij} ≥ η")
+    blur_m: float = _f("m", 0, doc="BEV blur std of the codec: blur_m·(1/r - 1)")
+
+
+@dataclass(frozen=True)
+class UtilityConfig:
+    """The weights of Eq. (13)."""
+
+    omega1_per_Mbit_per_s: float = _f("1/(Mbit/s)", 0)
+    omega2_per_m2: float = _f("1/m^2", 0)
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """Algorithm 2's controls."""
+
+    priority_gate: float = _f("1", 0, 1, doc="links with P_ij below it are never established")
+    eps_P: float = _f("1", 0, open_lo=True, doc="re-initialisation threshold ε_P on max |ΔP|")
+    max_iterations: int = _f("1", 1)
+    max_reinitialisations: int = _f("1", 0)
+    convergence_tol: float = _f("1", 0, doc="max |ΔP| that counts as converged")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete, checked scenario (see the module docstring for the units)."""
+
+    name: str
+    seed: int
+    road: RoadConfig
+    traffic: TrafficConfig
+    sensing: SensingConfig
+    channel: ChannelConfig
+    compute: ComputeConfig
+    energy: EnergyConfig
+    compression: CompressionConfig
+    utility: UtilityConfig
+    solver: SolverConfig
+    source: str = ""
+
+    def replace(self, **changes: float | int) -> "Scenario":
+        """A copy with ``section__key=value`` changes (``seed=...`` at top level), checked like a loaded file."""
+        data = self.to_dict()
+        for path, value in changes.items():
+            sec, _, key = path.partition("__")
+            if not key:
+                data[sec] = value
+            elif sec not in data or not isinstance(data[sec], dict) or key not in data[sec]:
+                raise ScenarioError(f"{self.source or self.name}: no key {sec}.{key}")
+            else:
+                data[sec][key] = value
+        return scenario_from_dict(data, self.source or self.name)
+
+    def to_dict(self) -> dict:
+        """The scenario as the nested dict a YAML file would hold (β in cycles/bit)."""
+        out: dict = {"name": self.name, "seed": self.seed}
+        for sec in _SECTIONS:
+            out[sec] = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(getattr(self, sec)).items()}
+        return out
+
+
+_SECTIONS: dict[str, type] = {
+    "road": RoadConfig,
+    "traffic": TrafficConfig,
+    "sensing": SensingConfig,
+    "channel": ChannelConfig,
+    "compute": ComputeConfig,
+    "energy": EnergyConfig,
+    "compression": CompressionConfig,
+    "utility": UtilityConfig,
+    "solver": SolverConfig,
+}
+
+
+def _number(where: str, value, kind: type) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{where} must be a number, got {value!r}")
+    if kind is int:
+        if isinstance(value, float) and not value.is_integer():
+            raise ScenarioError(f"{where} must be an integer, got {value!r}")
+        return int(value)
+    if not math.isfinite(value):
+        raise ScenarioError(f"{where} must be finite, got {value!r}")
+    return float(value)
+
+
+def _check_range(where: str, value: float, meta: dict) -> None:
+    lo, hi, unit = meta["lo"], meta["hi"], meta["unit"]
+    if lo is not None and (value < lo or (meta["open_lo"] and value == lo)):
+        op = ">" if meta["open_lo"] else "≥"
+        raise ScenarioError(f"{where} = {value:g} {unit}: must be {op} {lo:g}")
+    if hi is not None and value > hi:
+        raise ScenarioError(f"{where} = {value:g} {unit}: must be ≤ {hi:g}")
+
+
+def _section(where: str, cls: type, raw) -> object:
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{where}: must be a mapping of keys to values")
+    hints = typing.get_type_hints(cls)
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(raw) - set(known))
+    if unknown:
+        raise ScenarioError(f"{where}: unknown key(s) {', '.join(unknown)} (known: {', '.join(known)})")
+    values = {}
+    for name, fld in known.items():
+        key = f"{where}.{name}"
+        if name not in raw:
+            doc = fld.metadata["doc"]
+            raise ScenarioError(f"{key} is missing (unit: {fld.metadata['unit']}{'; ' + doc if doc else ''})")
+        kind = hints[name]
+        if kind is tuple:
+            pair = raw[name]
+            if not isinstance(pair, list) or len(pair) != 2:
+                raise ScenarioError(f"{key} must be a [min, max] pair, got {pair!r}")
+            lo, hi = (_number(key, v, float) for v in pair)
+            for v in (lo, hi):
+                _check_range(key, v, fld.metadata)
+            if lo > hi:
+                raise ScenarioError(f"{key} = [{lo:g}, {hi:g}]: min is above max")
+            values[name] = (lo, hi)
+        else:
+            v = _number(key, raw[name], kind)
+            _check_range(key, v, fld.metadata)
+            values[name] = v
+    return cls(**values)
+
+
+def scenario_from_dict(data, source: str = "<dict>") -> Scenario:
+    """Builds and checks a :class:`Scenario` from the parsed YAML mapping."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: a scenario file must be a mapping with sections {', '.join(_SECTIONS)}")
+    unknown = sorted(set(data) - set(_SECTIONS) - {"name", "seed"})
+    if unknown:
+        raise ScenarioError(f"{source}: unknown section(s) {', '.join(unknown)}")
+    for key in ("name", "seed", *_SECTIONS):
+        if key not in data:
+            raise ScenarioError(f"{source}: {key} is missing")
+    if not isinstance(data["name"], str) or not data["name"]:
+        raise ScenarioError(f"{source}: name must be a non-empty string")
+    seed = _number(f"{source}: seed", data["seed"], int)
+    if seed < 0:
+        raise ScenarioError(f"{source}: seed must be ≥ 0, got {seed}")
+    sections = {sec: _section(sec, cls, data[sec]) for sec, cls in _SECTIONS.items()}
+    scn = Scenario(name=data["name"], seed=seed, source=source, **sections)
+    check_feasible(scn)
+    return scn
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Reads and checks a scenario YAML file; raises :class:`ScenarioError` on any problem."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read scenario ({exc.strerror or exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{path}: not valid YAML ({exc})") from None
+    return scenario_from_dict(data, str(path))
+
+
+def check_feasible(scn: Scenario) -> None:
+    """Rejects a scenario whose constraints fail before any link exists, naming the numbers.
+
+    Checks, for the worst vehicle the generator can draw: constraint (7) with no
+    received data (A_j ≤ F_j/β at the slowest CPU), constraint (9) with no link
+    (ε_j τ^c_j A_j ≤ E^T_j), that constraints (4) and (5) leave some ratio
+    (r_min ≤ r_max), that the times fit in the period, and that the road can
+    hold the traffic.
+    """
+    where = scn.source or scn.name
+    cmp, en, cm, rd, tr = scn.compute, scn.energy, scn.compression, scn.road, scn.traffic
+    f_lo = cmp.cpu_GHz[0]
+    fb = cmp.f_over_beta(f_lo)
+    a = cmp.A_Mbit_per_s
+    if a > fb:
+        raise ScenarioError(
+            f"{where}: compute constraint (7) fails before any link: A_j = {cmp.local_data_Mbit_per_frame:g} Mbit/frame "
+            f"× {cmp.frames_per_s:g} frames/s = {a:g} Mbit/s > F_j/β = {fb:g} Mbit/s "
+            f"({cmp.cpu_cores} core(s) at F_j = {f_lo:g} GHz, β = {cmp.beta_cycles_per_bit:g} cycles/bit)"
+        )
+    e_local = en.eps_J_per_Mbit * en.tau_c_s * a
+    if e_local > en.threshold_J:
+        raise ScenarioError(
+            f"{where}: energy constraint (9) fails before any link: E^c_j = ε·τ^c·A_j = {en.eps_J_per_Mbit:g} J/Mbit "
+            f"× {en.tau_c_s:g} s × {a:g} Mbit/s = {e_local:g} J > E^T_j = {en.threshold_J:g} J"
+        )
+    if cm.r_min > cm.r_max:
+        raise ScenarioError(f"{where}: compression-ratio constraint (4) is empty: r_min = {cm.r_min:g} > r_max = {cm.r_max:g}")
+    for name in ("tau_c_s", "tau_t_s"):
+        if getattr(en, name) > en.period_s:
+            raise ScenarioError(f"{where}: energy.{name} = {getattr(en, name):g} s is longer than the period {en.period_s:g} s")
+    slot = tr.vehicle_length_m + 2 * tr.min_gap_m
+    lanes = 2 * rd.lanes_per_direction
+    slots = lanes * int(rd.length_m // slot)
+    if tr.vehicles > slots:
+        raise ScenarioError(
+            f"{where}: {tr.vehicles} vehicles do not fit on {lanes} lanes of {rd.length_m:g} m "
+            f"({slots} slots of {slot:g} m = vehicle length + 2 × min gap)"
+        )
+    shoulder_slots = 2 * int(rd.length_m // slot)
+    if tr.parked_cars > shoulder_slots:
+        raise ScenarioError(f"{where}: {tr.parked_cars} parked cars do not fit on the shoulders ({shoulder_slots} slots)")
+    if tr.parked_cars and rd.shoulder_width_m < tr.vehicle_width_m:
+        raise ScenarioError(
+            f"{where}: parked cars ({tr.vehicle_width_m:g} m wide) need a shoulder at least that wide "
+            f"(road.shoulder_width_m = {rd.shoulder_width_m:g} m)"
+        )
+    if tr.pedestrians and rd.shoulder_width_m < tr.pedestrian_size_m:
+        raise ScenarioError(f"{where}: pedestrians need a shoulder (road.shoulder_width_m = {rd.shoulder_width_m:g} m)")
