@@ -1,0 +1,152 @@
+"""Training: config validation, loss decrease, exact resume, divergence guard, torchrun."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from pacp_codec.errors import ConfigError
+from pacp_training.config import load_config
+from pacp_training.losses import rate_distortion_loss
+from pacp_training.train import CHECKPOINT_NAME, Trainer, TrainingDiverged
+
+REPO = Path(__file__).resolve().parents[1]
+SMOKE = REPO / "configs" / "smoke.yaml"
+
+
+def write_config(tmp_path, **sections) -> Path:
+    cfg = yaml.safe_load(SMOKE.read_text())
+    cfg["data"]["train"] = cfg["data"]["val"] = str(REPO / "samples")
+    for section, values in sections.items():
+        if values is None:
+            cfg.pop(section, None)
+        else:
+            cfg.setdefault(section, {}).update(values)
+    path = tmp_path / "cfg.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+@pytest.mark.parametrize(
+    "sections, message",
+    [
+        ({"optim": {"lerning_rate": 1.0}}, "unknown key"),
+        ({"optim": {"batch_size": "eight"}}, "must be an integer"),
+        ({"optim": {"lr": -1.0}}, "must be positive"),
+        ({"data": {"crop": 100}}, "multiple of 16"),
+        ({"data": {"train": "/nonexistent/folder"}}, "does not exist"),
+        ({"optim": {"lmbdas": [0.5]}}, "model's λ range"),
+        ({"optim": {"distortion": "l1"}}, "'mse' or 'ms-ssim'"),
+        ({"model": {"N": 0}}, "positive integer"),
+        ({"extra": {"a": 1}}, "unknown section"),
+    ],
+)
+def test_config_errors_before_training(tmp_path, sections, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(write_config(tmp_path, **sections))
+
+
+def test_empty_data_folder_is_an_error(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "readme.txt").write_text("no images here")
+    cfg = load_config(write_config(tmp_path, data={"train": str(empty)}, log={"out": str(tmp_path / "o")}))
+    with pytest.raises(ConfigError, match="contains no image files"):
+        Trainer(cfg)
+
+
+def test_cli_reports_config_error_without_traceback(tmp_path):
+    bad = write_config(tmp_path, optim={"max_stepz": 3})
+    proc = subprocess.run(
+        [sys.executable, "-m", "pacp_codec.cli", "train", "--config", str(bad)],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode == 2
+    assert "unknown key" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def _fixed_batch_loss(trainer: Trainer) -> float:
+    gen = torch.Generator().manual_seed(99)
+    from pacp_training.data import RandomCrops
+
+    x = RandomCrops(trainer.train_images, trainer.cfg.data.crop, gen).batch(8)
+    lmbda = torch.full((8,), 0.01)
+    trainer.model.eval()
+    with torch.no_grad():
+        loss = rate_distortion_loss(trainer.model(x, lmbda), x, lmbda)["loss"].item()
+    trainer.model.train()
+    return loss
+
+
+def test_training_lowers_the_loss(tmp_path):
+    cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")}, optim={"max_steps": 60}))
+    trainer = Trainer(cfg)
+    before = _fixed_batch_loss(trainer)
+    model_path = trainer.run()
+    after = _fixed_batch_loss(trainer)
+    assert after < 0.7 * before, (before, after)
+    assert model_path.is_file() and (tmp_path / "run" / CHECKPOINT_NAME).is_file()
+    assert any((tmp_path / "run" / "tb").iterdir())
+
+
+def test_resume_continues_exactly(tmp_path):
+    straight = load_config(write_config(tmp_path, log={"out": str(tmp_path / "a"), "ckpt_every": 4},
+                                        optim={"max_steps": 8}))
+    reference = Trainer(straight)
+    reference.run()
+
+    half = load_config(write_config(tmp_path, log={"out": str(tmp_path / "b"), "ckpt_every": 4},
+                                    optim={"max_steps": 8}), {"optim.max_steps": 4})
+    Trainer(half).run()
+    full = load_config(write_config(tmp_path, log={"out": str(tmp_path / "b"), "ckpt_every": 4},
+                                    optim={"max_steps": 8}))
+    resumed = Trainer(full, resume=str(tmp_path / "b" / CHECKPOINT_NAME))
+    assert resumed.step == 4
+    assert resumed.opt.state_dict()["state"][0]["step"] == 4
+    resumed.run()
+    for (name, a), (_, b) in zip(reference.model.state_dict().items(), resumed.model.state_dict().items()):
+        assert torch.equal(a, b), name
+
+
+def test_divergence_guard_rolls_back_then_stops(tmp_path, monkeypatch):
+    cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run"), "ckpt_every": 5},
+                                   optim={"max_steps": 30, "max_bad_steps": 3, "max_rollbacks": 2}))
+    trainer = Trainer(cfg)
+    original = trainer.model.forward
+    calls = {"n": 0}
+
+    def poisoned(x, lmbda, quantization="noise"):
+        calls["n"] += 1
+        out = original(x, lmbda, quantization)
+        if calls["n"] > 10:
+            out["x_hat"] = out["x_hat"] * float("nan")
+        return out
+
+    monkeypatch.setattr(trainer.model, "forward", poisoned)
+    with pytest.raises(TrainingDiverged, match="diverged"):
+        trainer.run()
+    saved = torch.load(tmp_path / "run" / CHECKPOINT_NAME, weights_only=True)
+    assert saved["step"] == 10
+    assert all(torch.isfinite(v).all() for v in saved["model"].values() if v.is_floating_point())
+    assert trainer.lr_scale == 0.25
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="torchrun needs a POSIX system")
+def test_torchrun_two_processes(tmp_path):
+    cfg = write_config(tmp_path, log={"out": str(tmp_path / "ddp")}, optim={"max_steps": 4},
+                       data={"val": ""})
+    proc = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
+         "-m", "pacp_codec.cli", "train", "--config", str(cfg), "--threads", "1"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    state = torch.load(tmp_path / "ddp" / CHECKPOINT_NAME, weights_only=True)
+    assert state["step"] == 4 and state["world_size"] == 2 and len(state["generator"]) == 2
