@@ -20,6 +20,9 @@ COMMANDS = {
     "encode": ("pacp_codec.commands.encode", "compress an image into a .pacp file"),
     "decode": ("pacp_codec.commands.decode", "decode a .pacp file into an image"),
     "info": ("pacp_codec.commands.info", "show the header of a .pacp file"),
+    "lut": ("pacp_eval.calibrate", "measure the λ table G(r) of a model on a calibration folder"),
+    "eval": ("pacp_eval.cli", "R-D evaluation against JPEG, WebP, AVIF, JPEG 2000: rd.json, plots, report.html"),
+    "demo": ("pacp_eval.demo", "compress the bundled sample images and report quality beside JPEG"),
     "train": ("pacp_training.cli", "train the modulated autoencoder from a YAML config"),
     "optimize": ("pacp_optimizer.cli", "priority-aware link/rate allocation (Algorithm 2) for a scenario, or the paper's sweeps"),
 }

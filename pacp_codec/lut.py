@@ -51,9 +51,10 @@ from .fileio import atomic_write_text
 RAW_BITS_PER_PIXEL = 24
 #: Exact mode's default tolerance on the byte budget (relative).
 EXACT_TOLERANCE = 0.02
-#: Exact mode stops bisecting after this many encodes (one more may try an end of
-#: the λ range) and returns the closest size found.
+#: Exact mode stops after this many encodes and returns the closest size found.
 EXACT_MAX_ENCODES = 16
+#: Exact mode's first step from the table's guess, in log λ (×1.28 in λ), doubled until the budget is bracketed.
+EXACT_FIRST_STEP = 0.25
 LUT_FORMAT = "pacp-lut"
 LUT_VERSION = 1
 
@@ -250,7 +251,7 @@ def build_table(codec: Codec, images, lmbdas: list[float], progress=None, **info
     if dropped:
         warnings.warn(
             "rate does not increase with λ at " + ", ".join(f"λ={l:.4g} ({b:.4f} bpp)" for l, b in dropped)
-            + "; those points are left out of the table", RateTargetWarning, stacklevel=2,
+            + "; those points are left out of the table", stacklevel=2,
         )
     return LambdaTable(
         model_id=codec.model_id.hex(),
@@ -300,52 +301,61 @@ class RateResult:
             verdict = f"within {self.tolerance:.0%} of the byte budget"
         else:
             verdict = f"not reachable within {self.tolerance:.0%}: closest achievable size"
-        return f"exact mode: {head}, {verdict} after {self.encodes} encodes"
+        return f"exact mode: {head}, {verdict} after {self.encodes} encode{'s' if self.encodes > 1 else ''}"
 
 
 def _exact_search(codec: Codec, image, budget: float, tolerance: float, first_lmbda: float | None) -> tuple[bytes, float, int, bool]:
-    """Bisection on log λ for a file within ``tolerance`` of ``budget`` bytes.
+    """Bracketing bisection on log λ for a file within ``tolerance`` of ``budget`` bytes.
 
-    Returns (data, λ, encodes, within tolerance). The rate of the model rises
-    with λ, so a file that is too small moves the lower end of the bracket up
-    and one that is too large moves the upper end down; the first probe is the
-    table's guess when there is one, else the middle of the range in log λ.
-    If the budget is not met, an end of the model's range that the bracket
-    never left is tried too (the budget may lie beyond it), and the closest
-    size found is returned.
+    Returns (data, λ, encodes, within tolerance). The model's rate rises with
+    λ. The first probe is the table's guess when there is one (else the middle
+    of the range in log λ); from there the search steps towards the budget,
+    doubling the step (first :data:`EXACT_FIRST_STEP` in log λ after a table
+    guess, a quarter of the range otherwise) and stopping at the ends of the
+    model's range, until two probes bracket the budget; it then bisects the
+    bracket in log λ. If an end of the range is reached without bracketing the
+    budget, that end is the closest achievable size. At most
+    :data:`EXACT_MAX_ENCODES` encodes; the closest size found is returned.
     """
     lo_l, hi_l = (codec.check_lmbda(v) for v in codec.lmbda_range)
     lo, hi = math.log(lo_l), math.log(hi_l)
     tried: dict[float, bytes] = {}
+    small, large = -math.inf, math.inf  # log λ of the largest too-small and the smallest too-large file
 
-    def encode(log_l: float) -> float:
-        lmbda = codec.check_lmbda(min(max(math.exp(log_l), lo_l), hi_l))
+    def probe(x: float) -> bool:
+        """Encodes at log λ ``x``, narrows the bracket, and says whether the budget is met."""
+        nonlocal small, large
+        lmbda = codec.check_lmbda(min(max(math.exp(x), lo_l), hi_l))
         if lmbda not in tried:
             tried[lmbda] = codec.compress(image, lmbda)
-        return lmbda
-
-    def met(lmbda: float) -> bool:
-        return abs(len(tried[lmbda]) - budget) <= tolerance * budget
-
-    a, b = lo, hi
-    x = math.log(first_lmbda) if first_lmbda is not None else 0.5 * (lo + hi)
-    for _ in range(EXACT_MAX_ENCODES):
-        lmbda = encode(x)
-        if met(lmbda):
-            return tried[lmbda], lmbda, len(tried), True
-        if len(tried[lmbda]) < budget:
-            a = x
+        size = len(tried[lmbda])
+        if abs(size - budget) <= tolerance * budget:
+            return True
+        if size < budget:
+            small = max(small, x)
         else:
-            b = x
-        if b - a < 1e-6:  # finer than float32 resolves λ
+            large = min(large, x)
+        return False
+
+    def closest() -> tuple[bytes, float, int, bool]:
+        lmbda = min(tried, key=lambda l: abs(len(tried[l]) - budget))
+        return tried[lmbda], lmbda, len(tried), abs(len(tried[lmbda]) - budget) <= tolerance * budget
+
+    x = math.log(first_lmbda) if first_lmbda is not None else 0.5 * (lo + hi)
+    step = EXACT_FIRST_STEP if first_lmbda is not None else 0.25 * (hi - lo)
+    if probe(x):
+        return closest()
+    while not (math.isfinite(small) and math.isfinite(large)) and len(tried) < EXACT_MAX_ENCODES:
+        x = min(x + step, hi) if math.isinf(large) else max(x - step, lo)
+        if (x == hi and small == hi) or (x == lo and large == lo):
+            return closest()  # the budget lies beyond this end of the model's range
+        step *= 2
+        if probe(x):
+            return closest()
+    while len(tried) < EXACT_MAX_ENCODES and large - small > 1e-6:  # 1e-6: finer than float32 resolves λ
+        if probe(0.5 * (small + large)):
             break
-        x = 0.5 * (a + b)
-    if a == lo:
-        encode(lo)
-    if b == hi:
-        encode(hi)
-    lmbda = min(tried, key=lambda l: abs(len(tried[l]) - budget))
-    return tried[lmbda], lmbda, len(tried), met(lmbda)
+    return closest()
 
 
 def load_table_for(codec: Codec, lut: LambdaTable | str | os.PathLike | None = None, required: bool = True) -> LambdaTable | None:

@@ -63,7 +63,9 @@ def ms_ssim(ref: np.ndarray, test: np.ndarray) -> float:
         return math.nan
 
     def tensor(a: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(a)).permute(2, 0, 1)[None].double()
+        # float32 in contiguous NCHW: the fast path of pytorch-msssim's depthwise convolutions
+        # (float64 or channels-last strides are several times slower on CPU)
+        return torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1)))[None].float()
 
     with torch.no_grad():
         return float(_ms_ssim(tensor(ref), tensor(test), data_range=255.0))

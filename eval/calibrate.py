@@ -1,0 +1,61 @@
+"""``pacp lut --data DIR --out lut.json``: measure the λ table G(r) of a model (paper, eq. "optimized multi R-D").
+
+Encodes every calibration image at each λ of a log-spaced grid over the
+model's trained range (real files, bpp = 8 · bytes / pixels), averages the
+rate per λ and writes the monotone table of :class:`pacp_codec.lut.LambdaTable`,
+stamped with the model's id. Calibrate on held-out training-like data (the
+shipped table: CID22 val), never on the benchmark set.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from .cli import add_threads_argument, torch_threads
+
+#: λ grid size of a table when --points is not given.
+DEFAULT_POINTS = 16
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", required=True, help="folder of calibration images")
+    p.add_argument("--out", required=True, help="table to write (JSON); ship it beside the model as NAME_lut.json")
+    p.add_argument("--checkpoint", help="model file or training checkpoint (default: the shipped model)")
+    p.add_argument("--points", type=int, default=DEFAULT_POINTS, help=f"λ grid size, log-spaced (default {DEFAULT_POINTS})")
+    p.add_argument("--limit", type=int, help="use only the first N images (in name order)")
+    add_threads_argument(p)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from pacp_codec.codec import Codec
+    from pacp_codec.errors import ConfigError
+    from pacp_codec.lut import build_table
+
+    from .data import load_folder
+    from .evaluate import default_lmbdas
+
+    if args.points < 2:
+        raise ConfigError(f"--points must be at least 2, got {args.points}")
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise ConfigError(f"{out}: folder {out.parent} does not exist")
+    images, skipped = load_folder(args.data, args.limit)
+    codec = Codec.from_checkpoint(args.checkpoint)
+    lmbdas = default_lmbdas(codec, args.points)
+    with torch_threads(args.threads), tqdm(total=len(images) * len(lmbdas), desc="lut", unit="encode") as bar:
+        table = build_table(
+            codec, [im.array for im in images], lmbdas, progress=bar.update,
+            calibration={"data": str(Path(args.data).resolve()), "images": [im.name for im in images],
+                         "skipped": skipped},
+            checkpoint=str(codec.checkpoint_path),
+        )
+    table.save(out)
+    lo, hi = table.bpp_range
+    rlo, rhi = table.ratio_range
+    print(f"{out}: {len(table.lmbdas)} points over λ in [{table.lmbda_range[0]:.4g}, {table.lmbda_range[1]:.4g}], "
+          f"{lo:.4f} to {hi:.4f} bpp (r from {rlo:.5f} to {rhi:.5f}), {len(images)} images, model {table.model_id}")
+    return 0

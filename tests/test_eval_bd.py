@@ -1,0 +1,43 @@
+"""BD-rate / BD-quality (pacp_eval.bd) against hand-computed cases."""
+
+import math
+
+import pytest
+
+from pacp_eval.bd import bd_delta
+
+# PSNR rises 3 dB per doubling of rate: q = 28 + 3·log2(r / 0.2)
+RATES = [0.2, 0.4, 0.8, 1.6, 3.2]
+PSNR = [28.0, 31.0, 34.0, 37.0, 40.0]
+
+
+def test_curve_against_itself_is_zero():
+    d = bd_delta(RATES, PSNR, RATES, PSNR)
+    assert d["bd_rate"] == pytest.approx(0.0, abs=1e-9)
+    assert d["bd_quality"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_half_the_rate_is_minus_50_percent():
+    d = bd_delta(RATES, PSNR, [r / 2 for r in RATES], PSNR)
+    assert d["bd_rate"] == pytest.approx(-50.0, abs=1e-6)
+    # at equal rate the half-rate curve is one doubling (3 dB) better
+    assert d["bd_quality"] == pytest.approx(3.0, abs=1e-6)
+
+
+def test_one_db_better_by_hand():
+    # +1 dB at every rate = the same quality at 2^(-1/3) of the rate
+    d = bd_delta(RATES, PSNR, RATES, [q + 1 for q in PSNR])
+    assert d["bd_quality"] == pytest.approx(1.0, abs=1e-9)
+    assert d["bd_rate"] == pytest.approx((2 ** (-1 / 3) - 1) * 100, abs=1e-6)
+
+
+def test_order_of_points_does_not_matter():
+    d = bd_delta(RATES[::-1], PSNR[::-1], [RATES[i] / 2 for i in (2, 0, 4, 1, 3)], [PSNR[i] for i in (2, 0, 4, 1, 3)])
+    assert d["bd_rate"] == pytest.approx(-50.0, abs=1e-6)
+
+
+def test_too_few_points_or_no_overlap_is_nan_with_a_note():
+    d = bd_delta(RATES, PSNR, RATES[:3], PSNR[:3])
+    assert math.isnan(d["bd_rate"]) and math.isnan(d["bd_quality"]) and "4 finite points" in d["note"]
+    d = bd_delta(RATES, PSNR, [10, 20, 30, 40], [50, 51, 52, 53])
+    assert math.isnan(d["bd_rate"]) and "do not overlap" in d["note"]
