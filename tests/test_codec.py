@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import numpy as np
@@ -13,11 +12,7 @@ from pacp_codec import bitstream
 from pacp_codec.codec import bits_per_pixel
 from pacp_codec.errors import ImageError
 from pacp_codec.image import load_image
-
-
-def psnr(a: np.ndarray, b: np.ndarray) -> float:
-    mse = np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)
-    return 10 * math.log10(255.0**2 / mse)
+from pacp_codec.metrics import psnr
 
 
 @pytest.mark.parametrize("size", [(270, 480), (17, 33), (1, 1), (16, 16), (100, 7)])

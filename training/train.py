@@ -23,7 +23,8 @@ from tqdm import tqdm
 
 from pacp_codec.checkpoint import load_training_state, save_model, save_training_state
 from pacp_codec.errors import CheckpointError, PacpError
-from pacp_codec.image import pad_to_multiple
+from pacp_codec.image import pad_to_multiple, to_uint8
+from pacp_codec.metrics import psnr
 from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
 
 from .config import TrainConfig
@@ -64,10 +65,7 @@ def validate(model: ModulatedAutoencoder, images: list[torch.Tensor], lmbdas: li
             padded, _ = pad_to_multiple(x, STRIDE)
             out = model(padded, lmbda)
             bpps.append(float(bits_per_pixel(out["likelihoods"], h * w)))
-            x_hat = out["x_hat"][..., :h, :w].clamp(0, 1).mul(255).round()
-            mse = torch.mean((x_hat - img[None].float()) ** 2).item()
-            psnr = 10 * math.log10(255.0**2 / mse) if mse > 0 else float("inf")
-            psnrs.append(psnr)
+            psnrs.append(psnr(img.permute(1, 2, 0).numpy(), to_uint8(out["x_hat"][..., :h, :w])))
         results[lmbda] = {"bpp": sum(bpps) / len(bpps), "psnr": sum(psnrs) / len(psnrs)}
     model.train(was_training)
     return results
@@ -113,6 +111,8 @@ class Trainer:
                 self.val_images = [self._centre_crop(i, cfg.data.val_crop) for i in self.val_images]
         self.val_lmbdas = log_spaced(cfg.model.lmbda_min, cfg.model.lmbda_max, cfg.log.val_lmbdas)
         self.writer = SummaryWriter(str(self.out / "tb")) if self.rank == 0 else None
+        #: Seconds spent in run(): in all, and in the model's forward/backward/optimiser steps.
+        self.timing = {"wall_s": 0.0, "model_s": 0.0, "steps": 0}
 
     @staticmethod
     def _centre_crop(img: torch.Tensor, side: int) -> torch.Tensor:
@@ -275,13 +275,17 @@ class Trainer:
         self.model.train()
         bad = 0
         window = {"loss": 0.0, "bpp": 0.0, "mse": 0.0, "n": 0, "model_s": 0.0, "t0": time.perf_counter()}
+        t_run = time.perf_counter()
+        start_step = self.step
         bar = tqdm(total=o.max_steps, initial=self.step, disable=self.rank != 0, unit="step", dynamic_ncols=True)
         while self.step < o.max_steps:
             x = self.crops.batch(o.batch_size).to(self.device)
             lmbda = self._sample_lmbdas(o.batch_size).to(self.device)
             t_model = time.perf_counter()
             metrics = self._train_step(x, lmbda)
-            window["model_s"] += time.perf_counter() - t_model
+            model_s = time.perf_counter() - t_model
+            window["model_s"] += model_s
+            self.timing["model_s"] += model_s
             if metrics is None:
                 bad += 1
                 if bad >= o.max_bad_steps:
@@ -311,6 +315,8 @@ class Trainer:
             if self.step % lg.ckpt_every == 0 or self.step == o.max_steps:
                 self.save()
         bar.close()
+        self.timing["wall_s"] += time.perf_counter() - t_run
+        self.timing["steps"] += self.step - start_step
         model_path = self.out / MODEL_NAME
         if self.rank == 0:
             save_model(self.model.cpu(), model_path, step=self.step, config=self.cfg.source,

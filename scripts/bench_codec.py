@@ -1,0 +1,173 @@
+#!/usr/bin/env python
+"""Speed and memory of the codec, and training throughput; prints its figures.
+
+    .venv/bin/python scripts/bench_codec.py [--image IMG] [--checkpoint CKPT] [--train-data DIR]
+
+* encode/decode time of one 768x512 image (default: Kodak kodim01 when
+  ../shared/data is present, else a sample upscaled to 768x512) for the MAE,
+  Pillow JPEG (quality 75) and CompressAI's bmshj2018_factorized(quality=3)
+  (untrained weights: the same cost as trained ones), median of several runs;
+* peak resident memory of a fresh process that encodes and decodes a
+  2048x1536 image (the limit set for the project is 3 GB);
+* training steps per second at the default config and the share of step time
+  spent outside the model's forward/backward/optimiser step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import statistics
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+KODIM01 = REPO.parent / "shared" / "data" / "kodak" / "kodim01.png"
+warnings.filterwarnings("ignore")
+
+
+def median_time(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def load_768x512(path: str | None) -> np.ndarray:
+    from PIL import Image
+
+    from pacp_codec.image import load_image
+
+    if path:
+        return load_image(path)
+    if KODIM01.is_file():
+        return load_image(KODIM01)
+    img = Image.fromarray(load_image(REPO / "samples" / "dashcam_000.png")).resize((768, 512), Image.LANCZOS)
+    return np.asarray(img)
+
+
+def bench_speed(image: np.ndarray, checkpoint: str | None, repeats: int) -> dict:
+    import torch
+    from compressai.zoo import bmshj2018_factorized
+    from PIL import Image
+
+    from pacp_codec.codec import Codec
+    from pacp_codec.image import pad_to_multiple, to_tensor
+
+    codec = Codec.from_checkpoint(checkpoint)
+    lmbda = (codec.lmbda_range[0] * codec.lmbda_range[1]) ** 0.5
+    data = codec.compress(image, lmbda)
+    results = {
+        "image": f"{image.shape[1]}x{image.shape[0]}",
+        "threads": torch.get_num_threads(),
+        "mae_encode_s": median_time(lambda: codec.compress(image, lmbda), repeats),
+        "mae_decode_s": median_time(lambda: codec.decompress(data), repeats),
+        "mae_bpp": 8 * len(data) / (image.shape[0] * image.shape[1]),
+    }
+
+    def jpeg_encode() -> bytes:
+        buf = io.BytesIO()
+        Image.fromarray(image).save(buf, format="JPEG", quality=75)
+        return buf.getvalue()
+
+    jpeg = jpeg_encode()
+    results["jpeg_encode_s"] = median_time(jpeg_encode, repeats)
+    results["jpeg_decode_s"] = median_time(lambda: np.asarray(Image.open(io.BytesIO(jpeg)).convert("RGB")), repeats)
+
+    net = bmshj2018_factorized(quality=3, pretrained=False).eval()
+    net.update(force=True)
+    x, _ = pad_to_multiple(to_tensor(image), 64)
+    with torch.no_grad():
+        enc = net.compress(x)
+        results["compressai_encode_s"] = median_time(lambda: net.compress(x), repeats)
+        results["compressai_decode_s"] = median_time(lambda: net.decompress(enc["strings"], enc["shape"]), repeats)
+    return results
+
+
+MEMORY_CHILD = """
+import json, resource, sys, warnings
+warnings.filterwarnings("ignore")
+import numpy as np
+from pacp_codec.codec import Codec
+codec = Codec.from_checkpoint(sys.argv[1] if sys.argv[1] != "-" else None)
+rng = np.random.default_rng(0)
+base = np.asarray(__import__("PIL.Image", fromlist=["Image"]).open(sys.argv[2]).convert("RGB").resize((2048, 1536)))
+image = np.clip(base.astype(np.int16) + rng.integers(-3, 4, base.shape), 0, 255).astype(np.uint8)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+data = codec.compress(image, codec.lmbda_range[1])
+after_encode = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+out = codec.decompress(data)
+after_decode = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"rss_after_load_MiB": before / 1024, "peak_encode_MiB": after_encode / 1024,
+                  "peak_decode_MiB": after_decode / 1024, "bytes": len(data)}))
+"""
+
+
+def bench_memory(checkpoint: str | None, image_path: Path) -> dict:
+    proc = subprocess.run(
+        [sys.executable, "-c", MEMORY_CHILD, checkpoint or "-", str(image_path)],
+        capture_output=True, text=True, check=True,
+    )
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def bench_training(train_data: str | None, steps: int) -> dict:
+    from pacp_training.config import load_config
+    from pacp_training.train import Trainer
+
+    overrides = {"optim.max_steps": steps, "log.out": "/tmp/pacp_bench_train", "data.val": ""}
+    if train_data:
+        overrides["data.train"] = train_data
+    cfg = load_config(REPO / "configs" / "default.yaml", overrides)
+    trainer = Trainer(cfg)
+    trainer.run()
+    t = trainer.timing
+    return {
+        "train_steps": t["steps"], "train_steps_per_s": t["steps"] / t["wall_s"],
+        "train_overhead_share": 1 - t["model_s"] / t["wall_s"], "batch": cfg.optim.batch_size,
+        "crop": cfg.data.crop,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--image", help="768x512 test image (default: kodim01 or a sample)")
+    p.add_argument("--checkpoint", help="model (default: shipped)")
+    p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--train-data", help="training folder (default: the config's, CID22)")
+    p.add_argument("--train-steps", type=int, default=200)
+    p.add_argument("--skip-training", action="store_true")
+    args = p.parse_args()
+
+    image = load_768x512(args.image)
+    speed = bench_speed(image, args.checkpoint, args.repeats)
+    print(f"encode/decode of one {speed['image']} image, {speed['threads']} threads, median of {args.repeats}:")
+    for name in ("mae", "jpeg", "compressai"):
+        print(f"  {name:<11} encode {1000 * speed[name + '_encode_s']:8.1f} ms   decode {1000 * speed[name + '_decode_s']:8.1f} ms")
+    print(f"  (MAE at the middle λ: {speed['mae_bpp']:.3f} bpp; compressai = bmshj2018_factorized(quality=3), untrained)")
+
+    mem_image = Path(args.image) if args.image else (KODIM01 if KODIM01.is_file() else REPO / "samples" / "dashcam_000.png")
+    mem = bench_memory(args.checkpoint, mem_image)
+    print(f"2048x1536: RSS after model load {mem['rss_after_load_MiB']:.0f} MiB, peak while encoding "
+          f"{mem['peak_encode_MiB']:.0f} MiB, peak while decoding {mem['peak_decode_MiB']:.0f} MiB (limit 3072 MiB)")
+    result = {"speed": speed, "memory": mem}
+    if not args.skip_training:
+        train = bench_training(args.train_data, args.train_steps)
+        print(f"training at configs/default.yaml (batch {train['batch']}, crop {train['crop']}): "
+              f"{train['train_steps_per_s']:.2f} steps/s over {train['train_steps']} steps, "
+              f"{100 * train['train_overhead_share']:.1f} % of the time outside the model's step")
+        result["training"] = train
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,84 @@
+"""The pacp command line: encode/decode/info round trip, clear errors, nothing half-written."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pacp_codec.image import load_image
+
+SAMPLE = Path(__file__).resolve().parents[1] / "samples" / "dashcam_000.png"
+
+
+def pacp(*args, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pacp_codec.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd)
+
+
+def test_encode_info_decode_round_trip(tmp_path):
+    out = tmp_path / "f.pacp"
+    enc = pacp("encode", SAMPLE, out, "--lmbda", "0.01")
+    assert enc.returncode == 0, enc.stderr
+    size = out.stat().st_size
+    assert f"{size} bytes" in enc.stdout and f"{8 * size / (480 * 270):.4f} bpp" in enc.stdout
+    info = pacp("info", out)
+    assert info.returncode == 0 and "480x270" in info.stdout and "λ=0.01" in info.stdout
+    dec = pacp("decode", out, tmp_path / "f.png")
+    assert dec.returncode == 0, dec.stderr
+    decoded = load_image(tmp_path / "f.png")
+    assert decoded.shape == load_image(SAMPLE).shape
+
+
+@pytest.mark.parametrize(
+    "make, args, message",
+    [
+        (None, ["encode", "{tmp}/missing.png", "{tmp}/o.pacp", "--lmbda", "0.01"], "no such image file"),
+        ("text", ["encode", "{tmp}/input", "{tmp}/o.pacp", "--lmbda", "0.01"], "not a readable image"),
+        (None, ["encode", str(SAMPLE), "{tmp}/nodir/o.pacp", "--lmbda", "0.01"], "cannot write"),
+        (None, ["encode", str(SAMPLE), "{tmp}/o.pacp", "--lmbda", "-1"], "positive number"),
+        (None, ["encode", str(SAMPLE), "{tmp}/o.pacp", "--lmbda", "0.01", "--checkpoint", "{tmp}/none.pt"],
+         "no such checkpoint"),
+        (None, ["decode", "{tmp}/missing.pacp", "{tmp}/o.png"], "no such file"),
+        ("text", ["decode", "{tmp}/input", "{tmp}/o.png"], "not a pacp file"),
+        ("empty", ["decode", "{tmp}/input", "{tmp}/o.png"], "empty file"),
+        ("truncated", ["decode", "{tmp}/input", "{tmp}/o.png"], "truncated file"),
+        ("truncated", ["info", "{tmp}/input"], "truncated file"),
+        ("pacp", ["decode", "{tmp}/input", "{tmp}/o.jpeg2"], "unknown image extension"),
+    ],
+)
+def test_user_errors_exit_2_with_one_line(tmp_path, codec, sample_image, make, args, message):
+    inp = tmp_path / "input"
+    if make == "text":
+        inp.write_text("hello")
+    elif make == "empty":
+        inp.write_bytes(b"")
+    elif make in ("truncated", "pacp"):
+        data = codec.compress(sample_image[:32, :32].copy(), 0.01)
+        inp.write_bytes(data[:-10] if make == "truncated" else data)
+    before = set(tmp_path.iterdir())
+    proc = pacp(*[a.format(tmp=tmp_path) for a in args])
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    lines = [ln for ln in proc.stderr.strip().splitlines() if not ln.startswith("warning:")]
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert set(tmp_path.iterdir()) == before  # nothing written, not even a temporary file
+
+
+def test_decode_does_not_replace_existing_output_on_error(tmp_path, codec, sample_image):
+    target = tmp_path / "keep.png"
+    target.write_bytes(b"precious")
+    bad = tmp_path / "bad.pacp"
+    bad.write_bytes(codec.compress(sample_image[:32, :32].copy(), 0.01)[:-1])
+    assert pacp("decode", bad, target).returncode == 2
+    assert target.read_bytes() == b"precious"
+
+
+def test_help_lists_commands():
+    proc = pacp("--help")
+    assert proc.returncode == 0
+    for command in ("encode", "decode", "info", "train"):
+        assert command in proc.stdout
