@@ -51,6 +51,11 @@ class Header:
     pad_right: int
 
 
+def bits_per_pixel(data: bytes, height: int, width: int) -> float:
+    """bpp as this project defines it: the whole file, in bits, over the pixel count."""
+    return 8.0 * len(data) / (height * width)
+
+
 def float32(value: float) -> float:
     """``value`` rounded to the nearest float32, as stored in a header."""
     return struct.unpack(">f", struct.pack(">f", value))[0]

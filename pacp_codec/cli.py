@@ -24,6 +24,7 @@ COMMANDS = {
     "eval": ("pacp_eval.cli", "R-D evaluation against JPEG, WebP, AVIF, JPEG 2000: rd.json, plots, report.html"),
     "demo": ("pacp_eval.demo", "compress the bundled sample images and report quality beside JPEG"),
     "train": ("pacp_training.cli", "train the modulated autoencoder from a YAML config"),
+    "frames": ("pacp_training.frames", "cut frames of a video into PNGs (RSU fine-tuning data)"),
     "optimize": ("pacp_optimizer.cli", "priority-aware link/rate allocation (Algorithm 2) for a scenario, or the paper's sweeps"),
 }
 

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from . import bitstream
+from .bitstream import bits_per_pixel  # noqa: F401  (re-exported: the one bpp definition)
 from .checkpoint import load_model, model_id
 from .errors import BitstreamError, ImageError
 from .image import load_image, pad_to_multiple, to_tensor, to_uint8
@@ -23,11 +24,6 @@ from .models import STRIDE, ModulatedAutoencoder
 
 PRETRAINED_DIR = Path(__file__).parent / "pretrained"
 DEFAULT_CHECKPOINT = PRETRAINED_DIR / "mae_default.safetensors"
-
-
-def bits_per_pixel(data: bytes, height: int, width: int) -> float:
-    """bpp as this project defines it: the whole file, in bits, over the pixel count."""
-    return 8.0 * len(data) / (height * width)
 
 
 class Codec:

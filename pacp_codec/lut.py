@@ -8,7 +8,7 @@ mapping ``λ = G(r)`` "which utilizes a lookup table" and has no closed form.
 
 Definitions, the same everywhere in the project:
 
-* bpp = 8 · len(whole .pacp file) / (H · W)  (:func:`pacp_codec.codec.bits_per_pixel`);
+* bpp = 8 · len(whole .pacp file) / (H · W)  (:func:`pacp_codec.bitstream.bits_per_pixel`);
 * compression ratio r = compressed bits / raw bits of the 8-bit RGB image
   = bpp / 24 (:func:`ratio_from_bpp`, :func:`bpp_from_ratio`).
 
@@ -43,9 +43,14 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .codec import Codec, bits_per_pixel
+from typing import TYPE_CHECKING
+
+from .bitstream import bits_per_pixel
 from .errors import ConfigError
 from .fileio import atomic_write_text
+
+if TYPE_CHECKING:  # the table itself needs no torch: pacp_optimizer reads it
+    from .codec import Codec
 
 #: Raw bits per pixel of an 8-bit RGB image: the denominator of the compression ratio.
 RAW_BITS_PER_PIXEL = 24

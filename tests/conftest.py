@@ -14,6 +14,16 @@ SAMPLES = REPO / "samples"
 warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def one_torch_thread():
+    """One PyTorch thread for the whole session, as the CLI's eval/lut/demo default:
+    on a 2-core machine shared with other work, two threads run several times slower."""
+    from pacp_eval.cli import torch_threads
+
+    with torch_threads(1):
+        yield
+
+
 @pytest.fixture(scope="session")
 def codec():
     from pacp_codec.codec import Codec

@@ -11,14 +11,6 @@ from PIL import Image
 
 from pacp_codec.cli import main
 from pacp_codec.image import load_image
-from pacp_eval.cli import torch_threads
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One PyTorch thread, the CLI's default: several times faster than two on a busy 2-core machine."""
-    with torch_threads(1):
-        yield
-
 
 OUTPUTS = ("rd.json", "rd.csv", "rd_psnr.png", "rd_msssim.png", "report.html")
 LMBDAS = ["0.0018", "0.006", "0.02", "0.0932"]

@@ -12,16 +12,8 @@ from pacp_codec.image import load_image
 from pacp_codec.lut import (
     EXACT_TOLERANCE, LambdaTable, LutError, RateTargetWarning, build_table, default_table_path, ratio_from_bpp,
 )
-from pacp_eval.cli import torch_threads
 
 SAMPLES = ["cid22_val_0.png", "cid22_val_1.png", "dashcam_000.png", "dashcam_060.png", "dashcam_120.png", "dashcam_180.png"]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One PyTorch thread, the CLI's default: several times faster than two on a busy 2-core machine."""
-    with torch_threads(1):
-        yield
 
 
 @pytest.fixture(scope="module")

@@ -166,3 +166,43 @@ def test_torchrun_two_processes(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     state = torch.load(tmp_path / "ddp" / CHECKPOINT_NAME, weights_only=True)
     assert state["step"] == 4 and state["world_size"] == 2 and len(state["generator"]) == 2
+
+
+def test_frames_then_fine_tune_from_weights(tmp_path):
+    """RSU fine-tuning: frames cut from one camera's video, training started from given weights."""
+    import cv2
+    import numpy as np
+
+    from pacp_codec.checkpoint import load_model, save_model
+    from pacp_codec.cli import main
+
+    video = tmp_path / "cam.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (96, 80))
+    rng = np.random.default_rng(0)
+    for i in range(12):
+        frame = np.full((80, 96, 3), 40 + 10 * i, np.uint8)
+        frame[20:60, 10 + i : 50 + i] = rng.integers(0, 255, (40, 40, 3), dtype=np.uint8)
+        writer.write(frame)
+    writer.release()
+    assert main(["frames", str(video), str(tmp_path / "frames"), "--count", "4", "--step", "3"]) == 0
+    assert len(list((tmp_path / "frames").glob("*.png"))) == 4
+    assert main(["frames", str(video), str(tmp_path / "nope"), "--start", "50"]) == 2
+    assert not (tmp_path / "nope").exists()
+
+    cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "ft")}, optim={"max_steps": 3},
+                                   data={"train": str(tmp_path / "frames"), "val": ""}))
+    base = Trainer(cfg).model
+    torch.manual_seed(5)
+    for p in base.parameters():
+        p.data.add_(0.01 * torch.randn_like(p))
+    save_model(base, tmp_path / "base.safetensors")
+    tuned = Trainer(cfg, init=str(tmp_path / "base.safetensors"))
+    assert tuned.step == 0
+    assert torch.equal(tuned.model.g_a[0].weight, base.g_a[0].weight)
+    tuned.run()
+    model, _ = load_model(tmp_path / "ft" / "model.safetensors")
+    assert not torch.equal(model.g_a[0].weight, base.g_a[0].weight)
+
+    other = load_config(write_config(tmp_path, log={"out": str(tmp_path / "x")}, model={"N": 8}))
+    with pytest.raises(Exception, match="differs from the config"):
+        Trainer(other, init=str(tmp_path / "base.safetensors"))

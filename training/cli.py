@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 
 
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, help="training config (YAML), e.g. configs/default.yaml")
     p.add_argument("--out", help="output folder (overrides log.out)")
@@ -14,14 +12,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--train-data", help="folder of training images (overrides data.train)")
     p.add_argument("--val-data", help="folder of validation images (overrides data.val)")
     p.add_argument("--resume", metavar="CKPT", help="continue from a training checkpoint (OUT/checkpoint.pt)")
+    p.add_argument("--init", metavar="MODEL", help="start from these weights (fine-tuning); a new run, step 0")
     p.add_argument("--threads", type=int, help="CPU threads for PyTorch (default: PyTorch's choice)")
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
     from .config import load_config
     from .train import Trainer
-
-    import torch
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -32,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
             "data.train": args.train_data, "data.val": args.val_data,
         },
     )
-    trainer = Trainer(cfg, resume=args.resume)
+    trainer = Trainer(cfg, resume=args.resume, init=args.init)
     path = trainer.run()
     if trainer.rank == 0:
         print(f"model written to {path}")

@@ -21,7 +21,7 @@ import torch.distributed as dist
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from pacp_codec.checkpoint import load_training_state, save_model, save_training_state
+from pacp_codec.checkpoint import load_model, load_training_state, save_model, save_training_state
 from pacp_codec.errors import CheckpointError, PacpError
 from pacp_codec.image import pad_to_multiple, to_uint8
 from pacp_codec.metrics import psnr
@@ -74,7 +74,10 @@ def validate(model: ModulatedAutoencoder, images: list[torch.Tensor], lmbdas: li
 class Trainer:
     """Owns the model, optimisers, random state and the loop; see :meth:`run`."""
 
-    def __init__(self, cfg: TrainConfig, resume: str | None = None) -> None:
+    def __init__(self, cfg: TrainConfig, resume: str | None = None, init: str | None = None) -> None:
+        """``resume``: continue a run from its training checkpoint (everything restored).
+        ``init``: start a new run from the weights of a model file (fine-tuning, e.g. on
+        one roadside camera's frames); its architecture must match ``cfg.model``."""
         self.cfg = cfg
         self.world = int(os.environ.get("WORLD_SIZE", "1"))
         self.rank = int(os.environ.get("RANK", "0"))
@@ -98,6 +101,10 @@ class Trainer:
         self.lr_scale = 1.0  # halved by each rollback
         self.rollbacks = 0
         self.loss_ema: float | None = None
+        if resume and init:
+            raise CheckpointError("use either --resume (continue a run) or --init (start from weights), not both")
+        if init:
+            self._init_weights(init)
         if resume:
             self._load(resume)
         self.snapshot = self._state()
@@ -156,6 +163,14 @@ class Trainer:
         self.generator.set_state(state["generator"][self.rank])
         torch.set_rng_state(state["torch_rng"][self.rank])
         random.setstate(state["python_rng"])
+
+    def _init_weights(self, path: str) -> None:
+        model, _ = load_model(path)
+        if model.config != self.cfg.model:
+            raise CheckpointError(
+                f"{path}: model {model.config.to_dict()} differs from the config's {self.cfg.model.to_dict()}"
+            )
+        self.model.load_state_dict(model.state_dict())
 
     def _load(self, path: str) -> None:
         state = load_training_state(path)

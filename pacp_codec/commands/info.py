@@ -11,9 +11,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bitstream import unpack
-    from ..codec import bits_per_pixel
+    from ..bitstream import bits_per_pixel, unpack
     from ..errors import BitstreamError
+    from ..lut import ratio_from_bpp
     from ..models import STRIDE
 
     path = Path(args.input)
@@ -27,6 +27,6 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{path}: {header.width}x{header.height}, λ={header.lmbda:.6g}, model {header.model_id.hex()}, "
         f"{len(data)} bytes ({len(payload)} payload), {bits_per_pixel(data, header.height, header.width):.4f} bpp, "
-        f"compression ratio r={bits_per_pixel(data, header.height, header.width) / 24:.5f}"
+        f"compression ratio r={ratio_from_bpp(bits_per_pixel(data, header.height, header.width)):.5f}"
     )
     return 0
