@@ -28,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_threads_argument(p)
 
 
-def _row(cells: list[str], widths: list[int]) -> str:
+def table_row(cells: list[str], widths: list[int]) -> str:
     return "  ".join(c.rjust(w) for c, w in zip(cells, widths))
 
 
@@ -55,14 +55,14 @@ def run(args: argparse.Namespace) -> int:
     widths = [8, 7, 7, 9, 6, 7, 7, 9]
     print(f"\n{len(ev.images)} sample images, mean per λ (MS-SSIM in dB = -10 log10(1 - MS-SSIM)); "
           "JPEG (Pillow, 4:2:0) at the quality of nearest mean bpp:")
-    print(_row(["MAE λ", "bpp", "PSNR", "MS-SSIM", "JPEG q", "bpp", "PSNR", "MS-SSIM"], widths))
+    print(table_row(["MAE λ", "bpp", "PSNR", "MS-SSIM", "JPEG q", "bpp", "PSNR", "MS-SSIM"], widths))
     for m in mae:
         j = min(jpeg, key=lambda p: abs(p["bpp"] - m["bpp"]))
 
         def f(v, spec):
             return "n/a" if v is None else format(v, spec)
 
-        print(_row([f(m["param"], ".4g"), f(m["bpp"], ".3f"), f(m["psnr"], ".2f"), f(m["ms_ssim_db"], ".2f"),
+        print(table_row([f(m["param"], ".4g"), f(m["bpp"], ".3f"), f(m["psnr"], ".2f"), f(m["ms_ssim_db"], ".2f"),
                     f(j["param"], "g"), f(j["bpp"], ".3f"), f(j["psnr"], ".2f"), f(j["ms_ssim_db"], ".2f")], widths))
     for row in record["bd"]:
         if row["anchor"] == "jpeg" and row["test"] == MAE:

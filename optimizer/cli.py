@@ -1,11 +1,15 @@
 """``pacp optimize``: priority-aware link/rate allocation for one scenario, or the paper's sweeps.
 
-    pacp optimize --scenario configs/scenarios/paper_default.yaml --out DIR
+    pacp optimize --scenario configs/scenarios/paper_default.yaml --out DIR [--lut lut.json]
         -> DIR/allocation.json, DIR/scenario.png
     pacp optimize --sweep power|bandwidth|vehicles|range|energy|noise|all [--scenario BASE] [--seeds 50] --out DIR
         -> DIR/sweep_KIND.csv, DIR/sweep_KIND_gains.csv, DIR/sweep_KIND.png
 
-Nothing heavy is imported until :func:`run`. Every output is written to a
+With ``--lut`` every link of ``allocation.json`` also gets the codec's λ for
+its ratio (:func:`pacp_optimizer.output.codec_rates`); ratios outside the
+table's range are clamped, flagged per link, and summarised in one warning.
+
+Nothing heavy is imported until :func:`run`, and torch never is. Every output is written to a
 temporary file beside its target and renamed, after all of a run's results are
 computed, so an error leaves no half-written file.
 """
@@ -26,10 +30,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="override the scenario's seed")
     p.add_argument("--solver", choices=("knapsack", "lp"), default="knapsack",
                    help="P1-2 solver: closed-form fractional knapsack (default) or the cvxpy LP")
+    p.add_argument("--lut", metavar="JSON",
+                   help="λ table of the codec (from `pacp lut`): give every link the λ for its ratio r (r = bpp / 24)")
     p.add_argument("--out", default="out/optimize", help="output folder (default out/optimize)")
 
 
-def _out_dir(path: str) -> Path:
+def output_folder(path: str) -> Path:
+    """Checks an --out argument; the folder itself is created only once results are ready."""
     from pacp_codec.errors import ConfigError
 
     out = Path(path)
@@ -39,7 +46,10 @@ def _out_dir(path: str) -> Path:
 
 
 def _optimise(args, scn, out: Path) -> None:
+    import warnings
+
     from pacp_codec.fileio import atomic_write_bytes
+    from pacp_codec.lut import LambdaTable, RateTargetWarning
 
     from .algorithm import pacp
     from .baselines import BASELINES
@@ -47,6 +57,7 @@ def _optimise(args, scn, out: Path) -> None:
     from .problem import build_problem
     from .verify import verify
 
+    table = LambdaTable.load(args.lut) if args.lut is not None else None
     problem = build_problem(scn)
     alloc = pacp(problem, args.solver)
     slack = verify(problem, alloc)
@@ -54,8 +65,9 @@ def _optimise(args, scn, out: Path) -> None:
     for name, solve in BASELINES.items():
         b = solve(problem)
         baselines[name] = (b, verify(problem, b))
+    record = allocation_record(problem, alloc, slack, baselines, table)
     files = {
-        "allocation.json": json_bytes(allocation_record(problem, alloc, slack, baselines)),
+        "allocation.json": json_bytes(record),
         "scenario.png": render_scenario(problem, alloc),
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -67,6 +79,16 @@ def _optimise(args, scn, out: Path) -> None:
           f"{alloc.iterations} iterations, {alloc.time_s * 1e3:.1f} ms")
     for name, (b, _) in baselines.items():
         print(f"{name:<9} U = {b.utility:.4f}, throughput {b.throughput:.1f} Mbit/s, {int(b.s.sum())} links")
+    if table is not None:
+        lut = record["lut"]
+        lo, hi = table.ratio_range
+        print(f"λ table {args.lut} (model {table.model_id}, r in [{lo:.5f}, {hi:.5f}]): λ for {lut['selected_links']} chosen links")
+        if lut["clamped_links"]:
+            warnings.warn(
+                f"{lut['clamped_links']} of {lut['selected_links']} chosen links ask for a ratio the codec cannot produce "
+                f"(its table spans r in [{lo:.5f}, {hi:.5f}]); clamped to the nearest end, flagged 'clamped' in allocation.json",
+                RateTargetWarning, stacklevel=2,
+            )
     print(f"wrote {out / 'allocation.json'} and {out / 'scenario.png'}")
 
 
@@ -116,7 +138,9 @@ def run(args: argparse.Namespace) -> int:
         if args.seed < 0:
             raise ConfigError(f"--seed must be ≥ 0, got {args.seed}")
         scn = scn.replace(seed=args.seed)
-    out = _out_dir(args.out)
+    out = output_folder(args.out)
+    if args.sweep is not None and args.lut is not None:
+        raise ConfigError("--lut goes with --scenario (one allocation), not with --sweep")
     if args.sweep is not None:
         _sweep(args, scn, out)
     else:

@@ -5,6 +5,11 @@ every constraint of P and recompute the utility from the per-receiver coverage
 areas: the parameters, every vehicle's budgets, every candidate link (chosen or
 not) with its capacity, distance, ratio floor, priority and decisions, each
 constraint's slack, and the baselines' allocations on the same instance.
+
+With a λ table (``pacp optimize --lut``, :func:`codec_rates`) every link also
+carries the codec's λ for its ratio, the ratio the codec will aim at and
+whether that had to be clamped; the table is read by the torch-free
+:mod:`pacp_codec.lut`, so this package still never imports torch.
 """
 
 from __future__ import annotations
@@ -12,11 +17,17 @@ from __future__ import annotations
 import io
 import json
 import math
-from pathlib import Path
+import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pacp_codec.lut import RateTargetWarning, bpp_from_ratio, ratio_from_bpp
+
 from .problem import Allocation, Problem
+
+if TYPE_CHECKING:
+    from pacp_codec.lut import LambdaTable
 
 FORMAT = "pacp-allocation/1"
 
@@ -34,8 +45,16 @@ UNITS = {
     "slack.compute_7": "Mbit/s", "slack.energy_9": "J per period",
 }
 
+#: Units of the fields ``--lut`` adds (merged into ``units`` only when a table is given).
+LUT_UNITS = {
+    "lmbda": "1 (the codec's R-D trade-off λ = G(r_codec) from the λ table)",
+    "r_codec": "1 (compressed bits / raw 8-bit RGB bits = bpp / 24: the ratio the codec aims at)",
+    "clamped": "bool (r outside the table's ratio range; r_codec is the nearest end)",
+    "lut.bpp_range": "bits per pixel",
+}
 
-def _num(v, nd: int = 9):
+
+def json_number(v, nd: int = 9):
     """JSON-safe number: rounded float, None for NaN/inf."""
     v = float(v)
     return round(v, nd) + 0.0 if math.isfinite(v) else None  # + 0.0 turns -0.0 into 0.0
@@ -45,55 +64,105 @@ def _slack_record(sl: dict) -> dict:
     out = {}
     for k, v in sl.items():
         arr = np.atleast_1d(v)
-        out[k] = [_num(x) for x in arr] if np.ndim(v) else _num(v)
+        out[k] = [json_number(x) for x in arr] if np.ndim(v) else json_number(v)
     return out
 
 
 def _utility(alloc: Allocation, problem: Problem) -> dict:
     ut = problem.scn.utility
     return {
-        "total": _num(alloc.utility), "quality": _num(alloc.quality), "coverage": _num(alloc.coverage),
-        "U_r": _num(alloc.quality / ut.omega1_per_Mbit_per_s) if ut.omega1_per_Mbit_per_s else None,
-        "U_p": _num(float(alloc.coverage_m2.sum())),
-        "coverage_per_receiver_m2": [_num(c) for c in alloc.coverage_m2],
-        "throughput": _num(alloc.throughput), "air_rate": _num(alloc.air_rate),
+        "total": json_number(alloc.utility), "quality": json_number(alloc.quality), "coverage": json_number(alloc.coverage),
+        "U_r": json_number(alloc.quality / ut.omega1_per_Mbit_per_s) if ut.omega1_per_Mbit_per_s else None,
+        "U_p": json_number(float(alloc.coverage_m2.sum())),
+        "coverage_per_receiver_m2": [json_number(c) for c in alloc.coverage_m2],
+        "throughput": json_number(alloc.throughput), "air_rate": json_number(alloc.air_rate),
     }
 
 
 def _chosen(problem: Problem, alloc: Allocation) -> list:
     return [
-        {"tx": int(problem.tx[l]), "rx": int(problem.rx[l]), "u": _num(alloc.u[l]), "d": _num(alloc.d[l]), "r": _num(alloc.r[l]), "P": _num(alloc.P[l])}
+        {"tx": int(problem.tx[l]), "rx": int(problem.rx[l]), "u": json_number(alloc.u[l]), "d": json_number(alloc.d[l]), "r": json_number(alloc.r[l]), "P": json_number(alloc.P[l])}
         for l in np.flatnonzero(alloc.s)
     ]
 
 
-def allocation_record(problem: Problem, alloc: Allocation, slack: dict, baselines: dict[str, tuple[Allocation, dict]]) -> dict:
-    """The ``allocation.json`` document for PACP's allocation and the baselines'."""
+def codec_rates(table: LambdaTable, r: np.ndarray) -> list[dict]:
+    """Per link: the λ the codec uses for ratio ``r`` (G(r) of the table), the ratio it aims at, and whether r was clamped.
+
+    The optimiser's r (compressed / raw size of the sender's data) and the
+    codec's (bpp / 24 of an 8-bit RGB image) are the same quantity. A ratio
+    outside the table's range is clamped to its nearest end exactly as
+    :func:`pacp_codec.lut.compress_to_rate` clamps it in table mode (the
+    per-link warnings are held back: the caller summarises them in one line).
+    Links without a ratio (s = 0, r NaN) get ``None`` in every field.
+    """
+    out = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RateTargetWarning)
+        for ratio in r:
+            if not math.isfinite(ratio):
+                out.append({"lmbda": None, "r_codec": None, "clamped": None})
+                continue
+            bpp, clamped = table.clamp_bpp(bpp_from_ratio(float(ratio)))
+            out.append({"lmbda": json_number(table.lmbda_for_bpp(bpp), 12), "r_codec": json_number(ratio_from_bpp(bpp)), "clamped": clamped})
+    return out
+
+
+def lut_summary(table: LambdaTable, links: list[dict]) -> dict:
+    """The ``lut`` section of ``allocation.json``: which table, its ranges, how many of PACP's chosen ``links`` were clamped."""
+    flags = [link["clamped"] for link in links if link["s"]]
+    return {
+        "path": table.info.get("path"), "model_id": table.model_id,
+        "ratio_range": [json_number(v) for v in table.ratio_range], "bpp_range": [json_number(v) for v in table.bpp_range],
+        "lmbda_range": [json_number(v, 12) for v in table.lmbda_range],
+        "selected_links": len(flags), "clamped_links": sum(flags),
+        "definition": "r = compressed bits / raw bits; for the codec raw = 24 bits per pixel of 8-bit RGB, so r = bpp / 24; "
+                      "lmbda = G(r_codec), interpolated in (log λ, log bpp); a ratio outside ratio_range is clamped to its "
+                      "nearest end (clamped = true). Encode with the model model_id: λ is meaningless for another model",
+    }
+
+
+def allocation_record(problem: Problem, alloc: Allocation, slack: dict, baselines: dict[str, tuple[Allocation, dict]],
+                      table: LambdaTable | None = None) -> dict:
+    """The ``allocation.json`` document for PACP's allocation and the baselines'.
+
+    With ``table`` every link of PACP and of the baselines gets the fields of
+    :func:`codec_rates`, and the document a ``lut`` section (:func:`lut_summary`).
+    """
     scn = problem.scn
     ch, cm, ut, en = scn.channel, scn.compression, scn.utility, scn.energy
     w = problem.world
     vehicles = [
         {
-            "id": i, "x": _num(w.x[i], 4), "y": _num(w.y[i], 4), "theta": _num(w.theta[i], 6), "speed": _num(w.speed_kmh[i], 3),
-            "A": _num(problem.A[i]), "cpu": _num(problem.cpu_GHz[i]), "F_over_beta": _num(problem.F_over_beta[i]),
-            "E_T": _num(problem.E_T[i]), "eps": _num(problem.eps[i]), "tau_c": _num(problem.tau_c[i]),
-            "tau_t": _num(problem.tau_t[i]), "P_t": _num(problem.P_t[i]), "region_area": _num(problem.coverage.region_area_m2[i], 4),
+            "id": i, "x": json_number(w.x[i], 4), "y": json_number(w.y[i], 4), "theta": json_number(w.theta[i], 6), "speed": json_number(w.speed_kmh[i], 3),
+            "A": json_number(problem.A[i]), "cpu": json_number(problem.cpu_GHz[i]), "F_over_beta": json_number(problem.F_over_beta[i]),
+            "E_T": json_number(problem.E_T[i]), "eps": json_number(problem.eps[i]), "tau_c": json_number(problem.tau_c[i]),
+            "tau_t": json_number(problem.tau_t[i]), "P_t": json_number(problem.P_t[i]), "region_area": json_number(problem.coverage.region_area_m2[i], 4),
         }
         for i in range(problem.n)
     ]
     links = [
         {
             "tx": int(problem.tx[l]), "rx": int(problem.rx[l]), "s": int(alloc.s[l]),
-            "C": _num(problem.C[l]), "snr": _num(problem.snr_db[l], 4), "distance": _num(problem.distance[l], 4),
-            "L": _num(problem.L[l]), "rho": _num(problem.rho[l]), "P": _num(alloc.P[l]),
-            "d": _num(alloc.d[l]), "r": _num(alloc.r[l]), "u": _num(alloc.u[l]),
+            "C": json_number(problem.C[l]), "snr": json_number(problem.snr_db[l], 4), "distance": json_number(problem.distance[l], 4),
+            "L": json_number(problem.L[l]), "rho": json_number(problem.rho[l]), "P": json_number(alloc.P[l]),
+            "d": json_number(alloc.d[l]), "r": json_number(alloc.r[l]), "u": json_number(alloc.u[l]),
         }
         for l in range(problem.m)
     ]
+    chosen = {name: _chosen(problem, b) for name, (b, _) in baselines.items()}
+    extra = {}
+    if table is not None:
+        for link, codec in zip(links, codec_rates(table, alloc.r)):
+            link.update(codec)
+        for name, (b, _) in baselines.items():
+            for link, codec in zip(chosen[name], codec_rates(table, b.r[b.s])):
+                link.update(codec)
+        extra["lut"] = lut_summary(table, links)
     return {
         "format": FORMAT,
         "scenario": {"name": scn.name, "source": scn.source, "seed": scn.seed},
-        "units": UNITS,
+        "units": UNITS if table is None else UNITS | LUT_UNITS,
         "params": {
             "K": ch.subchannels, "r_min": cm.r_min, "r_max": cm.r_max, "eta": cm.eta,
             "omega1": ut.omega1_per_Mbit_per_s, "omega2": ut.omega2_per_m2,
@@ -108,13 +177,14 @@ def allocation_record(problem: Problem, alloc: Allocation, slack: dict, baseline
         "iterations": alloc.iterations,
         "reinitialisations": alloc.reinitialisations,
         "converged": alloc.converged,
-        "utility_history": [_num(h) for h in alloc.history],
+        "utility_history": [json_number(h) for h in alloc.history],
         "solver": alloc.solver,
-        "time": _num(alloc.time_s, 6),
+        "time": json_number(alloc.time_s, 6),
         "baselines": {
-            name: {"solver": b.solver, "utility": _utility(b, problem), "slack": _slack_record(sl), "links": _chosen(problem, b)}
+            name: {"solver": b.solver, "utility": _utility(b, problem), "slack": _slack_record(sl), "links": chosen[name]}
             for name, (b, sl) in baselines.items()
         },
+        **extra,
     }
 
 

@@ -26,6 +26,7 @@ COMMANDS = {
     "train": ("pacp_training.cli", "train the modulated autoencoder from a YAML config"),
     "frames": ("pacp_training.frames", "cut frames of a video into PNGs (RSU fine-tuning data)"),
     "optimize": ("pacp_optimizer.cli", "priority-aware link/rate allocation (Algorithm 2) for a scenario, or the paper's sweeps"),
+    "pipeline": ("pacp_eval.pipeline", "scenario → allocation → codec at each link's ratio → decode, on the sample frames: bits, PSNR, fit"),
 }
 
 

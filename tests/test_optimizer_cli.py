@@ -120,3 +120,68 @@ def test_lp_solver_gives_the_same_allocation(allocation, tmp_path):
     assert [l["s"] for l in lp["links"]] == [l["s"] for l in doc["links"]]
     assert lp["utility"]["total"] == pytest.approx(doc["utility"]["total"], rel=1e-6)
     assert "cvxpy" in lp["solver"]
+
+
+def pacp_without_torch(*args):
+    """``pacp optimize ARGS`` in a fresh interpreter that fails if anything imported torch."""
+    code = (
+        "import sys\n"
+        "from pacp_codec.cli import main\n"
+        "rc = main(sys.argv[1:])\n"
+        "assert 'torch' not in sys.modules, 'pacp optimize imported torch'\n"
+        "sys.exit(rc)\n"
+    )
+    return subprocess.run([sys.executable, "-c", code, "optimize", *map(str, args)], capture_output=True, text=True, cwd=ROOT)
+
+
+def _table(path, r_lo, r_hi):
+    """A hand-made λ table (no model needed: the optimiser does not check the model) spanning r in [r_lo, r_hi]."""
+    from pacp_codec.lut import LambdaTable, bpp_from_ratio
+
+    table = LambdaTable("0123456789abcdef", (1e-3, 1e-2, 1e-1), tuple(bpp_from_ratio(r) for r in (r_lo, (r_lo * r_hi) ** 0.5, r_hi)))
+    table.save(path)
+    return LambdaTable.load(path)
+
+
+def test_lut_gives_every_chosen_link_its_lambda_without_torch(allocation, tmp_path):
+    _, plain = allocation
+    table = _table(tmp_path / "wide.json", 0.01, 0.99)
+    res = pacp_without_torch("--scenario", SMALL, "--out", tmp_path / "out", "--lut", tmp_path / "wide.json")
+    assert res.returncode == 0, res.stderr
+    assert "warning" not in res.stderr
+    doc = json.loads((tmp_path / "out" / "allocation.json").read_text())
+    assert [l["s"] for l in doc["links"]] == [l["s"] for l in plain["links"]]  # the table changes no decision
+    assert {"lmbda", "r_codec", "clamped"} <= set(doc["units"])
+    assert doc["lut"]["model_id"] == "0123456789abcdef" and doc["lut"]["clamped_links"] == 0
+    assert doc["lut"]["selected_links"] == sum(l["s"] for l in doc["links"])
+    for l in doc["links"]:
+        if l["s"]:
+            assert l["clamped"] is False and l["r_codec"] == pytest.approx(l["r"], rel=1e-9)
+            assert l["lmbda"] == pytest.approx(table.lmbda_for_ratio(l["r"]), rel=1e-9)
+        else:
+            assert l["lmbda"] is None and l["r_codec"] is None and l["clamped"] is None
+
+
+def test_lut_clamps_and_flags_ratios_the_codec_cannot_produce(tmp_path):
+    table = _table(tmp_path / "narrow.json", 0.01, 0.06)  # a learned codec's range: every r of P (≥ r_min = 0.3) is above it
+    res = pacp_without_torch("--scenario", SMALL, "--out", tmp_path / "out", "--lut", tmp_path / "narrow.json")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((tmp_path / "out" / "allocation.json").read_text())
+    chosen = [l for l in doc["links"] if l["s"]]
+    assert chosen and doc["lut"]["clamped_links"] == len(chosen)
+    for l in chosen:
+        assert l["clamped"] is True and l["r"] > 0.06
+        assert l["r_codec"] == pytest.approx(0.06, rel=1e-9) and l["lmbda"] == pytest.approx(table.lmbda_range[1], rel=1e-9)
+    warning = [line for line in res.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warning) == 1 and f"{len(chosen)} of {len(chosen)} chosen links" in warning[0] and "clamped" in warning[0]
+
+
+def test_lut_user_errors_exit_2(tmp_path):
+    res = pacp("--scenario", SMALL, "--out", tmp_path / "a", "--lut", tmp_path / "missing.json")
+    assert res.returncode == 2 and "no such λ table" in res.stderr and not (tmp_path / "a").exists()
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    assert pacp("--scenario", SMALL, "--out", tmp_path / "b", "--lut", bad).returncode == 2
+    _table(tmp_path / "t.json", 0.01, 0.06)
+    res = pacp("--sweep", "noise", "--scenario", SMALL, "--out", tmp_path / "c", "--lut", tmp_path / "t.json")
+    assert res.returncode == 2 and "not with --sweep" in res.stderr

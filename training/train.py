@@ -253,11 +253,10 @@ class Trainer:
                 f"{self.cfg.optim.max_bad_steps} steps after {self.cfg.optim.max_rollbacks} rollbacks; "
                 f"the last good checkpoint is {self.out / CHECKPOINT_NAME}"
             )
-        rollbacks = self.rollbacks
-        bad_step = self.step
+        rollbacks, lr_scale, bad_step = self.rollbacks, self.lr_scale, self.step
         self._restore(self.snapshot)
         self.rollbacks = rollbacks
-        self.lr_scale *= 0.5
+        self.lr_scale = lr_scale * 0.5
         tqdm.write(
             f"step {bad_step}: loss non-finite or exploding; rolled back to step {self.step}, "
             f"learning rate scale now {self.lr_scale}"
