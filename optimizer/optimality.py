@@ -60,6 +60,14 @@ def _search(problem: Problem, candidates: np.ndarray, score) -> tuple[float, tup
     return best, best_set
 
 
+def _by_receiver(links, rx: np.ndarray) -> dict[int, list]:
+    """Groups link indices by their receiving vehicle."""
+    per_rx: dict[int, list] = {}
+    for link in links:
+        per_rx.setdefault(int(rx[link]), []).append(link)
+    return per_rx
+
+
 def best_p2(problem: Problem, P: np.ndarray, u: np.ndarray, d: np.ndarray, allowed: np.ndarray) -> tuple[float, tuple]:
     """(optimal value, link indices) of P2 for fixed rates, by enumeration."""
     ut = problem.scn.utility
@@ -68,11 +76,8 @@ def best_p2(problem: Problem, P: np.ndarray, u: np.ndarray, d: np.ndarray, allow
     tx, rx = problem.tx, problem.rx
 
     def score(links):
-        per_rx: dict[int, list] = {}
-        for link in links:
-            per_rx.setdefault(int(rx[link]), []).append(link)
         value = 0.0
-        for j, ls in per_rx.items():
+        for j, ls in _by_receiver(links, rx).items():
             if sum(u[l] for l in ls) > problem.phi[j] + _TOL or sum(chi[l] for l in ls) > problem.energy_for_links[j] + _TOL:
                 return None
             value += ut.omega1_per_Mbit_per_s * sum(P[l] * d[l] for l in ls)
@@ -90,11 +95,8 @@ def best_joint(problem: Problem, P: np.ndarray, allowed: np.ndarray) -> tuple[fl
     dens = np.where(problem.ratio_ok, P / problem.rho, 0.0)
 
     def score(links):
-        per_rx: dict[int, list] = {}
-        for link in links:
-            per_rx.setdefault(int(rx[link]), []).append(link)
         value = 0.0
-        for j, ls in per_rx.items():
+        for j, ls in _by_receiver(links, rx).items():
             e_tx = problem.tau_t[j] * sum(problem.P_t[tx[l]] for l in ls)
             room = min((problem.E_T[j] - e_tx) / (problem.eps[j] * problem.tau_c[j]) - A[j], problem.phi[j])
             if room < -_TOL:
