@@ -65,12 +65,19 @@ def clamped_run(lut_file, tmp_path_factory):
     return out, stdout, caught
 
 
+def in_range_ratio(table) -> float:
+    """A ratio in the middle (log scale) of the test table's range, whatever model ships."""
+    lo, hi = table.ratio_range
+    return round(float(np.sqrt(lo * hi)), 6)
+
+
 @pytest.fixture(scope="module")
-def in_range_run(lut_file, tmp_path_factory):
-    """The small scenario with r_min = η = 0.045, a ratio inside the test table's range."""
+def in_range_run(lut_file, table, tmp_path_factory):
+    """The small scenario with r_min = η inside the test table's range."""
     tmp = tmp_path_factory.mktemp("in_range")
     data = yaml.safe_load(SMALL.read_text())
-    data["compression"].update(r_min=0.045, eta=0.045, blur_m=0.02)
+    r = in_range_ratio(table)
+    data["compression"].update(r_min=r, eta=r, blur_m=0.02)
     scenario = tmp / "low_ratio.yaml"
     scenario.write_text(yaml.safe_dump(data))
     rc, stdout, stderr, caught = run_pipeline("--scenario", scenario, "--out", tmp / "out", "--lut", lut_file)
@@ -131,9 +138,10 @@ def test_ratios_inside_the_table_are_met_without_a_warning(in_range_run, table):
     out, _, caught = in_range_run
     doc, _ = _outputs(out)
     assert doc["links"] and not caught and doc["summary"]["clamped"] == 0
+    r = in_range_ratio(table)
     for link in doc["links"]:
-        assert link["clamped"] is False and link["r"] == pytest.approx(0.045)
-        assert link["lmbda"] == pytest.approx(table.lmbda_for_ratio(0.045), rel=1e-6)
+        assert link["clamped"] is False and link["r"] == pytest.approx(r)
+        assert link["lmbda"] == pytest.approx(table.lmbda_for_ratio(r), rel=1e-6)
         assert abs(link["relative_error"]) < 0.5  # table mode: near the target, as the calibration crops predict
 
 
