@@ -53,3 +53,26 @@ def other_model_file(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("other") / "other.safetensors"
     save_model(model, path)
     return path
+
+
+@pytest.fixture(scope="session")
+def small_table():
+    """``small_table(codec, paths, points)``: a λ table measured on 96x96 crops (a fraction of a second)."""
+    from pacp_codec.image import load_image
+    from pacp_codec.lut import build_table
+
+    def build(codec, paths, points: int):
+        images = [load_image(p)[:96, :96].copy() for p in paths]
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "rate does not increase with")  # an under-trained model may be non-monotone
+            return build_table(codec, images, list(np.geomspace(*codec.lmbda_range, points)))
+
+    return build
+
+
+@pytest.fixture(scope="module")
+def lut_file(table, tmp_path_factory):
+    """The module's ``table`` fixture saved as a JSON λ table."""
+    path = tmp_path_factory.mktemp("lut") / "lut.json"
+    table.save(path)
+    return path

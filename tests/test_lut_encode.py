@@ -1,7 +1,7 @@
 """Rate targeting: table mode and exact mode, through the API and ``pacp encode --ratio/--bpp``."""
 
 import shutil
-import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,25 +10,16 @@ from pacp_codec.cli import main
 from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec, bits_per_pixel
 from pacp_codec.image import load_image
 from pacp_codec.lut import (
-    EXACT_TOLERANCE, LambdaTable, LutError, RateTargetWarning, build_table, default_table_path, ratio_from_bpp,
+    EXACT_TOLERANCE, LambdaTable, LutError, RateTargetWarning, default_table_path, ratio_from_bpp,
 )
 
+SAMPLE_DIR = Path(__file__).resolve().parents[1] / "samples"
 SAMPLES = ["cid22_val_0.png", "cid22_val_1.png", "dashcam_000.png", "dashcam_060.png", "dashcam_120.png", "dashcam_180.png"]
 
 
 @pytest.fixture(scope="module")
-def table(codec):
-    images = [load_image(f"samples/{name}")[:96, :96].copy() for name in SAMPLES[::2]]
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "rate does not increase with")  # an under-trained model may be non-monotone
-        return build_table(codec, images, list(np.geomspace(*codec.lmbda_range, 5)))
-
-
-@pytest.fixture(scope="module")
-def lut_file(table, tmp_path_factory):
-    path = tmp_path_factory.mktemp("lut") / "lut.json"
-    table.save(path)
-    return path
+def table(codec, small_table):
+    return small_table(codec, [SAMPLE_DIR / name for name in SAMPLES[::2]], 5)
 
 
 @pytest.mark.parametrize("name", SAMPLES)

@@ -23,7 +23,7 @@ from pacp_codec.bitstream import bits_per_pixel
 from pacp_codec.cli import main
 from pacp_codec.codec import DEFAULT_CHECKPOINT
 from pacp_codec.image import load_image
-from pacp_codec.lut import RateTargetWarning, build_table
+from pacp_codec.lut import RateTargetWarning
 from pacp_codec.metrics import psnr
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,19 +32,9 @@ FRAMES = sorted((ROOT / "samples").glob("dashcam_*.png"))
 
 
 @pytest.fixture(scope="module")
-def table(codec):
-    """A small λ table of the shipped model, measured on 96x96 crops of the frames (a fraction of a second)."""
-    images = [load_image(p)[:96, :96].copy() for p in FRAMES[::2]]
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "rate does not increase with")  # an under-trained model may be non-monotone
-        return build_table(codec, images, list(np.geomspace(*codec.lmbda_range, 4)))
-
-
-@pytest.fixture(scope="module")
-def lut_file(table, tmp_path_factory):
-    path = tmp_path_factory.mktemp("lut") / "lut.json"
-    table.save(path)
-    return path
+def table(codec, small_table):
+    """A small λ table of the shipped model, measured on crops of the frames."""
+    return small_table(codec, FRAMES[::2], 4)
 
 
 def run_pipeline(*args) -> tuple[int, str, str, list]:
