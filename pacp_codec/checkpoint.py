@@ -30,7 +30,8 @@ from .errors import CheckpointError
 from .fileio import atomic_write
 from .models import MAEConfig, ModulatedAutoencoder
 
-MODEL_FORMAT = "pacp-mae"
+#: Version 2: the entropy bottleneck's density scales with the latent gain (ScaledEntropyBottleneck).
+MODEL_FORMAT = "pacp-mae/2"
 
 
 def model_id(model: ModulatedAutoencoder) -> bytes:
@@ -42,9 +43,20 @@ def model_id(model: ModulatedAutoencoder) -> bytes:
     return digest.digest()[:8]
 
 
+def check_format(fmt: object, path: Path) -> None:
+    """Refuses files of another or an older model format, naming which."""
+    if fmt == MODEL_FORMAT:
+        return
+    if fmt in ("pacp-mae", None):
+        raise CheckpointError(
+            f"{path}: model of an older pacp format ({fmt or 'unversioned'}, before the λ-scaled entropy "
+            f"bottleneck); this version reads {MODEL_FORMAT}: retrain or use the shipped model"
+        )
+    raise CheckpointError(f"{path}: not a pacp model file (format {fmt!r})")
+
+
 def save_model(model: ModulatedAutoencoder, path: str | os.PathLike, **provenance: Any) -> None:
-    """Writes weights + CDF tables of ``model`` to a safetensors model file."""
-    model.update(force=True)
+    """Writes the weights of ``model`` to a safetensors model file."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     metadata = {
@@ -55,22 +67,19 @@ def save_model(model: ModulatedAutoencoder, path: str | os.PathLike, **provenanc
     atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata=metadata))
 
 
-def _model_from_state(config: dict, state: dict, source: Path, update: bool) -> ModulatedAutoencoder:
+def _model_from_state(config: dict, state: dict, source: Path) -> ModulatedAutoencoder:
     try:
         model = ModulatedAutoencoder(MAEConfig.from_dict(config))
         model.load_state_dict(state)
     except (ValueError, RuntimeError, KeyError, TypeError) as exc:
         raise CheckpointError(f"{source}: weights do not fit the model it describes ({exc})") from None
-    if update:
-        model.update(force=True)
     return model.eval()
 
 
 def load_model(path: str | os.PathLike) -> tuple[ModulatedAutoencoder, dict]:
     """Loads a model file (``.safetensors``) or a training checkpoint (``.pt``).
 
-    Returns the model in eval mode with its entropy coder tables ready, and the
-    provenance metadata.
+    Returns the model in eval mode and the provenance metadata.
     """
     path = Path(path)
     if not path.is_file():
@@ -78,15 +87,15 @@ def load_model(path: str | os.PathLike) -> tuple[ModulatedAutoencoder, dict]:
     if path.suffix == ".pt":
         state = load_training_state(path)
         try:
-            config, weights = state["model_config"], state["model"]
-        except (KeyError, TypeError):
+            config, weights, fmt = state["model_config"], state["model"], state.get("model_format")
+        except (KeyError, TypeError, AttributeError):
             raise CheckpointError(f"{path}: not a pacp training checkpoint") from None
-        return _model_from_state(config, weights, path, update=True), {"step": state.get("step")}
+        check_format(fmt, path)
+        return _model_from_state(config, weights, path), {"step": state.get("step")}
     try:
         with safe_open(str(path), framework="pt") as fh:
             metadata = fh.metadata() or {}
-        if metadata.get("format") != MODEL_FORMAT:
-            raise CheckpointError(f"{path}: not a pacp model file (format {metadata.get('format')!r})")
+        check_format(metadata.get("format"), path)
         config = json.loads(metadata["config"])
         provenance = json.loads(metadata.get("provenance", "{}"))
         weights = load_file(str(path))
@@ -94,7 +103,7 @@ def load_model(path: str | os.PathLike) -> tuple[ModulatedAutoencoder, dict]:
         raise
     except (SafetensorError, OSError, ValueError, KeyError) as exc:
         raise CheckpointError(f"{path}: unreadable model file ({exc})") from None
-    return _model_from_state(config, weights, path, update=False), provenance
+    return _model_from_state(config, weights, path), provenance
 
 
 def save_training_state(state: dict, path: str | os.PathLike) -> None:

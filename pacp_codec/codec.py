@@ -127,10 +127,10 @@ class Codec:
         """Decodes a ``.pacp`` file into an (H, W, 3) uint8 array."""
         header, payload = self._parse(data)
         shape = ((header.height + header.pad_bottom) // STRIDE, (header.width + header.pad_right) // STRIDE)
-        y_hat = self.model.decode_latent([[payload]], shape)
+        y_hat = self.model.decode_latent([[payload]], shape, header.lmbda)
         # Accept only payloads the encoder could have produced: re-encoding the
         # decoded symbols must give the same bytes back.
-        if self.model.entropy_bottleneck.compress(y_hat)[0] != payload:
+        if self.model.encode_latent(y_hat, header.lmbda) != payload:
             raise BitstreamError("corrupt payload: it does not decode to a valid latent")
         with torch.no_grad():
             x_hat = self.model.synthesis(y_hat, header.lmbda).clamp_(0, 1)

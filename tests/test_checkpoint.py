@@ -45,6 +45,19 @@ def test_unreadable_and_foreign_model_files(tmp_path):
         load_model(foreign)
 
 
+def test_model_of_an_older_format_is_refused(tmp_path):
+    from safetensors.torch import save_file
+
+    old = tmp_path / "old.safetensors"
+    save_file({"w": torch.zeros(2)}, str(old), metadata={"format": "pacp-mae", "config": "{}"})
+    with pytest.raises(CheckpointError, match="older pacp format"):
+        load_model(old)
+    state = tmp_path / "old.pt"
+    save_training_state({"model_config": {}, "model": {}, "step": 3}, state)
+    with pytest.raises(CheckpointError, match="older pacp format"):
+        load_model(state)
+
+
 def test_shipped_model_loads(codec):
     model, provenance = load_model(DEFAULT_CHECKPOINT)
     assert model.config == codec.model.config

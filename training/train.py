@@ -21,7 +21,7 @@ import torch.distributed as dist
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from pacp_codec.checkpoint import load_model, load_training_state, save_model, save_training_state
+from pacp_codec.checkpoint import MODEL_FORMAT, check_format, load_model, load_training_state, save_model, save_training_state
 from pacp_codec.errors import CheckpointError, PacpError
 from pacp_codec.image import pad_to_multiple, to_uint8
 from pacp_codec.metrics import psnr
@@ -138,6 +138,7 @@ class Trainer:
     def _state(self) -> dict:
         return {
             "step": self.step,
+            "model_format": MODEL_FORMAT,
             "model_config": self.cfg.model.to_dict(),
             "train_config": self.cfg.to_dict(),
             "model": copy.deepcopy(self.model.state_dict()),
@@ -175,6 +176,7 @@ class Trainer:
     def _load(self, path: str) -> None:
         state = load_training_state(path)
         try:
+            check_format(state.get("model_format"), Path(path))
             if MAEConfig.from_dict(state["model_config"]) != self.cfg.model:
                 raise CheckpointError(
                     f"{path}: checkpoint model {state['model_config']} differs from the config's "
