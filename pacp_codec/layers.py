@@ -2,7 +2,8 @@
 
 GDN/IGDN come from :mod:`compressai.layers`; this module adds the
 modulation/demodulation network of the paper's appendix "Network Structure
-Details" (R-D mapping -> fully connected layers with ReLU -> exponential layer).
+Details" (R-D mapping -> fully connected layers with ReLU -> exponential layer),
+and a faster inference path for the decoder's last transposed convolution.
 """
 
 from __future__ import annotations
@@ -11,7 +12,8 @@ import math
 from typing import Sequence
 
 import torch
-from torch import nn
+import torch.nn.functional as F
+from torch import Tensor, nn
 
 
 class ModulationNetwork(nn.Module):
@@ -77,3 +79,50 @@ class ModulationNetwork(nn.Module):
         h = torch.relu(self.fc2(torch.relu(self.fc1(t))))
         scales = torch.exp(self.out(h))
         return [s[:, :, None, None] for s in torch.split(scales, self.channels, dim=1)]
+
+
+class SubpixelConvTranspose2d(nn.ConvTranspose2d):
+    """``nn.ConvTranspose2d`` that runs as a convolution + pixel shuffle at inference.
+
+    A transposed convolution of stride s is s² interleaved ordinary
+    convolutions, one per phase of its kernel (the sub-pixel view of Shi et
+    al., 2016): the kernel is zero-padded to a multiple of s, split into
+    phases, and a plain convolution with ``s²·C_out`` outputs followed by
+    ``pixel_shuffle(s)`` gives the same result, to float rounding, from the
+    same weights. For the MAE's last layer (9x9, stride 4, 3 outputs)
+    PyTorch's CPU transposed convolution is slow and this form takes about
+    half the time. With gradients enabled (training) the standard operator is
+    used: its backward pass is the faster one there.
+
+    Supports the CompressAI ``deconv`` geometry: square kernel and stride,
+    ``padding`` a multiple of the stride, ``output_padding = stride - 1``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int) -> None:
+        super().__init__(
+            in_channels, out_channels, kernel_size, stride=stride,
+            padding=kernel_size // 2, output_padding=stride - 1,
+        )
+        if (kernel_size // 2) % stride:
+            raise ValueError(f"padding {kernel_size // 2} is not a multiple of the stride {stride}")
+
+    def _subpixel_weight(self) -> Tensor:
+        c_in, c_out, k, _ = self.weight.shape
+        s = self.stride[0]
+        taps = -(-k // s)
+        w = F.pad(self.weight, (0, s * taps - k, 0, s * taps - k))
+        w = w.reshape(c_in, c_out, taps, s, taps, s).flip(2, 4)  # tap q -> offset (taps - 1 - q)
+        return w.permute(1, 3, 5, 0, 2, 4).reshape(c_out * s * s, c_in, taps, taps)
+
+    def forward(self, x: Tensor, output_size: list[int] | None = None) -> Tensor:
+        if torch.is_grad_enabled() or output_size is not None:
+            return super().forward(x, output_size)
+        s = self.stride[0]
+        taps = -(-self.kernel_size[0] // s)
+        before, after = taps - 1 - self.padding[0] // s, self.padding[0] // s
+        out = F.conv2d(
+            F.pad(x, (before, after, before, after)),
+            self._subpixel_weight(),
+            None if self.bias is None else self.bias.repeat_interleave(s * s),
+        )
+        return F.pixel_shuffle(out, s)

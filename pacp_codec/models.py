@@ -5,9 +5,10 @@ Encoder:  x -> conv 9x9/4 -> GDN -> ×m1(λ) -> conv 5x5/2 -> GDN -> ×m2(λ)
 Decoder:  ŷ -> IGDN -> ×d1(λ) -> deconv 5x5/2 -> IGDN -> ×d2(λ)
             -> deconv 5x5/2 -> IGDN -> ×d3(λ) -> deconv 9x9/4 = x̂
 
-``y`` is coded with CompressAI's factorized ``EntropyBottleneck``: additive
-uniform noise during training, rounding and the range coder in
-``compress``/``decompress``. One set of weights serves every λ in the trained
+``y`` is coded with CompressAI's factorized ``EntropyBottleneck``, whose
+density here scales with the latent gain m3(λ)
+(:class:`~pacp_codec.entropy.ScaledEntropyBottleneck`): additive uniform noise
+during training, rounding and the range coder in ``compress``/``decompress``. One set of weights serves every λ in the trained
 range, which is the multi-R-D problem of the paper's eq. (optimized multi R-D):
 ``min R(ŷ; θ, λ) + λ · D(x, x̂; θ, ξ, λ)`` over λ.
 """
@@ -18,15 +19,14 @@ import math
 from dataclasses import asdict, dataclass, fields
 
 import torch
-from compressai.entropy_models import EntropyBottleneck
 from compressai.layers import GDN
 from compressai.models import CompressionModel
 from compressai.models.utils import conv, deconv
 from compressai.ops import quantize_ste
 from torch import Tensor, nn
 
-from .entropy import IsolatedEntropyCoder
-from .layers import ModulationNetwork
+from .entropy import IsolatedEntropyCoder, ScaledEntropyBottleneck
+from .layers import ModulationNetwork, SubpixelConvTranspose2d
 
 #: The network's total down-sampling factor (4 · 2 · 2); inputs are padded to it.
 STRIDE = 16
@@ -75,21 +75,21 @@ class ModulatedAutoencoder(CompressionModel):
         lmbda_range = (config.lmbda_min, config.lmbda_max)
         # Half the log-range of λ: the latent gain that an MSE-optimal uniform
         # quantiser would apply (step ∝ 1/sqrt(λ)), see ModulationNetwork.
-        latent_gain = 0.5 * math.log(config.lmbda_max / config.lmbda_min)
+        gain_span = 0.5 * math.log(config.lmbda_max / config.lmbda_min)
 
         self.g_a = nn.ModuleList([conv(3, N, 9, 4), conv(N, N, 5, 2), conv(N, M, 5, 2)])
         self.gdn = nn.ModuleList([GDN(N), GDN(N), GDN(M)])
         self.modulation = ModulationNetwork(
-            [N, N, M], lmbda_range, config.hidden, gain_init=[0.0, 0.0, latent_gain]
+            [N, N, M], lmbda_range, config.hidden, gain_init=[0.0, 0.0, gain_span]
         )
 
         self.igdn = nn.ModuleList([GDN(M, inverse=True), GDN(N, inverse=True), GDN(N, inverse=True)])
-        self.g_s = nn.ModuleList([deconv(M, N, 5, 2), deconv(N, N, 5, 2), deconv(N, 3, 9, 4)])
+        self.g_s = nn.ModuleList([deconv(M, N, 5, 2), deconv(N, N, 5, 2), SubpixelConvTranspose2d(N, 3, 9, 4)])
         self.demodulation = ModulationNetwork(
-            [M, N, N], lmbda_range, config.hidden, gain_init=[-latent_gain, 0.0, 0.0]
+            [M, N, N], lmbda_range, config.hidden, gain_init=[-gain_span, 0.0, 0.0]
         )
 
-        self.entropy_bottleneck = EntropyBottleneck(M)
+        self.entropy_bottleneck = ScaledEntropyBottleneck(M)
         eb = self.entropy_bottleneck
         eb.entropy_coder = IsolatedEntropyCoder(eb.entropy_coder)
 
@@ -105,12 +105,16 @@ class ModulatedAutoencoder(CompressionModel):
             raise ValueError(f"need one λ or one per image: got {lmbda.numel()} for {batch} images")
         return lmbda
 
-    def analysis(self, x: Tensor, lmbda: Tensor | float) -> Tensor:
-        """Encoder transform f(x; θ, λ): image in [0, 1] -> latent y."""
+    def analysis(self, x: Tensor, lmbda: Tensor | float) -> tuple[Tensor, Tensor]:
+        """Encoder transform f(x; θ, λ): image in [0, 1] -> latent y, and y's gain m3(λ)."""
         scales = self.modulation(self._lmbda_vector(lmbda, x.shape[0], x.device))
         for conv_layer, gdn, m in zip(self.g_a, self.gdn, scales):
             x = gdn(conv_layer(x)) * m
-        return x
+        return x, scales[-1]
+
+    def latent_gain(self, lmbda: Tensor | float) -> Tensor:
+        """m3(λ), shape (B, M, 1, 1): the gain that sets the latent's quantisation step."""
+        return self.modulation(self._lmbda_vector(lmbda, 1, self.modulation.fc1.weight.device))[-1]
 
     def synthesis(self, y_hat: Tensor, lmbda: Tensor | float) -> Tensor:
         """Decoder transform H(ŷ; ξ, λ): quantised latent -> image (not clamped)."""
@@ -130,10 +134,10 @@ class ModulatedAutoencoder(CompressionModel):
         sees at test time (Minnen & Singh, 2020). In eval mode the latent is
         always rounded.
         """
-        y = self.analysis(x, lmbda)
-        y_tilde, y_likelihoods = self.entropy_bottleneck(y)
+        y, gain = self.analysis(x, lmbda)
+        y_tilde, y_likelihoods = self.entropy_bottleneck(y, gain)
         if quantization == "mixed" and self.training:
-            medians = self.entropy_bottleneck.quantiles[:, 0, 1].detach().view(1, -1, 1, 1)
+            medians = self.entropy_bottleneck.medians(gain)
             y_tilde = quantize_ste(y - medians) + medians
         elif quantization not in ("noise", "mixed"):
             raise ValueError(f"quantization must be 'noise' or 'mixed', got {quantization!r}")
@@ -142,17 +146,21 @@ class ModulatedAutoencoder(CompressionModel):
     @torch.no_grad()
     def compress(self, x: Tensor, lmbda: Tensor | float) -> dict:
         """Rounds the latent and range-codes it; ``x`` must be padded to :data:`STRIDE`."""
-        y = self.analysis(x, lmbda)
-        strings = self.entropy_bottleneck.compress(y)
-        return {"strings": [strings], "shape": tuple(y.shape[-2:])}
+        y, gain = self.analysis(x, lmbda)
+        return {"strings": [self.entropy_bottleneck.compress(y, gain)], "shape": tuple(y.shape[-2:])}
 
     @torch.no_grad()
-    def decode_latent(self, strings: list, shape: tuple[int, int]) -> Tensor:
-        """Range-decodes the rounded latent ŷ of shape (1, M, *shape)."""
-        return self.entropy_bottleneck.decompress(strings[0], shape)
+    def decode_latent(self, strings: list, shape: tuple[int, int], lmbda: float) -> Tensor:
+        """Range-decodes the rounded latent ŷ, shape (1, M, *shape), of one image coded at ``lmbda``."""
+        return self.entropy_bottleneck.decompress(strings[0], shape, self.latent_gain(lmbda))
+
+    @torch.no_grad()
+    def encode_latent(self, y_hat: Tensor, lmbda: float) -> bytes:
+        """Range-codes a rounded latent ŷ (1, M, h, w) coded at ``lmbda``: the inverse of :meth:`decode_latent`."""
+        return self.entropy_bottleneck.compress(y_hat, self.latent_gain(lmbda))[0]
 
     @torch.no_grad()
     def decompress(self, strings: list, shape: tuple[int, int], lmbda: Tensor | float) -> dict:
         """Inverse of :meth:`compress`; returns x̂ clamped to [0, 1]."""
-        y_hat = self.decode_latent(strings, shape)
+        y_hat = self.decode_latent(strings, shape, lmbda)
         return {"x_hat": self.synthesis(y_hat, lmbda).clamp_(0, 1)}
