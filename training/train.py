@@ -56,16 +56,17 @@ def validate(model: ModulatedAutoencoder, images: list[torch.Tensor], lmbdas: li
     """
     was_training = model.training
     model.eval()
+    device = next(model.parameters()).device
     results = {}
     for lmbda in lmbdas:
         bpps, psnrs = [], []
         for img in images:
-            x = img[None].float().div(255.0)
+            x = img[None].to(device).float().div(255.0)
             h, w = x.shape[-2:]
             padded, _ = pad_to_multiple(x, STRIDE)
             out = model(padded, lmbda)
             bpps.append(float(bits_per_pixel(out["likelihoods"], h * w)))
-            psnrs.append(psnr(img.permute(1, 2, 0).numpy(), to_uint8(out["x_hat"][..., :h, :w])))
+            psnrs.append(psnr(img.permute(1, 2, 0).numpy(), to_uint8(out["x_hat"][..., :h, :w].cpu())))
         results[lmbda] = {"bpp": sum(bpps) / len(bpps), "psnr": sum(psnrs) / len(psnrs)}
     model.train(was_training)
     return results
@@ -279,9 +280,12 @@ class Trainer:
         with torch.no_grad():
             self.model.eval()
             img = self.val_images[0][None].float().div(255.0)
-            padded, _ = pad_to_multiple(img, STRIDE)
+            padded, _ = pad_to_multiple(img.to(self.device), STRIDE)
             h, w = img.shape[-2:]
-            recs = [self.model(padded, lm)["x_hat"][..., :h, :w].clamp(0, 1) for lm in (self.val_lmbdas[0], self.val_lmbdas[-1])]
+            recs = [
+                self.model(padded, lm)["x_hat"][..., :h, :w].clamp(0, 1).cpu()
+                for lm in (self.val_lmbdas[0], self.val_lmbdas[-1])
+            ]
             self.model.train()
         self.writer.add_images("val/original_lowest_highest_lambda", torch.cat([img] + recs), self.step)
 
