@@ -235,6 +235,6 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         for string, s_i in zip(strings, scale):
             indexes = torch.arange(self.channels, dtype=torch.int32).view(-1, 1, 1).expand(-1, *size)
             values = self.entropy_coder.decode_with_indexes(string, indexes.reshape(-1).tolist(), *self.tables(s_i))
-            symbols = torch.as_tensor(np.asarray(values), dtype=torch.float32).reshape(self.channels, *size)
+            symbols = torch.from_numpy(np.asarray(values, dtype=np.float32)).reshape(self.channels, *size)
             out.append(symbols + self._symbol_offsets(s_i))
         return torch.stack(out)

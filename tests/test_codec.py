@@ -83,7 +83,9 @@ def test_bpp_is_whole_file(codec, sample_image):
 def test_same_file_decodes_identically(codec, sample_image):
     data = codec.compress(sample_image, 0.005)
     assert codec.compress(sample_image, 0.005) == data
-    first = codec.decompress(data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a clean decode says nothing
+        first = codec.decompress(data)
     for _ in range(3):
         assert np.array_equal(codec.decompress(data), first)
 
