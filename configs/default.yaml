@@ -13,7 +13,7 @@ data:
 optim:
   seed: 0
   batch_size: 8
-  max_steps: 16000
+  max_steps: 23000
   lr: 3.0e-4
   aux_lr: 1.0e-3
   lr_milestones: [0.8, 0.93]
