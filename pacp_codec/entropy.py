@@ -212,7 +212,11 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
 
     def _symbol_offsets(self, scale: Tensor) -> Tensor:
         """Medians ``s·μ`` (C, 1, 1) at the coding scale: ``y = symbol + offset``."""
-        return (self.quantiles[:, 0, 1].detach() * self.coding_scale(scale)).view(-1, 1, 1)
+        return self.medians(self.coding_scale(scale).view(1, -1, 1, 1))[0]
+
+    def _indexes(self, size: tuple[int, int]) -> list[int]:
+        """The CDF index (the channel) of every symbol of one latent of spatial ``size``."""
+        return torch.arange(self.channels, dtype=torch.int32).view(-1, 1, 1).expand(-1, *size).reshape(-1).tolist()
 
     @torch.no_grad()
     def compress(self, y: Tensor, scale: Tensor) -> list[bytes]:
@@ -220,10 +224,9 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         strings = []
         for y_i, s_i in zip(y, scale):
             symbols = torch.round(y_i - self._symbol_offsets(s_i)).int()
-            indexes = torch.arange(self.channels, dtype=torch.int32).view(-1, 1, 1).expand_as(symbols)
             strings.append(
                 self.entropy_coder.encode_with_indexes(
-                    symbols.reshape(-1).tolist(), indexes.reshape(-1).tolist(), *self.tables(s_i)
+                    symbols.reshape(-1).tolist(), self._indexes(tuple(y_i.shape[-2:])), *self.tables(s_i)
                 )
             )
         return strings
@@ -233,8 +236,7 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         """Inverse of :meth:`compress`: the rounded latents ŷ, shape (B, C, *size)."""
         out = []
         for string, s_i in zip(strings, scale):
-            indexes = torch.arange(self.channels, dtype=torch.int32).view(-1, 1, 1).expand(-1, *size)
-            values = self.entropy_coder.decode_with_indexes(string, indexes.reshape(-1).tolist(), *self.tables(s_i))
+            values = self.entropy_coder.decode_with_indexes(string, self._indexes(size), *self.tables(s_i))
             symbols = torch.from_numpy(np.asarray(values, dtype=np.float32)).reshape(self.channels, *size)
             out.append(symbols + self._symbol_offsets(s_i))
         return torch.stack(out)

@@ -8,8 +8,8 @@ Decoder:  ŷ -> IGDN -> ×d1(λ) -> deconv 5x5/2 -> IGDN -> ×d2(λ)
 ``y`` is coded with CompressAI's factorized ``EntropyBottleneck``, whose
 density here scales with the latent gain m3(λ)
 (:class:`~pacp_codec.entropy.ScaledEntropyBottleneck`): additive uniform noise
-during training, rounding and the range coder in ``compress``/``decompress``. One set of weights serves every λ in the trained
-range, which is the multi-R-D problem of the paper's eq. (optimized multi R-D):
+during training, rounding and the range coder in ``compress``/``decompress``.
+One set of weights serves every λ in the trained range, which is the multi-R-D problem of the paper's eq. (optimized multi R-D):
 ``min R(ŷ; θ, λ) + λ · D(x, x̂; θ, ξ, λ)`` over λ.
 """
 
@@ -113,7 +113,7 @@ class ModulatedAutoencoder(CompressionModel):
         return x, scales[-1]
 
     def latent_gain(self, lmbda: Tensor | float) -> Tensor:
-        """m3(λ), shape (B, M, 1, 1): the gain that sets the latent's quantisation step."""
+        """m3(λ) of one image, shape (1, M, 1, 1): the gain that sets the latent's quantisation step."""
         return self.modulation(self._lmbda_vector(lmbda, 1, self.modulation.fc1.weight.device))[-1]
 
     def synthesis(self, y_hat: Tensor, lmbda: Tensor | float) -> Tensor:
