@@ -89,10 +89,11 @@ class SubpixelConvTranspose2d(nn.ConvTranspose2d):
     al., 2016): the kernel is zero-padded to a multiple of s, split into
     phases, and a plain convolution with ``s²·C_out`` outputs followed by
     ``pixel_shuffle(s)`` gives the same result, to float rounding, from the
-    same weights. For the MAE's last layer (9x9, stride 4, 3 outputs)
-    PyTorch's CPU transposed convolution is slow and this form takes about
-    half the time. With gradients enabled (training) the standard operator is
-    used: its backward pass is the faster one there.
+    same weights. For the MAE's last layer (9x9, stride 4, 3 outputs) this
+    form is faster on the CPU at inference (``scripts/bench_subpixel.py``:
+    41 ms against 50 ms at 768x512, 2 threads); for the 5x5/s2 layers and in a
+    training step it is not, so with gradients enabled the standard operator
+    runs.
 
     Supports the CompressAI ``deconv`` geometry: square kernel and stride,
     ``padding`` a multiple of the stride, ``output_padding = stride - 1``.
@@ -117,6 +118,9 @@ class SubpixelConvTranspose2d(nn.ConvTranspose2d):
     def forward(self, x: Tensor, output_size: list[int] | None = None) -> Tensor:
         if torch.is_grad_enabled() or output_size is not None:
             return super().forward(x, output_size)
+        return self._subpixel_forward(x)
+
+    def _subpixel_forward(self, x: Tensor) -> Tensor:
         s = self.stride[0]
         taps = -(-self.kernel_size[0] // s)
         before, after = taps - 1 - self.padding[0] // s, self.padding[0] // s
