@@ -30,9 +30,12 @@ class Codec:
     """Compresses images with a :class:`ModulatedAutoencoder` at any λ of its trained range."""
 
     def __init__(self, model: ModulatedAutoencoder, provenance: dict | None = None) -> None:
-        self.model = model.eval()
-        self.provenance = provenance or {}
         self.model_id = model_id(model)
+        # Inference runs in channels-last layout (weights and activations): the
+        # same arithmetic, faster oneDNN convolutions on the CPU
+        # (scripts/bench_inference.py times both layouts).
+        self.model = model.eval().to(memory_format=torch.channels_last)
+        self.provenance = provenance or {}
         #: the file the model was loaded from (set by :meth:`from_checkpoint`); its λ table lies beside it
         self.checkpoint_path: Path | None = None
 
@@ -85,7 +88,7 @@ class Codec:
         lmbda = self.check_lmbda(lmbda)
         h, w = array.shape[:2]
         x, (pad_b, pad_r) = pad_to_multiple(to_tensor(array), STRIDE)
-        out = self.model.compress(x, lmbda)
+        out = self.model.compress(x.contiguous(memory_format=torch.channels_last), lmbda)
         header = bitstream.Header(self.model_id, lmbda, h, w, pad_b, pad_r)
         return bitstream.pack(header, out["strings"][0][0])
 
@@ -133,5 +136,6 @@ class Codec:
         if self.model.encode_latent(y_hat, header.lmbda) != payload:
             raise BitstreamError("corrupt payload: it does not decode to a valid latent")
         with torch.no_grad():
-            x_hat = self.model.synthesis(y_hat, header.lmbda).clamp_(0, 1)
+            x_hat = self.model.synthesis(y_hat.contiguous(memory_format=torch.channels_last), header.lmbda)
+            x_hat = x_hat.clamp_(0, 1)
         return to_uint8(x_hat[..., : header.height, : header.width])

@@ -90,7 +90,7 @@ class SubpixelConvTranspose2d(nn.ConvTranspose2d):
     phases, and a plain convolution with ``s²·C_out`` outputs followed by
     ``pixel_shuffle(s)`` gives the same result, to float rounding, from the
     same weights. For the MAE's last layer (9x9, stride 4, 3 outputs) this
-    form is faster on the CPU at inference (``scripts/bench_subpixel.py``:
+    form is faster on the CPU at inference (``scripts/bench_inference.py``:
     41 ms against 50 ms at 768x512, 2 threads); for the 5x5/s2 layers and in a
     training step it is not, so with gradients enabled the standard operator
     runs.
