@@ -1,5 +1,6 @@
 # Stage 2 of the shipped default model: continues the stage-1 weights of configs/default.yaml
-# (pacp train --config configs/default_stage2.yaml --init runs/v2/model.safetensors --out runs/v2s2)
+# (pacp train --config configs/default_stage2.yaml --init STAGE1.safetensors --out runs/v2s2,
+# where STAGE1 is the stage-1 model, e.g. runs/default/model.safetensors)
 # with a fresh optimiser at a lower learning rate and a new data order.
 # Relative data paths are resolved against this file's folder; log.out against the working directory.
 model:
@@ -15,7 +16,7 @@ data:
 optim:
   seed: 1
   batch_size: 8
-  max_steps: 20000
+  max_steps: 40000
   lr: 1.0e-4
   aux_lr: 1.0e-3
   lr_milestones: [0.7, 0.9]

@@ -130,11 +130,7 @@ class Codec:
         """Decodes a ``.pacp`` file into an (H, W, 3) uint8 array."""
         header, payload = self._parse(data)
         shape = ((header.height + header.pad_bottom) // STRIDE, (header.width + header.pad_right) // STRIDE)
-        y_hat = self.model.decode_latent([[payload]], shape, header.lmbda)
-        # Accept only payloads the encoder could have produced: re-encoding the
-        # decoded symbols must give the same bytes back.
-        if self.model.encode_latent(y_hat, header.lmbda) != payload:
-            raise BitstreamError("corrupt payload: it does not decode to a valid latent")
+        y_hat = self.model.decode_latent([[payload]], shape, header.lmbda)  # checked, see IsolatedEntropyCoder
         with torch.no_grad():
             x_hat = self.model.synthesis(y_hat.contiguous(memory_format=torch.channels_last), header.lmbda)
             x_hat = x_hat.clamp_(0, 1)

@@ -9,8 +9,8 @@ interpreter. :class:`IsolatedEntropyCoder` keeps CompressAI's coder for
 encoding and runs each decode in a forked child process: a crash or a hang
 there becomes a :class:`~pacp_codec.errors.BitstreamError` in the caller, and
 the caller never shares memory with a decoder that ran on hostile bytes.
-Together with the re-encoding check in :mod:`pacp_codec.codec` this makes every
-accepted payload one that the encoder could have produced.
+Its re-encoding check makes every accepted payload one that the encoder could
+have produced.
 """
 
 from __future__ import annotations
@@ -53,7 +53,12 @@ def _read_exactly(fd: int, n: int, deadline: float) -> bytes:
 
 
 class IsolatedEntropyCoder:
-    """Drop-in for CompressAI's ``_EntropyCoder`` whose decoder runs in a child process."""
+    """Drop-in for CompressAI's ``_EntropyCoder`` whose decoder runs in a child process.
+
+    A decode succeeds only if the decoded symbols re-encode to exactly the
+    payload, so trailing bytes or a stream the encoder could not have written
+    are refused.
+    """
 
     def __init__(self, coder) -> None:
         self._coder = coder
@@ -100,6 +105,10 @@ class IsolatedEntropyCoder:
             os.waitpid(pid, 0)
         if np.abs(values).max(initial=0) > MAX_SYMBOL:
             raise BitstreamError("corrupt payload: decoded symbols out of range")
+        # Accept only payloads the encoder could have produced: re-encoding the
+        # decoded symbols must give the same bytes back.
+        if self._coder.encode_with_indexes(values.tolist(), indexes, cdfs, cdf_lengths, offsets) != string:
+            raise BitstreamError("corrupt payload: it does not decode to a valid latent")
         return values
 
 
@@ -133,6 +142,7 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
     def __init__(self, channels: int, **kwargs) -> None:
         super().__init__(channels, **kwargs)
         self._tables_cache: tuple | None = None
+        self._indexes_cache: tuple | None = None
 
     def update(self, force: bool = False, update_quantiles: bool = False) -> bool:
         """Refreshes the quantiles if asked; CDF tables are per λ (see :meth:`tables`)."""
@@ -215,8 +225,12 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         return self.medians(self.coding_scale(scale).view(1, -1, 1, 1))[0]
 
     def _indexes(self, size: tuple[int, int]) -> list[int]:
-        """The CDF index (the channel) of every symbol of one latent of spatial ``size``."""
-        return torch.arange(self.channels, dtype=torch.int32).view(-1, 1, 1).expand(-1, *size).reshape(-1).tolist()
+        """The CDF index (the channel) of every symbol of one latent of spatial ``size`` (last size kept)."""
+        size = tuple(size)
+        if self._indexes_cache is None or self._indexes_cache[0] != size:
+            indexes = torch.arange(self.channels, dtype=torch.int32).view(-1, 1, 1).expand(-1, *size)
+            self._indexes_cache = (size, indexes.reshape(-1).tolist())
+        return self._indexes_cache[1]
 
     @torch.no_grad()
     def compress(self, y: Tensor, scale: Tensor) -> list[bytes]:

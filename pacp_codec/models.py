@@ -155,11 +155,6 @@ class ModulatedAutoencoder(CompressionModel):
         return self.entropy_bottleneck.decompress(strings[0], shape, self.latent_gain(lmbda))
 
     @torch.no_grad()
-    def encode_latent(self, y_hat: Tensor, lmbda: float) -> bytes:
-        """Range-codes a rounded latent ŷ (1, M, h, w) coded at ``lmbda``: the inverse of :meth:`decode_latent`."""
-        return self.entropy_bottleneck.compress(y_hat, self.latent_gain(lmbda))[0]
-
-    @torch.no_grad()
     def decompress(self, strings: list, shape: tuple[int, int], lmbda: Tensor | float) -> dict:
         """Inverse of :meth:`compress`; returns x̂ clamped to [0, 1]."""
         y_hat = self.decode_latent(strings, shape, lmbda)
