@@ -1,4 +1,4 @@
-# The recipe of the shipped default model (pacp_codec/pretrained/mae_default.safetensors).
+# Stage 1 of the shipped default model (pacp_codec/pretrained/mae_default.safetensors); stage 2 is configs/default_stage2.yaml.
 # Relative data paths are resolved against this file's folder; log.out against the working directory.
 model:
   N: 96

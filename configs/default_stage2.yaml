@@ -16,7 +16,7 @@ data:
 optim:
   seed: 1
   batch_size: 8
-  max_steps: 40000
+  max_steps: 30000
   lr: 1.0e-4
   aux_lr: 1.0e-3
   lr_milestones: [0.7, 0.9]
