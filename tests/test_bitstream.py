@@ -78,6 +78,13 @@ def test_garbage_payload_with_valid_checksum_is_refused(codec, small_file):
             codec.decompress(bitstream.pack(header, garbage))
 
 
+def test_payload_with_extra_bytes_is_refused_by_the_reencoding_check(codec, small_file):
+    """The range decoder ignores bytes after the stream; only re-encoding the symbols notices them."""
+    header, payload = bitstream.unpack(small_file, 16)
+    with pytest.raises(BitstreamError, match="does not decode to a valid latent"):
+        codec.decompress(bitstream.pack(header, payload + b"\x00\x00"))
+
+
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_fuzz_damaged_files_never_crash(codec, small_file, data):
