@@ -68,6 +68,27 @@ class ModulationNetwork(nn.Module):
             self.out.bias[start : start + c] = -g / 2
             start += c
 
+    @torch.no_grad()
+    def set_lmbda_range(self, lmbda_range: tuple[float, float]) -> None:
+        """Re-anchors the R-D mapping to a new λ range; the map λ -> scales stays the same.
+
+        ``t`` is affine in log λ, so the old ``t`` is an affine function
+        ``a · t_new + b`` of the new one, and the first fully connected layer
+        absorbs it exactly (``W <- a W``, ``bias <- bias + b W``). A model can
+        then be trained on a wider range (``pacp train --init``) starting from
+        exactly what it computed before.
+        """
+        lo, hi = lmbda_range
+        if not 0 < lo < hi:
+            raise ValueError(f"λ range must satisfy 0 < min < max, got {lmbda_range}")
+        old_lo, old_hi = self.log_lmbda_range.tolist()
+        new_lo, new_hi = math.log(lo), math.log(hi)
+        a = (new_hi - new_lo) / (old_hi - old_lo)
+        b = (new_lo - old_lo) / (old_hi - old_lo)
+        self.fc1.bias.add_(b * self.fc1.weight[:, 0])
+        self.fc1.weight.mul_(a)
+        self.log_lmbda_range.copy_(torch.tensor([new_lo, new_hi]))
+
     def normalise(self, lmbda: torch.Tensor) -> torch.Tensor:
         """The R-D mapping: λ -> t in [0, 1] over the trained range (log scale)."""
         lo, hi = self.log_lmbda_range

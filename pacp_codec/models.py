@@ -16,7 +16,7 @@ One set of weights serves every λ in the trained range, which is the multi-R-D 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 import torch
 from compressai.layers import GDN
@@ -96,6 +96,18 @@ class ModulatedAutoencoder(CompressionModel):
     @property
     def lmbda_range(self) -> tuple[float, float]:
         return (self.config.lmbda_min, self.config.lmbda_max)
+
+    def set_lmbda_range(self, lmbda_min: float, lmbda_max: float) -> None:
+        """Moves the trained λ range without changing what the model computes at any λ.
+
+        Both modulation networks are re-anchored
+        (:meth:`~pacp_codec.layers.ModulationNetwork.set_lmbda_range`) and the
+        config follows, so a model can be fine-tuned on a wider range.
+        """
+        config = replace(self.config, lmbda_min=lmbda_min, lmbda_max=lmbda_max)
+        for network in (self.modulation, self.demodulation):
+            network.set_lmbda_range((lmbda_min, lmbda_max))
+        self.config = config
 
     def _lmbda_vector(self, lmbda: Tensor | float, batch: int, device: torch.device) -> Tensor:
         lmbda = torch.as_tensor(lmbda, dtype=torch.float32, device=device).reshape(-1)

@@ -1,4 +1,4 @@
-"""The decoder's sub-pixel transposed convolution equals PyTorch's, with and without gradients."""
+"""The decoder's sub-pixel transposed convolution equals PyTorch's; re-anchoring the modulation's λ range changes nothing it computes."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from pacp_codec.layers import SubpixelConvTranspose2d
+from pacp_codec.layers import ModulationNetwork, SubpixelConvTranspose2d
 
 
 @pytest.mark.parametrize(("k", "s", "shape"), [(9, 4, (2, 6, 5, 7)), (5, 2, (1, 4, 8, 3)), (3, 1, (1, 2, 4, 4))])
@@ -28,3 +28,18 @@ def test_subpixel_path_equals_transposed_convolution(k, s, shape):
 def test_geometry_without_a_phase_split_is_refused():
     with pytest.raises(ValueError, match="not a multiple of the stride"):
         SubpixelConvTranspose2d(4, 3, 5, 4)
+
+
+def test_re_anchoring_the_lmbda_range_keeps_every_scale():
+    torch.manual_seed(0)
+    net = ModulationNetwork([4, 6], (0.0018, 0.0932), hidden=8, gain_init=[0.0, 2.0])
+    for p in net.parameters():
+        p.data.add_(0.1 * torch.randn_like(p))
+    lmbdas = torch.tensor([0.0018, 0.004, 0.03, 0.0932])
+    before = net(lmbdas)
+    net.set_lmbda_range((0.00045, 0.2))
+    torch.testing.assert_close(net.normalise(torch.tensor([0.00045, 0.2])), torch.tensor([0.0, 1.0]))
+    for old, new in zip(before, net(lmbdas)):
+        torch.testing.assert_close(new, old, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="0 < min < max"):
+        net.set_lmbda_range((0.1, 0.01))

@@ -203,6 +203,14 @@ def test_frames_then_fine_tune_from_weights(tmp_path):
     model, _ = load_model(tmp_path / "ft" / "model.safetensors")
     assert not torch.equal(model.g_a[0].weight, base.g_a[0].weight)
 
+    wider = load_config(write_config(tmp_path, log={"out": str(tmp_path / "w")}, model={"lmbda_min": 0.0009}))
+    rebased = Trainer(wider, init=str(tmp_path / "base.safetensors")).model.eval()
+    assert rebased.config.lmbda_min == 0.0009
+    lmbdas = torch.tensor([base.config.lmbda_min, 0.01, base.config.lmbda_max])
+    for network in ("modulation", "demodulation"):
+        for new, old in zip(getattr(rebased, network)(lmbdas), getattr(base, network)(lmbdas)):
+            torch.testing.assert_close(new, old, rtol=1e-5, atol=1e-6)
+
     other = load_config(write_config(tmp_path, log={"out": str(tmp_path / "x")}, model={"N": 8}))
     with pytest.raises(Exception, match="differs from the config"):
         Trainer(other, init=str(tmp_path / "base.safetensors"))

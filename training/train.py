@@ -167,8 +167,17 @@ class Trainer:
         random.setstate(state["python_rng"])
 
     def _init_weights(self, path: str) -> None:
+        """Starts from a model file's weights; a different λ range is re-anchored, not refused."""
         model, _ = load_model(path)
-        if model.config != self.cfg.model:
+        wanted = self.cfg.model
+        if (model.config.lmbda_min, model.config.lmbda_max) != (wanted.lmbda_min, wanted.lmbda_max):
+            if self.rank == 0:
+                tqdm.write(
+                    f"--init: {path} was trained on λ [{model.config.lmbda_min}, {model.config.lmbda_max}]; "
+                    f"its modulation is re-anchored to [{wanted.lmbda_min}, {wanted.lmbda_max}]"
+                )
+            model.set_lmbda_range(wanted.lmbda_min, wanted.lmbda_max)
+        if model.config != wanted:
             raise CheckpointError(
                 f"{path}: model {model.config.to_dict()} differs from the config's {self.cfg.model.to_dict()}"
             )
