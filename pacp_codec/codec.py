@@ -130,8 +130,5 @@ class Codec:
         """Decodes a ``.pacp`` file into an (H, W, 3) uint8 array."""
         header, payload = self._parse(data)
         shape = ((header.height + header.pad_bottom) // STRIDE, (header.width + header.pad_right) // STRIDE)
-        y_hat = self.model.decode_latent([[payload]], shape, header.lmbda)  # checked, see IsolatedEntropyCoder
-        with torch.no_grad():
-            x_hat = self.model.synthesis(y_hat.contiguous(memory_format=torch.channels_last), header.lmbda)
-            x_hat = x_hat.clamp_(0, 1)
+        x_hat = self.model.decompress([[payload]], shape, header.lmbda)["x_hat"]  # checked, see IsolatedEntropyCoder
         return to_uint8(x_hat[..., : header.height, : header.width])

@@ -6,21 +6,27 @@ whose density follows the latent's λ-dependent scale (see its docstring).
 CompressAI's rANS decoder (C++) reads its input without bounds checks: a
 crafted payload can make it read past the end of the buffer and crash the
 interpreter. :class:`IsolatedEntropyCoder` keeps CompressAI's coder for
-encoding and runs each decode in a forked child process: a crash or a hang
-there becomes a :class:`~pacp_codec.errors.BitstreamError` in the caller, and
-the caller never shares memory with a decoder that ran on hostile bytes.
-Its re-encoding check makes every accepted payload one that the encoder could
-have produced.
+encoding and decodes in a forked child process that lives across decodes: a
+crash or a hang there becomes a :class:`~pacp_codec.errors.BitstreamError` in
+the caller, and the caller never shares memory with a decoder that ran on
+hostile bytes. Its re-encoding check makes every accepted payload one that the
+encoder could have produced, and a child that saw any other payload is ended.
 """
 
 from __future__ import annotations
 
+import array
+import faulthandler
 import os
+import pickle
 import resource
 import select
 import signal
 import struct
+import threading
 import time
+import weakref
+from typing import Callable, TypeVar
 
 import numpy as np
 import torch
@@ -28,6 +34,9 @@ from compressai.entropy_models import EntropyBottleneck
 from torch import Tensor
 
 from .errors import BitstreamError
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 #: A decode may take this long plus DECODE_S_PER_SYMBOL per symbol before it is a hang
 #: (a real payload decodes at well under a microsecond per symbol).
@@ -38,12 +47,14 @@ DECODE_S_PER_SYMBOL = 2e-6
 MAX_SYMBOL = 2**20
 
 
-def _read_exactly(fd: int, n: int, deadline: float) -> bytes:
+def _read_exactly(fd: int, n: int, deadline: float | None = None) -> bytes:
+    """``n`` bytes from ``fd``; EOFError if it closes first, TimeoutError past ``deadline``."""
     chunks, got = [], 0
     while got < n:
-        remaining = deadline - time.monotonic()
-        if remaining <= 0 or not select.select([fd], [], [], remaining)[0]:
-            raise TimeoutError
+        if deadline is not None:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not select.select([fd], [], [], remaining)[0]:
+                raise TimeoutError
         chunk = os.read(fd, min(n - got, 1 << 20))
         if not chunk:
             raise EOFError
@@ -52,17 +63,123 @@ def _read_exactly(fd: int, n: int, deadline: float) -> bytes:
     return b"".join(chunks)
 
 
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view) :]
+
+
+#: Worker replies: the decoded symbols follow, or the payload is refused.
+_SYMBOLS, _REFUSED = 0, 1
+
+
+def _serve(coder, requests: int, replies: int, indexes: list, tables: tuple) -> None:
+    """The decoder process's loop: one request (pickled by the trusted parent) at a time.
+
+    A request carries the payload and, when they changed since the last one
+    (the first ones come with the fork), the CDF indexes and tables. The child replies in two parts, plain bytes
+    that the parent parses without unpickling: a status byte, a length and the
+    symbols as int32 as soon as they are decoded, then one byte, the verdict
+    of the re-encoding check, so the caller can use the symbols meanwhile.
+    """
+    while True:
+        try:
+            (size,) = struct.unpack("<Q", _read_exactly(requests, 8))
+        except EOFError:  # the parent closed the pipe or exited
+            return
+        string, new_indexes, new_tables, cpu_budget = pickle.loads(_read_exactly(requests, size))
+        indexes = new_indexes if new_indexes is not None else indexes
+        tables = new_tables if new_tables is not None else tables
+        used = resource.getrusage(resource.RUSAGE_SELF)
+        hard = resource.getrlimit(resource.RLIMIT_CPU)[1]
+        limit = int(used.ru_utime + used.ru_stime + cpu_budget) + 1
+        resource.setrlimit(resource.RLIMIT_CPU, (limit if hard == resource.RLIM_INFINITY else min(limit, hard), hard))
+        values = coder.decode_with_indexes(string, indexes, *tables)
+        symbols = array.array("i", values)
+        if np.abs(np.frombuffer(symbols, dtype=np.int32).astype(np.int64)).max(initial=0) > MAX_SYMBOL:
+            _write_all(replies, struct.pack("<BQ", _REFUSED, 0))
+            continue
+        _write_all(replies, struct.pack("<BQ", _SYMBOLS, len(symbols) * 4) + symbols.tobytes())
+        # Accept only payloads the encoder could have produced: re-encoding the
+        # decoded symbols must give the same bytes back (trailing bytes, or a
+        # stream no encoder writes, are refused).
+        accepted = coder.encode_with_indexes(values, indexes, *tables) == string
+        _write_all(replies, bytes([accepted]))
+
+
+class _DecoderProcess:
+    """A forked child that runs :func:`_serve`; killed as soon as a payload fails in it."""
+
+    def __init__(self, coder, indexes: list, tables: tuple) -> None:
+        requests_r, self.requests = os.pipe()
+        self.replies, replies_w = os.pipe()
+        self.pid = os.fork()
+        if self.pid == 0:  # child: serve until the parent goes, exit without cleanup
+            status = 1
+            try:
+                faulthandler.disable()  # a crash on hostile bytes is reported by the parent, not dumped
+                os.close(self.requests)
+                os.close(self.replies)
+                _serve(coder, requests_r, replies_w, indexes, tables)
+                status = 0
+            finally:
+                os._exit(status)
+        os.close(requests_r)
+        os.close(replies_w)
+        self.sent: tuple | None = (indexes, tables)  # what the child holds, compared by identity
+
+    def send(self, string: bytes, indexes: list, tables: tuple, cpu_budget: float) -> None:
+        """Starts a decode; the indexes and tables travel only when they are new objects."""
+        if self.sent is not None and self.sent[0] is indexes and all(a is b for a, b in zip(self.sent[1], tables)):
+            request = (string, None, None, cpu_budget)
+        else:
+            request = (string, indexes, tables, cpu_budget)
+        data = pickle.dumps(request, protocol=pickle.HIGHEST_PROTOCOL)
+        self.sent = None
+        _write_all(self.requests, struct.pack("<Q", len(data)) + data)
+        self.sent = (indexes, tables)
+
+    def symbols(self, deadline: float) -> bytes | None:
+        """The decoded symbols (int32 bytes), or None if the child refused them."""
+        status, size = struct.unpack("<BQ", _read_exactly(self.replies, 9, deadline))
+        if status != _SYMBOLS:
+            return None
+        return _read_exactly(self.replies, size, deadline)
+
+    def verdict(self, deadline: float) -> bool:
+        """Whether the symbols re-encoded to exactly the payload."""
+        return _read_exactly(self.replies, 1, deadline) == b"\x01"
+
+    def close(self) -> None:
+        try:
+            os.kill(self.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        try:
+            os.waitpid(self.pid, 0)
+        except ChildProcessError:  # reaped elsewhere
+            pass
+        os.close(self.requests)
+        os.close(self.replies)
+
+
 class IsolatedEntropyCoder:
     """Drop-in for CompressAI's ``_EntropyCoder`` whose decoder runs in a child process.
 
-    A decode succeeds only if the decoded symbols re-encode to exactly the
-    payload, so trailing bytes or a stream the encoder could not have written
-    are refused.
+    The child is forked at the first decode and serves later ones, so a decode
+    costs the range decoding and its re-encoding check, not a fork. A payload
+    that crashes the child, hangs it, or fails the check ends that child (the
+    next decode forks a fresh one): a decoder that ran on bytes the encoder
+    could not have written is never used again, and the caller never shares
+    memory with it.
     """
 
     def __init__(self, coder) -> None:
         self._coder = coder
         self.name = coder.name
+        self._worker: _DecoderProcess | None = None
+        self._finalizer: weakref.finalize | None = None
+        self._lock = threading.Lock()
 
     def encode_with_indexes(self, symbols, indexes, cdfs, cdf_lengths, offsets) -> bytes:
         if np.abs(np.asarray(symbols, dtype=np.int64)).max(initial=0) > MAX_SYMBOL:
@@ -70,46 +187,65 @@ class IsolatedEntropyCoder:
         return self._coder.encode_with_indexes(symbols, indexes, cdfs, cdf_lengths, offsets)
 
     def decode_with_indexes(self, string, indexes, cdfs, cdf_lengths, offsets) -> np.ndarray:
-        """CompressAI's ``decode_with_indexes`` in a child process; the symbols as an int64 array."""
-        count = len(indexes)
-        read_fd, write_fd = os.pipe()
-        pid = os.fork()
-        if pid == 0:  # child: decode, send the symbols, exit without cleanup
-            status = 1
+        """CompressAI's ``decode_with_indexes``, checked; the symbols as an int64 array."""
+        return self.decode_then(string, indexes, (cdfs, cdf_lengths, offsets), lambda values: values)
+
+    def decode_then(self, string: bytes, indexes: list, tables: tuple, consume: Callable[[np.ndarray], T]) -> T:
+        """Decodes ``string`` and returns ``consume(symbols)`` once the payload has passed the check.
+
+        ``consume`` runs while the child re-encodes the symbols (the decoder's
+        synthesis transform, say, overlaps the check); its result is returned
+        only if the payload re-encodes to itself, else BitstreamError.
+        """
+        budget = DECODE_BASE_S + DECODE_S_PER_SYMBOL * len(indexes)
+        with self._lock:
+            data = self._start(bytes(string), indexes, tables, budget)
+            checked = False
             try:
-                os.close(read_fd)
-                cpu_limit = int(DECODE_BASE_S + DECODE_S_PER_SYMBOL * count) + 1
-                resource.setrlimit(resource.RLIMIT_CPU, (cpu_limit, cpu_limit))
-                values = self._coder.decode_with_indexes(string, indexes, cdfs, cdf_lengths, offsets)
-                data = np.asarray(values, dtype=np.int64).tobytes()
-                view = memoryview(struct.pack("<Q", len(data)) + data)
-                while view:
-                    view = view[os.write(write_fd, view) :]
-                status = 0
+                if data is None:
+                    raise BitstreamError("corrupt payload: it does not decode to a valid latent")
+                values = np.frombuffer(data, dtype=np.int32).astype(np.int64)
+                if values.size != len(indexes) or np.abs(values).max(initial=0) > MAX_SYMBOL:
+                    raise BitstreamError("corrupt payload: the range decoder returned symbols that do not fit")
+                result = consume(values)
+                accepted = self._wait(lambda: self._worker.verdict(time.monotonic() + budget))
+                if not accepted:
+                    raise BitstreamError("corrupt payload: it does not decode to a valid latent")
+                checked = True
             finally:
-                os._exit(status)
-        os.close(write_fd)
+                if not checked:
+                    self._end_worker()
+        return result
+
+    def _start(self, string: bytes, indexes: list, tables: tuple, budget: float) -> bytes | None:
+        """Sends a decode to the child (forking a fresh one when needed) and waits for its symbols."""
+        for attempt in (1, 2):
+            if self._worker is None:
+                self._worker = _DecoderProcess(self._coder, indexes, tables)
+                self._finalizer = weakref.finalize(self, self._worker.close)
+            try:
+                self._worker.send(string, indexes, tables, budget)
+                break
+            except BrokenPipeError:  # the idle child had gone: fork a fresh one, once
+                self._end_worker()
+                if attempt == 2:
+                    raise BitstreamError("the range decoder process could not be started") from None
+        return self._wait(lambda: self._worker.symbols(time.monotonic() + budget))
+
+    def _wait(self, read: Callable[[], R]) -> R:
         try:
-            deadline = time.monotonic() + DECODE_BASE_S + DECODE_S_PER_SYMBOL * count
-            (size,) = struct.unpack("<Q", _read_exactly(read_fd, 8, deadline))
-            if size != 8 * count:
-                raise EOFError
-            values = np.frombuffer(_read_exactly(read_fd, size, deadline), dtype=np.int64)
+            return read()
         except TimeoutError:
-            os.kill(pid, signal.SIGKILL)
+            self._end_worker()
             raise BitstreamError("corrupt payload: the range decoder did not finish") from None
         except EOFError:
+            self._end_worker()
             raise BitstreamError("corrupt payload: the range decoder failed on it") from None
-        finally:
-            os.close(read_fd)
-            os.waitpid(pid, 0)
-        if np.abs(values).max(initial=0) > MAX_SYMBOL:
-            raise BitstreamError("corrupt payload: decoded symbols out of range")
-        # Accept only payloads the encoder could have produced: re-encoding the
-        # decoded symbols must give the same bytes back.
-        if self._coder.encode_with_indexes(values.tolist(), indexes, cdfs, cdf_lengths, offsets) != string:
-            raise BitstreamError("corrupt payload: it does not decode to a valid latent")
-        return values
+
+    def _end_worker(self) -> None:
+        if self._worker is not None:
+            self._finalizer()
+            self._worker = None
 
 
 class ScaledEntropyBottleneck(EntropyBottleneck):
@@ -141,6 +277,7 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
 
     def __init__(self, channels: int, **kwargs) -> None:
         super().__init__(channels, **kwargs)
+        self.entropy_coder = IsolatedEntropyCoder(self.entropy_coder)
         self._tables_cache: tuple | None = None
         self._indexes_cache: tuple | None = None
 
@@ -246,11 +383,27 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         return strings
 
     @torch.no_grad()
-    def decompress(self, strings: list[bytes], size: tuple[int, int], scale: Tensor) -> Tensor:
-        """Inverse of :meth:`compress`: the rounded latents ŷ, shape (B, C, *size)."""
-        out = []
-        for string, s_i in zip(strings, scale):
+    def decompress(
+        self, strings: list[bytes], size: tuple[int, int], scale: Tensor, then: Callable[[Tensor], T] | None = None
+    ) -> Tensor | T:
+        """Inverse of :meth:`compress`: the rounded latents ŷ, shape (B, C, *size), or ``then(ŷ)``.
+
+        ``then`` runs while the last payload's re-encoding check does
+        (:meth:`IsolatedEntropyCoder.decode_then`); its result is returned
+        only once every payload has passed.
+        """
+        latents = []
+
+        def finish(values: np.ndarray) -> Tensor | T:
+            latents.append(self._latent(values, size, scale[-1]))
+            y_hat = torch.stack(latents)
+            return y_hat if then is None else then(y_hat)
+
+        for string, s_i in zip(strings[:-1], scale[:-1]):
             values = self.entropy_coder.decode_with_indexes(string, self._indexes(size), *self.tables(s_i))
-            symbols = torch.from_numpy(np.asarray(values, dtype=np.float32)).reshape(self.channels, *size)
-            out.append(symbols + self._symbol_offsets(s_i))
-        return torch.stack(out)
+            latents.append(self._latent(values, size, s_i))
+        return self.entropy_coder.decode_then(strings[-1], self._indexes(size), self.tables(scale[-1]), finish)
+
+    def _latent(self, values: np.ndarray, size: tuple[int, int], scale: Tensor) -> Tensor:
+        symbols = torch.from_numpy(values.astype(np.float32)).reshape(self.channels, *size)
+        return symbols + self._symbol_offsets(scale)

@@ -25,7 +25,7 @@ from compressai.models.utils import conv, deconv
 from compressai.ops import quantize_ste
 from torch import Tensor, nn
 
-from .entropy import IsolatedEntropyCoder, ScaledEntropyBottleneck
+from .entropy import ScaledEntropyBottleneck
 from .layers import ModulationNetwork, SubpixelConvTranspose2d
 
 #: The network's total down-sampling factor (4 · 2 · 2); inputs are padded to it.
@@ -90,8 +90,6 @@ class ModulatedAutoencoder(CompressionModel):
         )
 
         self.entropy_bottleneck = ScaledEntropyBottleneck(M)
-        eb = self.entropy_bottleneck
-        eb.entropy_coder = IsolatedEntropyCoder(eb.entropy_coder)
 
     @property
     def lmbda_range(self) -> tuple[float, float]:
@@ -162,12 +160,16 @@ class ModulatedAutoencoder(CompressionModel):
         return {"strings": [self.entropy_bottleneck.compress(y, gain)], "shape": tuple(y.shape[-2:])}
 
     @torch.no_grad()
-    def decode_latent(self, strings: list, shape: tuple[int, int], lmbda: float) -> Tensor:
-        """Range-decodes the rounded latent ŷ, shape (1, M, *shape), of one image coded at ``lmbda``."""
-        return self.entropy_bottleneck.decompress(strings[0], shape, self.latent_gain(lmbda))
-
-    @torch.no_grad()
     def decompress(self, strings: list, shape: tuple[int, int], lmbda: Tensor | float) -> dict:
-        """Inverse of :meth:`compress`; returns x̂ clamped to [0, 1]."""
-        y_hat = self.decode_latent(strings, shape, lmbda)
-        return {"x_hat": self.synthesis(y_hat, lmbda).clamp_(0, 1)}
+        """Inverse of :meth:`compress`; returns x̂ clamped to [0, 1].
+
+        The synthesis transform runs while the entropy coder's re-encoding
+        check does, and x̂ is returned only once the payload has passed it
+        (:meth:`~pacp_codec.entropy.ScaledEntropyBottleneck.decompress`).
+        """
+
+        def synthesise(y_hat: Tensor) -> Tensor:
+            return self.synthesis(y_hat.contiguous(memory_format=torch.channels_last), lmbda).clamp_(0, 1)
+
+        x_hat = self.entropy_bottleneck.decompress(strings[0], shape, self.latent_gain(lmbda), then=synthesise)
+        return {"x_hat": x_hat}

@@ -1,14 +1,19 @@
-"""The λ-scaled entropy bottleneck: CompressAI's at unit gain, exact round trips, real bytes = estimate."""
+"""The λ-scaled entropy bottleneck (CompressAI's at unit gain, exact round trips, real bytes = estimate) and its isolated decoder process."""
 
 from __future__ import annotations
 
+import gc
 import math
+import os
+import signal
 
 import pytest
 import torch
 from compressai.entropy_models import EntropyBottleneck
 
-from pacp_codec.entropy import ScaledEntropyBottleneck
+from pacp_codec import entropy
+from pacp_codec.entropy import IsolatedEntropyCoder, ScaledEntropyBottleneck
+from pacp_codec.errors import BitstreamError
 from pacp_codec.image import pad_to_multiple, to_tensor
 from pacp_codec.models import STRIDE
 
@@ -65,3 +70,57 @@ def test_real_bytes_match_the_models_estimate(codec, sample_image):
             estimate = float(-torch.log2(codec.model(x, lmbda)["likelihoods"]["y"]).sum()) / 8
         real = len(codec.model.compress(x, lmbda)["strings"][0][0])
         assert abs(real - estimate) <= 0.03 * estimate + 8, (lmbda, real, estimate)
+
+
+class ByteCoder:
+    """A stand-in range coder: each byte is a symbol; b"crash" and b"hang" misbehave."""
+
+    name = "bytes"
+
+    def decode_with_indexes(self, string, indexes, cdfs, cdf_lengths, offsets):
+        if string == b"crash":
+            os.kill(os.getpid(), signal.SIGSEGV)
+        if string == b"hang":
+            while True:
+                pass
+        return [b for b in string.rstrip(b"!")] + [0] * (len(string) - len(string.rstrip(b"!")))
+
+    def encode_with_indexes(self, symbols, indexes, cdfs, cdf_lengths, offsets):
+        return bytes(symbols)
+
+
+def test_decoder_process_is_reused_for_good_payloads_and_replaced_after_a_bad_one(monkeypatch):
+    monkeypatch.setattr(entropy, "DECODE_BASE_S", 1.0)
+    coder = IsolatedEntropyCoder(ByteCoder())
+
+    def decode(payload: bytes):
+        return coder.decode_with_indexes(payload, [0] * len(payload), [], [], [])
+
+    assert decode(b"abc").tolist() == [97, 98, 99]
+    pid = coder._worker.pid
+    assert decode(b"xyz").tolist() == [120, 121, 122] and coder._worker.pid == pid
+    for payload, message in [
+        (b"crash", "failed on it"),
+        (b"hang", "did not finish"),
+        (b"ab!", "does not decode to a valid latent"),  # decodes, but does not re-encode to itself
+    ]:
+        with pytest.raises(BitstreamError, match=message):
+            decode(payload)
+        assert coder._worker is None
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)  # ended and reaped
+        assert decode(b"ok").tolist() == [111, 107]
+        pid = coder._worker.pid
+    del coder
+    gc.collect()
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)  # the last child went with its coder
+
+
+def test_result_of_overlapped_work_is_withheld_when_the_check_fails():
+    coder = IsolatedEntropyCoder(ByteCoder())
+    seen = []
+    assert coder.decode_then(b"hi", [0, 0], ([], [], []), lambda v: seen.append(v.tolist()) or "done") == "done"
+    with pytest.raises(BitstreamError, match="valid latent"):
+        coder.decode_then(b"hi!", [0, 0, 0], ([], [], []), lambda v: seen.append(v.tolist()) or "done")
+    assert seen == [[104, 105], [104, 105, 0]]  # it ran on the symbols, but its result was not returned
