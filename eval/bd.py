@@ -1,14 +1,17 @@
-"""Bjøntegaard deltas (VCEG-M33) between two R-D curves, through the ``bjontegaard`` package.
+"""Bjøntegaard deltas between two R-D curves, through the ``bjontegaard`` package.
 
 * BD-rate: the mean difference in log rate at equal quality, as a percentage:
   negative means the test codec needs fewer bits than the anchor.
 * BD-quality (BD-PSNR, or BD-MS-SSIM in dB): the mean quality difference at
   equal rate, in dB: positive means the test codec is better.
 
-Both use the classic cubic fit (``method="cubic"``: a third-degree polynomial
-through all points of each curve, integrated over the interval where the two
-curves overlap), so each curve needs at least :data:`MIN_POINTS` distinct
-points. Points are sorted by the integration variable before fitting. When a
+Both interpolate each curve piecewise with cubic Hermite polynomials
+(``method="pchip"``), which pass through every point and stay monotone, and
+integrate over the interval where the two curves overlap. The classic
+VCEG-M33 fit, one third-degree polynomial through all points, bends where a
+long sweep needs it to (JPEG at qualities 5–95 spans 0.15–5 bpp on Kodak), not
+where the curves overlap. Each curve needs at least :data:`MIN_POINTS`
+distinct points. Points are sorted by the integration variable before fitting. When a
 delta cannot be computed (too few points, no overlap, a non-finite value) the
 result is NaN with the reason in ``note``; a partial overlap under 75 % is
 computed and noted.
@@ -21,7 +24,7 @@ import warnings
 
 import bjontegaard
 
-METHOD = "cubic"
+METHOD = "pchip"
 MIN_POINTS = 4
 
 
@@ -37,7 +40,7 @@ def bd_delta(rate_anchor, quality_anchor, rate_test, quality_test) -> dict:
     rt, qt = _clean(rate_test, quality_test)
     if min(len(ra), len(rt)) < MIN_POINTS:
         return {"bd_rate": math.nan, "bd_quality": math.nan,
-                "note": f"needs {MIN_POINTS} finite points per curve (cubic fit), got {len(ra)} and {len(rt)}"}
+                "note": f"needs {MIN_POINTS} finite points per curve (pchip fit), got {len(ra)} and {len(rt)}"}
     out, notes = {}, []
     for key, func, order in (("bd_rate", bjontegaard.bd_rate, 1), ("bd_quality", bjontegaard.bd_psnr, 0)):
         # bd_rate integrates over quality and bd_psnr over rate: sort by that variable

@@ -98,7 +98,7 @@ def evaluate_folder(data, out, *, checkpoint=None, codecs=None, lmbdas=None, n_l
         "data": str(Path(data).resolve()), "limit": limit, "codecs": list(ev.labels),
         "lmbdas": lmbdas if codec is not None else None,
         "sweeps": {c.name: c.settings() for c in classical},
-        "bd": {"method": "cubic (VCEG-M33 polynomial, overlapping range)", "package": "bjontegaard",
+        "bd": {"method": "pchip (piecewise cubic Hermite, overlapping range)", "package": "bjontegaard",
                "curves": "mean over images per setting"},
         "metrics": {"bpp": "8 * bytes of the whole file / (H * W)", "psnr": "RGB, 8-bit, peak 255",
                     "ms_ssim": "pytorch-msssim, 5 scales, data_range 255; NaN under 161 px a side",

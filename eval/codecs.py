@@ -7,10 +7,10 @@ bpp counts, as for ``.pacp``) and decodes those bytes with the same library.
 ========== ============================ ======================= ==========================
 name       library                      sweep                   settings
 ========== ============================ ======================= ==========================
-jpeg       Pillow (libjpeg)             quality 10 … 90         4:2:0 chroma subsampling
-jpeg-cv    OpenCV (its libjpeg)         quality 10 … 90         4:2:0 chroma subsampling
-webp       Pillow (libwebp)             quality 10 … 90         lossy, method 4
-avif       Pillow (libavif)             quality 10 … 90         4:2:0, speed 6
+jpeg       Pillow (libjpeg)             quality 5 … 95          4:2:0 chroma subsampling
+jpeg-cv    OpenCV (its libjpeg)         quality 5 … 95          4:2:0 chroma subsampling
+webp       Pillow (libwebp)             quality 5 … 95          lossy, method 4
+avif       Pillow (libavif)             quality 5 … 95          4:2:0, speed 6
 jpeg2000   Pillow (OpenJPEG)            target bpp 0.1 … 2.0    9/7 wavelet + ICT, one layer
 ========== ============================ ======================= ==========================
 
@@ -30,7 +30,7 @@ import numpy as np
 from pacp_codec.errors import ConfigError
 from pacp_codec.lut import ratio_from_bpp
 
-QUALITIES = (10, 20, 30, 40, 50, 60, 75, 90)
+QUALITIES = (5, 10, 20, 30, 40, 50, 60, 75, 90, 95)
 JPEG2000_BPPS = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0)
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from .cli import add_threads_argument
 
-#: λ values of the demo (log-spaced over the model's range; 4 is the fewest a cubic BD fit takes).
+#: λ values of the demo (log-spaced over the model's range; 4 is the fewest a BD fit takes here).
 DEMO_LMBDAS = 4
 DEMO_CODECS = ("mae", "jpeg")
 SAMPLES = Path(__file__).resolve().parent.parent / "samples"
