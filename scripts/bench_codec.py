@@ -8,7 +8,8 @@
   Pillow JPEG (quality 75) and CompressAI's bmshj2018_factorized(quality=3)
   (untrained weights: the same cost as trained ones), median of several runs;
 * peak resident memory of a fresh process that encodes and decodes a
-  2048x1536 image (the limit set for the project is 3 GB);
+  2048x1536 image (the limit set for the project is 3 GB), and of its range
+  decoder's child process;
 * training steps per second at the default config and the share of step time
   spent outside the model's forward/backward/optimiser step.
 """
@@ -94,7 +95,7 @@ def bench_speed(image: np.ndarray, checkpoint: str | None, repeats: int) -> dict
 
 
 MEMORY_CHILD = """
-import json, resource, sys, warnings
+import gc, json, resource, sys, warnings
 warnings.filterwarnings("ignore")
 import numpy as np
 from pacp_codec.codec import Codec
@@ -107,8 +108,12 @@ data = codec.compress(image, codec.lmbda_range[1])
 after_encode = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 out = codec.decompress(data)
 after_decode = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+del codec, out
+gc.collect()  # ends (and reaps) the range decoder's child process
+decoder_child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
 print(json.dumps({"rss_after_load_MiB": before / 1024, "peak_encode_MiB": after_encode / 1024,
-                  "peak_decode_MiB": after_decode / 1024, "bytes": len(data)}))
+                  "peak_decode_MiB": after_decode / 1024, "decoder_child_peak_MiB": decoder_child / 1024,
+                  "bytes": len(data)}))
 """
 
 
@@ -158,7 +163,9 @@ def main() -> None:
     mem_image = Path(args.image) if args.image else (KODIM01 if KODIM01.is_file() else REPO / "samples" / "dashcam_000.png")
     mem = bench_memory(args.checkpoint, mem_image)
     print(f"2048x1536: RSS after model load {mem['rss_after_load_MiB']:.0f} MiB, peak while encoding "
-          f"{mem['peak_encode_MiB']:.0f} MiB, peak while decoding {mem['peak_decode_MiB']:.0f} MiB (limit 3072 MiB)")
+          f"{mem['peak_encode_MiB']:.0f} MiB, peak while decoding {mem['peak_decode_MiB']:.0f} MiB (limit 3072 MiB); "
+          f"the range decoder's child process peaked at {mem['decoder_child_peak_MiB']:.0f} MiB resident, "
+          f"most of it pages shared with the parent")
     result = {"speed": speed, "memory": mem}
     if not args.skip_training:
         train = bench_training(args.train_data, args.train_steps)
