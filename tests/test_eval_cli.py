@@ -10,6 +10,7 @@ import pytest
 from PIL import Image
 
 from pacp_codec.cli import main
+from pacp_eval.codecs import QUALITIES
 from pacp_codec.image import load_image
 
 OUTPUTS = ("rd.json", "rd.csv", "rd_psnr.png", "rd_msssim.png", "report.html")
@@ -60,7 +61,7 @@ def test_every_output_is_written_and_parses(report):
 
     with open(report / "rd.csv", newline="") as fh:
         table = list(csv.DictReader(fh))
-    assert len([r for r in table if r["image"] != "mean"]) == 3 * (len(LMBDAS) + 2 * 8)
+    assert len([r for r in table if r["image"] != "mean"]) == 3 * (len(LMBDAS) + 2 * len(QUALITIES))  # jpeg, webp
     assert {r["codec"] for r in table if r["image"] == "mean"} == {"mae", "jpeg", "webp"}
     assert all(float(r["bpp"]) > 0 for r in table)
 
