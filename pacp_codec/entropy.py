@@ -111,6 +111,7 @@ class _DecoderProcess:
     """A forked child that runs :func:`_serve`; killed as soon as a payload fails in it."""
 
     def __init__(self, coder, indexes: list, tables: tuple) -> None:
+        self.owner = os.getpid()  # a process forked from the owner must not use or end this child
         requests_r, self.requests = os.pipe()
         self.replies, replies_w = os.pipe()
         self.pid = os.fork()
@@ -151,6 +152,10 @@ class _DecoderProcess:
         return _read_exactly(self.replies, 1, deadline) == b"\x01"
 
     def close(self) -> None:
+        if os.getpid() != self.owner:  # a forked copy of the owner: leave the owner's child alone
+            os.close(self.requests)
+            os.close(self.replies)
+            return
         try:
             os.kill(self.pid, signal.SIGKILL)
         except ProcessLookupError:
@@ -219,6 +224,9 @@ class IsolatedEntropyCoder:
 
     def _start(self, string: bytes, indexes: list, tables: tuple, budget: float) -> bytes | None:
         """Sends a decode to the child (forking a fresh one when needed) and waits for its symbols."""
+        if self._worker is not None and self._worker.owner != os.getpid():
+            self._finalizer.detach()  # inherited through a fork: the child belongs to the parent
+            self._worker = None
         for attempt in (1, 2):
             if self._worker is None:
                 self._worker = _DecoderProcess(self._coder, indexes, tables)

@@ -124,3 +124,20 @@ def test_result_of_overlapped_work_is_withheld_when_the_check_fails():
     with pytest.raises(BitstreamError, match="valid latent"):
         coder.decode_then(b"hi!", [0, 0, 0], ([], [], []), lambda v: seen.append(v.tolist()) or "done")
     assert seen == [[104, 105], [104, 105, 0]]  # it ran on the symbols, but its result was not returned
+
+
+def test_a_forked_process_gets_its_own_decoder_and_leaves_the_parents_alone():
+    coder = IsolatedEntropyCoder(ByteCoder())
+    assert coder.decode_with_indexes(b"ab", [0, 0], [], [], []).tolist() == [97, 98]
+    parent_child = coder._worker.pid
+    pid = os.fork()
+    if pid == 0:  # a forked copy decodes with a child of its own, then exits normally
+        ok = coder.decode_with_indexes(b"cd", [0, 0], [], [], []).tolist() == [99, 100]
+        ok = ok and coder._worker.pid != parent_child
+        del coder
+        gc.collect()
+        os._exit(0 if ok else 1)
+    assert os.waitpid(pid, 0)[1] == 0
+    os.kill(parent_child, 0)  # still running
+    assert coder.decode_with_indexes(b"ef", [0, 0], [], [], []).tolist() == [101, 102]
+    assert coder._worker.pid == parent_child
