@@ -69,6 +69,11 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[os.write(fd, view) :]
 
 
+def _in_range(symbols: np.ndarray) -> bool:
+    """Whether every symbol is within ±MAX_SYMBOL (min/max: no abs() overflow at -2³¹)."""
+    return symbols.size == 0 or (int(symbols.min()) >= -MAX_SYMBOL and int(symbols.max()) <= MAX_SYMBOL)
+
+
 #: Worker replies: the decoded symbols follow, or the payload is refused.
 _SYMBOLS, _REFUSED = 0, 1
 
@@ -96,7 +101,7 @@ def _serve(coder, requests: int, replies: int, indexes: list, tables: tuple) -> 
         resource.setrlimit(resource.RLIMIT_CPU, (limit if hard == resource.RLIM_INFINITY else min(limit, hard), hard))
         values = coder.decode_with_indexes(string, indexes, *tables)
         symbols = array.array("i", values)
-        if np.abs(np.frombuffer(symbols, dtype=np.int32).astype(np.int64)).max(initial=0) > MAX_SYMBOL:
+        if not _in_range(np.frombuffer(symbols, dtype=np.int32)):
             _write_all(replies, struct.pack("<BQ", _REFUSED, 0))
             continue
         _write_all(replies, struct.pack("<BQ", _SYMBOLS, len(symbols) * 4) + symbols.tobytes())
@@ -187,12 +192,12 @@ class IsolatedEntropyCoder:
         self._lock = threading.Lock()
 
     def encode_with_indexes(self, symbols, indexes, cdfs, cdf_lengths, offsets) -> bytes:
-        if np.abs(np.asarray(symbols, dtype=np.int64)).max(initial=0) > MAX_SYMBOL:
+        if not _in_range(np.asarray(symbols, dtype=np.int64)):
             raise ValueError(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
         return self._coder.encode_with_indexes(symbols, indexes, cdfs, cdf_lengths, offsets)
 
     def decode_with_indexes(self, string, indexes, cdfs, cdf_lengths, offsets) -> np.ndarray:
-        """CompressAI's ``decode_with_indexes``, checked; the symbols as an int64 array."""
+        """CompressAI's ``decode_with_indexes``, checked; the symbols as an int32 array."""
         return self.decode_then(string, indexes, (cdfs, cdf_lengths, offsets), lambda values: values)
 
     def decode_then(self, string: bytes, indexes: list, tables: tuple, consume: Callable[[np.ndarray], T]) -> T:
@@ -209,8 +214,8 @@ class IsolatedEntropyCoder:
             try:
                 if data is None:
                     raise BitstreamError("corrupt payload: it does not decode to a valid latent")
-                values = np.frombuffer(data, dtype=np.int32).astype(np.int64)
-                if values.size != len(indexes) or np.abs(values).max(initial=0) > MAX_SYMBOL:
+                values = np.frombuffer(data, dtype=np.int32)
+                if values.size != len(indexes) or not _in_range(values):  # the child's word is not trusted
                     raise BitstreamError("corrupt payload: the range decoder returned symbols that do not fit")
                 result = consume(values)
                 accepted = self._wait(lambda: self._worker.verdict(time.monotonic() + budget))
