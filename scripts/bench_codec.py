@@ -6,7 +6,8 @@
 * encode/decode time of one 768x512 image (default: Kodak kodim01 when
   ../shared/data is present, else a sample upscaled to 768x512) for the MAE,
   Pillow JPEG (quality 75) and CompressAI's bmshj2018_factorized(quality=3)
-  (untrained weights: the same cost as trained ones), median of several runs;
+  (untrained weights: the same cost as trained ones), median of several runs,
+  and the MAE decoder's stages timed one by one;
 * peak resident memory of a fresh process that encodes and decodes a
   2048x1536 image (the limit set for the project is 3 GB), and of its range
   decoder's child process;
@@ -56,6 +57,40 @@ def load_768x512(path: str | None) -> np.ndarray:
     return np.asarray(img)
 
 
+def decode_stages(codec, data: bytes, repeats: int) -> dict:
+    """Median time of each stage of ``Codec.decompress``, run one by one in this process.
+
+    The stages of the decoder child (range decoding, the list -> int32 copy,
+    the re-encoding check) run here on the trusted payload just encoded; in
+    ``decompress`` the check overlaps the synthesis.
+    """
+    import array
+
+    import torch
+
+    from pacp_codec import bitstream
+    from pacp_codec.models import STRIDE
+
+    header, payload = bitstream.unpack(data, STRIDE)
+    model, eb = codec.model, codec.model.entropy_bottleneck
+    size = ((header.height + header.pad_bottom) // STRIDE, (header.width + header.pad_right) // STRIDE)
+    gain = model.latent_gain(header.lmbda)[0]
+    indexes, tables = eb._indexes(size), eb.tables(gain)
+    coder = eb.entropy_coder._coder  # CompressAI's own coder, in process
+    values = coder.decode_with_indexes(payload, indexes, *tables)
+    y_hat = eb._latent(np.frombuffer(array.array("i", values), dtype=np.int32), size, gain)[None]
+    with torch.no_grad():
+        synthesis = median_time(
+            lambda: model.synthesis(y_hat.contiguous(memory_format=torch.channels_last), header.lmbda), repeats
+        )
+    return {
+        "mae_decode_range_decoding_s": median_time(lambda: coder.decode_with_indexes(payload, indexes, *tables), repeats),
+        "mae_decode_to_int32_s": median_time(lambda: array.array("i", values), repeats),
+        "mae_decode_reencode_check_s": median_time(lambda: coder.encode_with_indexes(values, indexes, *tables), repeats),
+        "mae_decode_synthesis_s": synthesis,
+    }
+
+
 def bench_speed(image: np.ndarray, checkpoint: str | None, repeats: int) -> dict:
     import torch
     from compressai.zoo import bmshj2018_factorized
@@ -73,6 +108,7 @@ def bench_speed(image: np.ndarray, checkpoint: str | None, repeats: int) -> dict
         "mae_encode_s": median_time(lambda: codec.compress(image, lmbda), repeats),
         "mae_decode_s": median_time(lambda: codec.decompress(data), repeats),
         "mae_bpp": 8 * len(data) / (image.shape[0] * image.shape[1]),
+        **decode_stages(codec, data, repeats),
     }
 
     def jpeg_encode() -> bytes:
@@ -159,6 +195,9 @@ def main() -> None:
     for name in ("mae", "jpeg", "compressai"):
         print(f"  {name:<11} encode {1000 * speed[name + '_encode_s']:8.1f} ms   decode {1000 * speed[name + '_decode_s']:8.1f} ms")
     print(f"  (MAE at the middle λ: {speed['mae_bpp']:.3f} bpp; compressai = bmshj2018_factorized(quality=3), untrained)")
+    print("  MAE decode stages, each alone (the check overlaps the synthesis in decode): "
+          + ", ".join(f"{k[len('mae_decode_'):-2].replace('_', ' ')} {1000 * v:.1f} ms"
+                      for k, v in speed.items() if k.startswith("mae_decode_") and k != "mae_decode_s"))
 
     mem_image = Path(args.image) if args.image else (KODIM01 if KODIM01.is_file() else REPO / "samples" / "dashcam_000.png")
     mem = bench_memory(args.checkpoint, mem_image)

@@ -1,6 +1,10 @@
-"""BD-rate / BD-quality (pacp_eval.bd) against hand-computed cases."""
+"""BD-rate / BD-quality (pacp_eval.bd, scripts/compare_rd.py) against hand-computed cases."""
 
+import json
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -41,3 +45,21 @@ def test_too_few_points_or_no_overlap_is_nan_with_a_note():
     assert math.isnan(d["bd_rate"]) and math.isnan(d["bd_quality"]) and "4 finite points" in d["note"]
     d = bd_delta(RATES, PSNR, [10, 20, 30, 40], [50, 51, 52, 53])
     assert math.isnan(d["bd_rate"]) and "do not overlap" in d["note"]
+
+
+def test_compare_rd_script_reports_the_bd_rate_between_two_eval_runs(tmp_path):
+    """scripts/compare_rd.py: the same curve at 2^(-1/3) of the rate (+1 dB at 3 dB/doubling) is BD-rate -20.6 %."""
+
+    def write(name, scale):
+        mean = [{"bpp": r * scale, "psnr": q, "ms_ssim_db": q - 15} for r, q in zip(RATES, PSNR)]
+        path = tmp_path / name
+        path.write_text(json.dumps({"codecs": {"mae": {"mean": mean}}}))
+        return str(path)
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "compare_rd.py"
+    out = subprocess.run([sys.executable, str(script), write("old.json", 1.0), write("new.json", 2 ** (-1 / 3))],
+                         capture_output=True, text=True, check=True).stdout
+    assert out.count("BD-rate -20.6 %, BD-quality +1.00 dB") == 2
+    bad = subprocess.run([sys.executable, str(script), str(tmp_path / "none.json"), write("new.json", 1.0)],
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "none.json" in bad.stderr and "Traceback" not in bad.stderr
