@@ -82,10 +82,11 @@ def _serve(coder, requests: int, replies: int, indexes: list, tables: tuple) -> 
     """The decoder process's loop: one request (pickled by the trusted parent) at a time.
 
     A request carries the payload and, when they changed since the last one
-    (the first ones come with the fork), the CDF indexes and tables. The child replies in two parts, plain bytes
-    that the parent parses without unpickling: a status byte, a length and the
-    symbols as int32 as soon as they are decoded, then one byte, the verdict
-    of the re-encoding check, so the caller can use the symbols meanwhile.
+    (the first ones come with the fork), the CDF indexes and tables. The
+    child replies in two parts, plain bytes that the parent parses without
+    unpickling: a status byte, a length and the symbols as int32 as soon as
+    they are decoded, then one byte, the verdict of the re-encoding check, so
+    the caller can use the symbols meanwhile.
     """
     while True:
         try:
@@ -157,18 +158,12 @@ class _DecoderProcess:
         return _read_exactly(self.replies, 1, deadline) == b"\x01"
 
     def close(self) -> None:
-        if os.getpid() != self.owner:  # a forked copy of the owner: leave the owner's child alone
-            os.close(self.requests)
-            os.close(self.replies)
-            return
-        try:
-            os.kill(self.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        try:
-            os.waitpid(self.pid, 0)
-        except ChildProcessError:  # reaped elsewhere
-            pass
+        if os.getpid() == self.owner:  # a forked copy of the owner leaves the owner's child alone
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+                os.waitpid(self.pid, 0)
+            except (ProcessLookupError, ChildProcessError):  # already gone, or reaped elsewhere
+                pass
         os.close(self.requests)
         os.close(self.replies)
 
