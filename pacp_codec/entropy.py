@@ -15,7 +15,6 @@ encoder could have produced, and a child that saw any other payload is ended.
 
 from __future__ import annotations
 
-import array
 import faulthandler
 import os
 import pickle
@@ -74,6 +73,11 @@ def _in_range(symbols: np.ndarray) -> bool:
     return symbols.size == 0 or (int(symbols.min()) >= -MAX_SYMBOL and int(symbols.max()) <= MAX_SYMBOL)
 
 
+def symbols_to_int32(values: list) -> bytes:
+    """The range decoder's symbol list as little-endian int32 bytes (struct.pack: the quickest copy)."""
+    return struct.pack(f"<{len(values)}i", *values)
+
+
 #: Worker replies: the decoded symbols follow, or the payload is refused.
 _SYMBOLS, _REFUSED = 0, 1
 
@@ -101,11 +105,11 @@ def _serve(coder, requests: int, replies: int, indexes: list, tables: tuple) -> 
         limit = int(used.ru_utime + used.ru_stime + cpu_budget) + 1
         resource.setrlimit(resource.RLIMIT_CPU, (limit if hard == resource.RLIM_INFINITY else min(limit, hard), hard))
         values = coder.decode_with_indexes(string, indexes, *tables)
-        symbols = array.array("i", values)
+        symbols = symbols_to_int32(values)
         if not _in_range(np.frombuffer(symbols, dtype=np.int32)):
             _write_all(replies, struct.pack("<BQ", _REFUSED, 0))
             continue
-        _write_all(replies, struct.pack("<BQ", _SYMBOLS, len(symbols) * 4) + symbols.tobytes())
+        _write_all(replies, struct.pack("<BQ", _SYMBOLS, len(symbols)) + symbols)
         # Accept only payloads the encoder could have produced: re-encoding the
         # decoded symbols must give the same bytes back (trailing bytes, or a
         # stream no encoder writes, are refused).

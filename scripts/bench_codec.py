@@ -64,11 +64,10 @@ def decode_stages(codec, data: bytes, repeats: int) -> dict:
     the re-encoding check) run here on the trusted payload just encoded; in
     ``decompress`` the check overlaps the synthesis.
     """
-    import array
-
     import torch
 
     from pacp_codec import bitstream
+    from pacp_codec.entropy import symbols_to_int32
     from pacp_codec.models import STRIDE
 
     header, payload = bitstream.unpack(data, STRIDE)
@@ -78,14 +77,14 @@ def decode_stages(codec, data: bytes, repeats: int) -> dict:
     indexes, tables = eb._indexes(size), eb.tables(gain)
     coder = eb.entropy_coder._coder  # CompressAI's own coder, in process
     values = coder.decode_with_indexes(payload, indexes, *tables)
-    y_hat = eb._latent(np.frombuffer(array.array("i", values), dtype=np.int32), size, gain)[None]
+    y_hat = eb._latent(np.frombuffer(symbols_to_int32(values), dtype=np.int32), size, gain)[None]
     with torch.no_grad():
         synthesis = median_time(
             lambda: model.synthesis(y_hat.contiguous(memory_format=torch.channels_last), header.lmbda), repeats
         )
     return {
         "mae_decode_range_decoding_s": median_time(lambda: coder.decode_with_indexes(payload, indexes, *tables), repeats),
-        "mae_decode_to_int32_s": median_time(lambda: array.array("i", values), repeats),
+        "mae_decode_to_int32_s": median_time(lambda: symbols_to_int32(values), repeats),
         "mae_decode_reencode_check_s": median_time(lambda: coder.encode_with_indexes(values, indexes, *tables), repeats),
         "mae_decode_synthesis_s": synthesis,
     }
