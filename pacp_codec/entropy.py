@@ -190,10 +190,11 @@ class IsolatedEntropyCoder:
         self._finalizer: weakref.finalize | None = None
         self._lock = threading.Lock()
 
-    def encode_with_indexes(self, symbols, indexes, cdfs, cdf_lengths, offsets) -> bytes:
-        if not _in_range(np.asarray(symbols, dtype=np.int64)):
+    def encode_with_indexes(self, symbols: np.ndarray, indexes, cdfs, cdf_lengths, offsets) -> bytes:
+        """CompressAI's ``encode_with_indexes`` for an int32 array of symbols, range-checked first."""
+        if not _in_range(symbols):
             raise ValueError(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
-        return self._coder.encode_with_indexes(symbols, indexes, cdfs, cdf_lengths, offsets)
+        return self._coder.encode_with_indexes(symbols.tolist(), indexes, cdfs, cdf_lengths, offsets)
 
     def decode_with_indexes(self, string, indexes, cdfs, cdf_lengths, offsets) -> np.ndarray:
         """CompressAI's ``decode_with_indexes``, checked; the symbols as an int32 array."""
@@ -389,7 +390,7 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
             symbols = torch.round(y_i - self._symbol_offsets(s_i)).int()
             strings.append(
                 self.entropy_coder.encode_with_indexes(
-                    symbols.reshape(-1).tolist(), self._indexes(tuple(y_i.shape[-2:])), *self.tables(s_i)
+                    symbols.reshape(-1).numpy(), self._indexes(tuple(y_i.shape[-2:])), *self.tables(s_i)
                 )
             )
         return strings

@@ -7,6 +7,7 @@ import math
 import os
 import signal
 
+import numpy as np
 import pytest
 import torch
 from compressai.entropy_models import EntropyBottleneck
@@ -141,3 +142,11 @@ def test_a_forked_process_gets_its_own_decoder_and_leaves_the_parents_alone():
     os.kill(parent_child, 0)  # still running
     assert coder.decode_with_indexes(b"ef", [0, 0], [], [], []).tolist() == [101, 102]
     assert coder._worker.pid == parent_child
+
+
+def test_encoder_refuses_symbols_beyond_the_coders_range():
+    coder = IsolatedEntropyCoder(ByteCoder())
+    assert coder.encode_with_indexes(np.array([104, 105], dtype=np.int32), [0, 0], [], [], []) == b"hi"
+    for bad in (entropy.MAX_SYMBOL + 1, -entropy.MAX_SYMBOL - 1, np.iinfo(np.int32).min):
+        with pytest.raises(ValueError, match="not an image this model can code"):
+            coder.encode_with_indexes(np.array([0, bad], dtype=np.int32), [0, 0], [], [], [])
