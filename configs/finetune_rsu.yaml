@@ -9,8 +9,8 @@ model:
   N: 96
   M: 160
   hidden: 64
-  lmbda_min: 0.0018
-  lmbda_max: 0.0932
+  lmbda_min: 0.00045
+  lmbda_max: 0.18
 data:
   train: ../runs/rsu/train
   val: ../runs/rsu/val
@@ -21,7 +21,7 @@ optim:
   max_steps: 1000
   lr: 5.0e-5
   lr_milestones: [0.8]
-  lmbdas: [0.0018, 0.0932]
+  lmbdas: [0.00045, 0.18]
   quantization: mixed
 log:
   out: runs/rsu/model

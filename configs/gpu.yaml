@@ -1,4 +1,5 @@
-# GPU variant of configs/default.yaml: the same model and λ range, bigger batches and crops.
+# GPU variant of configs/default.yaml: the same model, the shipped model's λ range (stage 4's),
+# bigger batches and crops.
 # Used by scripts/device_train.sh on the device machine, whose data is the subset that
 # scripts/device_prepare.sh copies into .device_data/ (the carry limit is 64 MiB).
 # max_steps is set from a timing probe by device_train.sh (--max-steps overrides it).
@@ -6,8 +7,8 @@ model:
   N: 96
   M: 160
   hidden: 64
-  lmbda_min: 0.0018
-  lmbda_max: 0.0932
+  lmbda_min: 0.00045   # a quarter of CompressAI's MSE quality 1
+  lmbda_max: 0.18      # about twice CompressAI's MSE quality 7
 data:
   train: ../.device_data/train
   val: ../.device_data/val
@@ -22,7 +23,7 @@ optim:
   lr_gamma: 0.3
   clip_grad: 1.0
   distortion: mse
-  lmbdas: [0.0018, 0.0035, 0.0067, 0.0130, 0.0250, 0.0483, 0.0932]
+  lmbdas: [0.00045, 0.18]
   lmbda_sampling: log_uniform
   quantization: mixed
 log:
@@ -30,4 +31,4 @@ log:
   log_every: 100
   val_every: 2000
   ckpt_every: 2000
-  val_lmbdas: 6
+  val_lmbdas: 8
