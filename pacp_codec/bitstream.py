@@ -50,6 +50,10 @@ class Header:
     pad_bottom: int
     pad_right: int
 
+    def latent_size(self, stride: int) -> tuple[int, int]:
+        """Spatial size of the coded latent: the padded image over the network's stride."""
+        return ((self.height + self.pad_bottom) // stride, (self.width + self.pad_right) // stride)
+
 
 def bits_per_pixel(data: bytes, height: int, width: int) -> float:
     """bpp as this project defines it: the whole file, in bits, over the pixel count."""

@@ -129,6 +129,5 @@ class Codec:
     def decompress(self, data: bytes) -> np.ndarray:
         """Decodes a ``.pacp`` file into an (H, W, 3) uint8 array."""
         header, payload = self._parse(data)
-        shape = ((header.height + header.pad_bottom) // STRIDE, (header.width + header.pad_right) // STRIDE)
-        x_hat = self.model.decompress([[payload]], shape, header.lmbda)["x_hat"]  # checked, see IsolatedEntropyCoder
+        x_hat = self.model.decompress([[payload]], header.latent_size(STRIDE), header.lmbda)["x_hat"]  # checked, see IsolatedEntropyCoder
         return to_uint8(x_hat[..., : header.height, : header.width])

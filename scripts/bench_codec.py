@@ -72,7 +72,7 @@ def decode_stages(codec, data: bytes, repeats: int) -> dict:
 
     header, payload = bitstream.unpack(data, STRIDE)
     model, eb = codec.model, codec.model.entropy_bottleneck
-    size = ((header.height + header.pad_bottom) // STRIDE, (header.width + header.pad_right) // STRIDE)
+    size = header.latent_size(STRIDE)
     gain = model.latent_gain(header.lmbda)[0]
     indexes, tables = eb._indexes(size), eb.tables(gain)
     coder = eb.entropy_coder._coder  # CompressAI's own coder, in process
