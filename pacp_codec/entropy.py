@@ -78,19 +78,16 @@ def symbols_to_int32(values: list) -> bytes:
     return struct.pack(f"<{len(values)}i", *values)
 
 
-#: Worker replies: the decoded symbols follow, or the payload is refused.
-_SYMBOLS, _REFUSED = 0, 1
-
-
 def _serve(coder, requests: int, replies: int, indexes: list, tables: tuple) -> None:
     """The decoder process's loop: one request (pickled by the trusted parent) at a time.
 
     A request carries the payload and, when they changed since the last one
     (the first ones come with the fork), the CDF indexes and tables. The
     child replies in two parts, plain bytes that the parent parses without
-    unpickling: a status byte, a length and the symbols as int32 as soon as
-    they are decoded, then one byte, the verdict of the re-encoding check, so
-    the caller can use the symbols meanwhile.
+    unpickling: a length and the symbols as int32 as soon as they are decoded
+    (the parent checks them: the child's word is not trusted), then one byte,
+    the verdict of the re-encoding check, so the caller can use the symbols
+    meanwhile.
     """
     while True:
         try:
@@ -106,10 +103,7 @@ def _serve(coder, requests: int, replies: int, indexes: list, tables: tuple) -> 
         resource.setrlimit(resource.RLIMIT_CPU, (limit if hard == resource.RLIM_INFINITY else min(limit, hard), hard))
         values = coder.decode_with_indexes(string, indexes, *tables)
         symbols = symbols_to_int32(values)
-        if not _in_range(np.frombuffer(symbols, dtype=np.int32)):
-            _write_all(replies, struct.pack("<BQ", _REFUSED, 0))
-            continue
-        _write_all(replies, struct.pack("<BQ", _SYMBOLS, len(symbols)) + symbols)
+        _write_all(replies, struct.pack("<Q", len(symbols)) + symbols)
         # Accept only payloads the encoder could have produced: re-encoding the
         # decoded symbols must give the same bytes back (trailing bytes, or a
         # stream no encoder writes, are refused).
@@ -150,10 +144,10 @@ class _DecoderProcess:
         _write_all(self.requests, struct.pack("<Q", len(data)) + data)
         self.sent = (indexes, tables)
 
-    def symbols(self, deadline: float) -> bytes | None:
-        """The decoded symbols (int32 bytes), or None if the child refused them."""
-        status, size = struct.unpack("<BQ", _read_exactly(self.replies, 9, deadline))
-        if status != _SYMBOLS:
+    def symbols(self, count: int, deadline: float) -> bytes | None:
+        """The decoded symbols (int32 bytes), or None if the child announces other than ``count`` of them."""
+        (size,) = struct.unpack("<Q", _read_exactly(self.replies, 8, deadline))
+        if size != 4 * count:  # bounds what is read before anything is allocated
             return None
         return _read_exactly(self.replies, size, deadline)
 
@@ -212,10 +206,8 @@ class IsolatedEntropyCoder:
             data = self._start(bytes(string), indexes, tables, budget)
             checked = False
             try:
-                if data is None:
-                    raise BitstreamError("corrupt payload: it does not decode to a valid latent")
-                values = np.frombuffer(data, dtype=np.int32)
-                if values.size != len(indexes) or not _in_range(values):  # the child's word is not trusted
+                values = None if data is None else np.frombuffer(data, dtype=np.int32)
+                if values is None or not _in_range(values):  # the child's word is not trusted
                     raise BitstreamError("corrupt payload: the range decoder returned symbols that do not fit")
                 result = consume(values)
                 accepted = self._wait(lambda: self._worker.verdict(time.monotonic() + budget))
@@ -243,7 +235,7 @@ class IsolatedEntropyCoder:
                 self._end_worker()
                 if attempt == 2:
                     raise BitstreamError("the range decoder process could not be started") from None
-        return self._wait(lambda: self._worker.symbols(time.monotonic() + budget))
+        return self._wait(lambda: self._worker.symbols(len(indexes), time.monotonic() + budget))
 
     def _wait(self, read: Callable[[], R]) -> R:
         try:

@@ -74,7 +74,7 @@ def test_real_bytes_match_the_models_estimate(codec, sample_image):
 
 
 class ByteCoder:
-    """A stand-in range coder: each byte is a symbol; b"crash" and b"hang" misbehave."""
+    """A stand-in range coder: each byte is a symbol; b"crash", b"hang", b"huge" and b"short" misbehave."""
 
     name = "bytes"
 
@@ -84,6 +84,10 @@ class ByteCoder:
         if string == b"hang":
             while True:
                 pass
+        if string == b"huge":  # symbols beyond the range the encoder allows
+            return [entropy.MAX_SYMBOL + 1] * len(string)
+        if string == b"short":  # fewer symbols than the latent has
+            return [0]
         return [b for b in string.rstrip(b"!")] + [0] * (len(string) - len(string.rstrip(b"!")))
 
     def encode_with_indexes(self, symbols, indexes, cdfs, cdf_lengths, offsets):
@@ -104,6 +108,8 @@ def test_decoder_process_is_reused_for_good_payloads_and_replaced_after_a_bad_on
         (b"crash", "failed on it"),
         (b"hang", "did not finish"),
         (b"ab!", "does not decode to a valid latent"),  # decodes, but does not re-encode to itself
+        (b"huge", "symbols that do not fit"),
+        (b"short", "symbols that do not fit"),
     ]:
         with pytest.raises(BitstreamError, match=message):
             decode(payload)
