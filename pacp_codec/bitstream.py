@@ -4,7 +4,7 @@ Layout (big-endian)::
 
     offset size  field
     0      4     magic b"PACP"
-    4      1     format version (1)
+    4      1     format version (2)
     5      1     flags (0; other values are refused)
     6      8     model identity: first 8 bytes of SHA-256 over the model's weights
     14     4     λ, IEEE float32 (the encoder rounds λ to float32 before coding)
@@ -12,9 +12,14 @@ Layout (big-endian)::
     20     2     image width in pixels
     22     1     bottom padding in pixels (to the network stride)
     23     1     right padding in pixels
-    24     4     payload length in bytes
-    28     n     payload: CompressAI range-coder string of the latent
-    28+n   4     CRC-32 of everything before it
+    24     4     payload length n in bytes
+    28     1     number k of range-coder streams (1 to MAX_STREAMS)
+    29     4·k   length of each stream in bytes
+    29+4k  n     payload: the k CompressAI range-coder streams of the latent, one
+                 per group of channels, in order (decoded in parallel)
+    29+4k+n 4    CRC-32 of everything before it
+
+Version 1 (one stream, no count or lengths) is no longer read.
 
 The whole file is what bpp counts: ``bpp = 8 · len(file) / (height · width)``.
 Parsing trusts nothing: every size is bounded and checked against the file
@@ -24,6 +29,7 @@ payload reaches the range decoder.
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 import zlib
@@ -32,10 +38,11 @@ from dataclasses import dataclass
 from .errors import BitstreamError
 
 MAGIC = b"PACP"
-VERSION = 1
-_HEADER = struct.Struct(">4sBB8sfHHBBI")
-HEADER_SIZE = _HEADER.size
+VERSION = 2
+_HEADER = struct.Struct(">4sBB8sfHHBBIB")
+HEADER_SIZE = _HEADER.size  # without the stream lengths, 4 bytes each
 CRC_SIZE = 4
+MAX_STREAMS = 16
 #: Largest side and pixel count a file may declare (bounds decoder memory).
 MAX_SIDE = 8192
 MAX_PIXELS = 8192 * 8192
@@ -65,18 +72,20 @@ def float32(value: float) -> float:
     return struct.unpack(">f", struct.pack(">f", value))[0]
 
 
-def pack(header: Header, payload: bytes) -> bytes:
-    """Serialises a header and payload into a complete ``.pacp`` file."""
+def pack(header: Header, streams: list[bytes]) -> bytes:
+    """Serialises a header and the latent's range-coder streams into a complete ``.pacp`` file."""
+    if not 1 <= len(streams) <= MAX_STREAMS:
+        raise ValueError(f"a file holds 1 to {MAX_STREAMS} streams, got {len(streams)}")
     head = _HEADER.pack(
         MAGIC, VERSION, 0, header.model_id, header.lmbda, header.height, header.width,
-        header.pad_bottom, header.pad_right, len(payload),
+        header.pad_bottom, header.pad_right, sum(map(len, streams)), len(streams),
     )
-    body = head + payload
+    body = b"".join([head, struct.pack(f">{len(streams)}I", *map(len, streams)), *streams])
     return body + struct.pack(">I", zlib.crc32(body))
 
 
-def unpack(data: bytes, stride: int) -> tuple[Header, bytes]:
-    """Parses and validates a ``.pacp`` file; raises :class:`BitstreamError` on any defect."""
+def unpack(data: bytes, stride: int) -> tuple[Header, list[bytes]]:
+    """Parses and validates a ``.pacp`` file into its header and streams; raises :class:`BitstreamError` on any defect."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise BitstreamError(f"expected bytes, got {type(data).__name__}")
     data = bytes(data)
@@ -86,15 +95,18 @@ def unpack(data: bytes, stride: int) -> tuple[Header, bytes]:
         raise BitstreamError("not a pacp file (bad magic number)")
     if len(data) < HEADER_SIZE + CRC_SIZE:
         raise BitstreamError(f"truncated file: {len(data)} bytes, the header alone needs {HEADER_SIZE + CRC_SIZE}")
-    _, version, flags, model_id, lmbda, height, width, pad_b, pad_r, length = _HEADER.unpack_from(data)
+    _, version, flags, model_id, lmbda, height, width, pad_b, pad_r, length, count = _HEADER.unpack_from(data)
     if version != VERSION:
         raise BitstreamError(f"unsupported format version {version} (this build reads version {VERSION})")
-    expected = HEADER_SIZE + length + CRC_SIZE
+    if not 1 <= count <= MAX_STREAMS:
+        raise BitstreamError(f"invalid stream count {count} (1 to {MAX_STREAMS})")
+    start = HEADER_SIZE + 4 * count
+    expected = start + length + CRC_SIZE
     if len(data) != expected:
         kind = "truncated" if len(data) < expected else "trailing data in"
         raise BitstreamError(f"{kind} file: header announces {expected} bytes, file has {len(data)}")
-    (crc,) = struct.unpack_from(">I", data, HEADER_SIZE + length)
-    if zlib.crc32(data[: HEADER_SIZE + length]) != crc:
+    (crc,) = struct.unpack_from(">I", data, start + length)
+    if zlib.crc32(data[: start + length]) != crc:
         raise BitstreamError("corrupt file: checksum mismatch")
     if flags != 0:
         raise BitstreamError(f"unsupported flags {flags:#x}")
@@ -104,6 +116,11 @@ def unpack(data: bytes, stride: int) -> tuple[Header, bytes]:
         raise BitstreamError(f"padding {pad_b},{pad_r} inconsistent with size {width}x{height}")
     if not math.isfinite(lmbda) or lmbda <= 0:
         raise BitstreamError(f"invalid λ {lmbda}")
-    if length == 0:
-        raise BitstreamError("empty payload")
-    return Header(model_id, lmbda, height, width, pad_b, pad_r), data[HEADER_SIZE : HEADER_SIZE + length]
+    lengths = struct.unpack_from(f">{count}I", data, HEADER_SIZE)
+    if sum(lengths) != length:
+        raise BitstreamError(f"stream lengths add up to {sum(lengths)} bytes, the payload has {length}")
+    if 0 in lengths:
+        raise BitstreamError("empty stream in the payload")
+    ends = list(itertools.accumulate(lengths, initial=start))
+    streams = [data[lo:hi] for lo, hi in zip(ends[:-1], ends[1:])]
+    return Header(model_id, lmbda, height, width, pad_b, pad_r), streams

@@ -114,8 +114,8 @@ class Codec:
         header, _ = self._parse(data)
         return header
 
-    def _parse(self, data: bytes) -> tuple[bitstream.Header, bytes]:
-        header, payload = bitstream.unpack(data, STRIDE)
+    def _parse(self, data: bytes) -> tuple[bitstream.Header, list[bytes]]:
+        header, streams = bitstream.unpack(data, STRIDE)
         if header.model_id != self.model_id:
             raise BitstreamError(
                 f"file was made by model {header.model_id.hex()}, this model is {self.model_id.hex()}: "
@@ -124,10 +124,10 @@ class Codec:
         lo, hi = (bitstream.float32(v) for v in self.lmbda_range)
         if not lo <= header.lmbda <= hi:
             raise BitstreamError(f"λ={header.lmbda:g} in the file is outside the model's range [{lo:g}, {hi:g}]")
-        return header, payload
+        return header, streams
 
     def decompress(self, data: bytes) -> np.ndarray:
         """Decodes a ``.pacp`` file into an (H, W, 3) uint8 array."""
-        header, payload = self._parse(data)
-        x_hat = self.model.decompress([[payload]], header.latent_size(STRIDE), header.lmbda)["x_hat"]  # checked, see IsolatedEntropyCoder
+        header, streams = self._parse(data)
+        x_hat = self.model.decompress([[streams]], header.latent_size(STRIDE), header.lmbda)["x_hat"]  # checked, see IsolatedEntropyCoder
         return to_uint8(x_hat[..., : header.height, : header.width])

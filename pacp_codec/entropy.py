@@ -6,11 +6,12 @@ whose density follows the latent's λ-dependent scale (see its docstring).
 CompressAI's rANS decoder (C++) reads its input without bounds checks: a
 crafted payload can make it read past the end of the buffer and crash the
 interpreter. :class:`IsolatedEntropyCoder` keeps CompressAI's coder for
-encoding and decodes in a forked child process that lives across decodes: a
-crash or a hang there becomes a :class:`~pacp_codec.errors.BitstreamError` in
-the caller, and the caller never shares memory with a decoder that ran on
-hostile bytes. Its re-encoding check makes every accepted payload one that the
-encoder could have produced, and a child that saw any other payload is ended.
+encoding and decodes in forked child processes, one per range-coder stream of
+the latent, that live across decodes: a crash or a hang there becomes a
+:class:`~pacp_codec.errors.BitstreamError` in the caller, and the caller never
+shares memory with a decoder that ran on hostile bytes. Its re-encoding check
+makes every accepted payload one that the encoder could have produced, and
+children that saw any other payload are ended.
 """
 
 from __future__ import annotations
@@ -166,91 +167,110 @@ class _DecoderProcess:
         os.close(self.replies)
 
 
-class IsolatedEntropyCoder:
-    """Drop-in for CompressAI's ``_EntropyCoder`` whose decoder runs in a child process.
+def _close_all(workers: list[_DecoderProcess]) -> None:
+    for worker in workers:
+        worker.close()
+    workers.clear()
 
-    The child is forked at the first decode and serves later ones, so a decode
-    costs the range decoding and its re-encoding check, not a fork. A payload
-    that crashes the child, hangs it, or fails the check ends that child (the
-    next decode forks a fresh one): a decoder that ran on bytes the encoder
-    could not have written is never used again, and the caller never shares
-    memory with it.
+
+class IsolatedEntropyCoder:
+    """Drop-in for CompressAI's ``_EntropyCoder`` whose decoder runs in child processes.
+
+    Each of the range-coder streams of a latent (see
+    :class:`ScaledEntropyBottleneck`) is decoded by a child of its own, so the
+    streams decode in parallel. The children are forked at the first decode
+    and serve later ones, so a decode costs the range decoding and its
+    re-encoding check, not a fork. A payload that crashes a child, hangs it,
+    or fails the check ends every child (the next decode forks fresh ones): a
+    decoder that ran on bytes the encoder could not have written is never used
+    again, and the caller never shares memory with it.
     """
 
     def __init__(self, coder) -> None:
         self._coder = coder
         self.name = coder.name
-        self._worker: _DecoderProcess | None = None
-        self._finalizer: weakref.finalize | None = None
+        self._owner = os.getpid()
+        self._workers: list[_DecoderProcess] = []  # worker i decodes stream i
+        self._finalizer = weakref.finalize(self, _close_all, self._workers)
         self._lock = threading.Lock()
 
     def encode_with_indexes(self, symbols: np.ndarray, indexes, cdfs, cdf_lengths, offsets) -> bytes:
-        """CompressAI's ``encode_with_indexes`` for an int32 array of symbols, range-checked first."""
+        """CompressAI's ``encode_with_indexes`` for an int32 array of symbols, range-checked first.
+
+        A single symbol is refused: CompressAI 1.2.8's encoder aborts the
+        interpreter ("double free or corruption") on a one-symbol stream.
+        """
         if not _in_range(symbols):
             raise ValueError(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
+        if symbols.size < 2:
+            raise ValueError("a range-coder stream needs at least 2 symbols (the latent is too small to code)")
         return self._coder.encode_with_indexes(symbols.tolist(), indexes, cdfs, cdf_lengths, offsets)
 
     def decode_with_indexes(self, string, indexes, cdfs, cdf_lengths, offsets) -> np.ndarray:
-        """CompressAI's ``decode_with_indexes``, checked; the symbols as an int32 array."""
-        return self.decode_then(string, indexes, (cdfs, cdf_lengths, offsets), lambda values: values)
+        """CompressAI's ``decode_with_indexes`` for one stream, checked; the symbols as an int32 array."""
+        return self.decode_then([string], [indexes], (cdfs, cdf_lengths, offsets), lambda values: values)
 
-    def decode_then(self, string: bytes, indexes: list, tables: tuple, consume: Callable[[np.ndarray], T]) -> T:
-        """Decodes ``string`` and returns ``consume(symbols)`` once the payload has passed the check.
+    def decode_then(
+        self, strings: list[bytes], indexes: list[list], tables: tuple, consume: Callable[[np.ndarray], T]
+    ) -> T:
+        """Decodes the streams ``strings`` in parallel and returns ``consume(symbols)`` once all have passed the check.
 
-        ``consume`` runs while the child re-encodes the symbols (the decoder's
-        synthesis transform, say, overlaps the check); its result is returned
-        only if the payload re-encodes to itself, else BitstreamError.
+        ``indexes[i]`` are the CDF indexes of stream ``i``; ``consume`` gets
+        the symbols of all streams, concatenated in order. It runs while the
+        children re-encode the symbols (the decoder's synthesis transform,
+        say, overlaps the check); its result is returned only if every stream
+        re-encodes to itself, else BitstreamError.
         """
-        budget = DECODE_BASE_S + DECODE_S_PER_SYMBOL * len(indexes)
+        budget = DECODE_BASE_S + DECODE_S_PER_SYMBOL * max(len(i) for i in indexes)
         with self._lock:
-            data = self._start(bytes(string), indexes, tables, budget)
             checked = False
             try:
-                values = None if data is None else np.frombuffer(data, dtype=np.int32)
-                if values is None or not _in_range(values):  # the child's word is not trusted
+                deadline = self._start(strings, indexes, tables, budget)
+                parts = [self._wait(lambda: worker.symbols(len(i), deadline)) for worker, i in zip(self._workers, indexes)]
+                # the children's word is not trusted: sizes and ranges are checked here
+                values = None if None in parts else np.frombuffer(b"".join(parts), dtype=np.int32)
+                if values is None or not _in_range(values):
                     raise BitstreamError("corrupt payload: the range decoder returned symbols that do not fit")
                 result = consume(values)
-                accepted = self._wait(lambda: self._worker.verdict(time.monotonic() + budget))
-                if not accepted:
+                deadline = time.monotonic() + budget
+                if not all([self._wait(lambda: worker.verdict(deadline)) for worker in self._workers[: len(strings)]]):
                     raise BitstreamError("corrupt payload: it does not decode to a valid latent")
                 checked = True
             finally:
                 if not checked:
-                    self._end_worker()
+                    self._end_workers()
         return result
 
-    def _start(self, string: bytes, indexes: list, tables: tuple, budget: float) -> bytes | None:
-        """Sends a decode to the child (forking a fresh one when needed) and waits for its symbols."""
-        if self._worker is not None and self._worker.owner != os.getpid():
-            self._finalizer.detach()  # inherited through a fork: the child belongs to the parent
-            self._worker = None
-        for attempt in (1, 2):
-            if self._worker is None:
-                self._worker = _DecoderProcess(self._coder, indexes, tables)
-                self._finalizer = weakref.finalize(self, self._worker.close)
+    def _start(self, strings: list[bytes], indexes: list[list], tables: tuple, budget: float) -> float:
+        """Sends stream i to child i (forking fresh children when needed); returns the decodes' deadline."""
+        if self._owner != os.getpid():  # inherited through a fork: the children belong to the parent
+            self._finalizer.detach()
+            self._owner, self._workers = os.getpid(), []
+            self._finalizer = weakref.finalize(self, _close_all, self._workers)
+        for i, (string, stream_indexes) in enumerate(zip(strings, indexes)):
+            if i == len(self._workers):
+                self._workers.append(_DecoderProcess(self._coder, stream_indexes, tables))
             try:
-                self._worker.send(string, indexes, tables, budget)
-                break
+                self._workers[i].send(bytes(string), stream_indexes, tables, budget)
             except BrokenPipeError:  # the idle child had gone: fork a fresh one, once
-                self._end_worker()
-                if attempt == 2:
+                self._workers[i].close()
+                self._workers[i] = _DecoderProcess(self._coder, stream_indexes, tables)
+                try:
+                    self._workers[i].send(bytes(string), stream_indexes, tables, budget)
+                except BrokenPipeError:
                     raise BitstreamError("the range decoder process could not be started") from None
-        return self._wait(lambda: self._worker.symbols(len(indexes), time.monotonic() + budget))
+        return time.monotonic() + budget
 
     def _wait(self, read: Callable[[], R]) -> R:
         try:
             return read()
         except TimeoutError:
-            self._end_worker()
             raise BitstreamError("corrupt payload: the range decoder did not finish") from None
         except EOFError:
-            self._end_worker()
             raise BitstreamError("corrupt payload: the range decoder failed on it") from None
 
-    def _end_worker(self) -> None:
-        if self._worker is not None:
-            self._finalizer()
-            self._worker = None
+    def _end_workers(self) -> None:
+        _close_all(self._workers)
 
 
 class ScaledEntropyBottleneck(EntropyBottleneck):
@@ -275,13 +295,21 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
     The range coder's CDF tables depend on λ, so they are built per call from
     the density instead of once by ``update()``. ``s`` is rounded to a grid of
     2^(1/64) first so that encoder and decoder build identical tables.
+
+    Each latent is coded as up to ``streams`` independent range-coder
+    streams, one per contiguous group of channels (:meth:`stream_channels`),
+    so that its decoding runs on that many cores at once. Groups are
+    never so small that a stream would hold a single symbol.
     """
 
     #: coding scales are rounded to multiples of 1/SCALE_GRID in log2
     SCALE_GRID = 64
 
-    def __init__(self, channels: int, **kwargs) -> None:
+    def __init__(self, channels: int, streams: int = 2, **kwargs) -> None:
         super().__init__(channels, **kwargs)
+        if streams < 1:
+            raise ValueError(f"streams must be at least 1, got {streams}")
+        self.streams = streams
         self.entropy_coder = IsolatedEntropyCoder(self.entropy_coder)
         self._tables_cache: tuple | None = None
         self._indexes_cache: tuple | None = None
@@ -366,37 +394,59 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         """Medians ``s·μ`` (C, 1, 1) at the coding scale: ``y = symbol + offset``."""
         return self.medians(self.coding_scale(scale).view(1, -1, 1, 1))[0]
 
-    def _indexes(self, size: tuple[int, int]) -> list[int]:
-        """The CDF index (the channel) of every symbol of one latent of spatial ``size`` (last size kept)."""
+    def stream_channels(self, size: tuple[int, int]) -> list[range]:
+        """The channels of each range-coder stream of a latent of spatial ``size``.
+
+        As many streams as ``self.streams`` allows while each keeps at least
+        2 symbols (CompressAI's encoder fails on a stream of one), the channels
+        split as evenly as possible, in order.
+        """
+        h, w = size
+        count = max(1, min(self.streams, self.channels, (self.channels * h * w) // 2))
+        bounds = np.linspace(0, self.channels, count + 1).round().astype(int).tolist()
+        return [range(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+
+    def _indexes(self, size: tuple[int, int]) -> list[list[int]]:
+        """The CDF indexes (the channels) of each stream's symbols, for spatial ``size`` (last size kept)."""
         size = tuple(size)
         if self._indexes_cache is None or self._indexes_cache[0] != size:
-            indexes = torch.arange(self.channels, dtype=torch.int32).view(-1, 1, 1).expand(-1, *size)
-            self._indexes_cache = (size, indexes.reshape(-1).tolist())
+            streams = [
+                torch.arange(group.start, group.stop, dtype=torch.int32).view(-1, 1, 1).expand(-1, *size).reshape(-1).tolist()
+                for group in self.stream_channels(size)
+            ]
+            self._indexes_cache = (size, streams)
         return self._indexes_cache[1]
 
     @torch.no_grad()
-    def compress(self, y: Tensor, scale: Tensor) -> list[bytes]:
-        """Rounds and range-codes each latent of the batch ``y`` (B, C, H, W) at gains ``scale`` (B, C, 1, 1)."""
+    def compress(self, y: Tensor, scale: Tensor) -> list[list[bytes]]:
+        """Rounds and range-codes each latent of the batch ``y`` (B, C, H, W) at gains ``scale`` (B, C, 1, 1).
+
+        Returns, per latent, its streams (:meth:`stream_channels`).
+        """
         strings = []
         for y_i, s_i in zip(y, scale):
-            symbols = torch.round(y_i - self._symbol_offsets(s_i)).int()
-            strings.append(
-                self.entropy_coder.encode_with_indexes(
-                    symbols.reshape(-1).numpy(), self._indexes(tuple(y_i.shape[-2:])), *self.tables(s_i)
-                )
-            )
+            symbols = torch.round(y_i - self._symbol_offsets(s_i)).int().numpy()  # (C, H, W), channel-major
+            size = tuple(y_i.shape[-2:])
+            tables = self.tables(s_i)
+            strings.append([
+                self.entropy_coder.encode_with_indexes(symbols[group.start : group.stop].reshape(-1), indexes, *tables)
+                for group, indexes in zip(self.stream_channels(size), self._indexes(size))
+            ])
         return strings
 
     @torch.no_grad()
     def decompress(
-        self, strings: list[bytes], size: tuple[int, int], scale: Tensor, then: Callable[[Tensor], T] | None = None
+        self, strings: list[list[bytes]], size: tuple[int, int], scale: Tensor, then: Callable[[Tensor], T] | None = None
     ) -> Tensor | T:
         """Inverse of :meth:`compress`: the rounded latents ŷ, shape (B, C, *size), or ``then(ŷ)``.
 
-        ``then`` runs while the last payload's re-encoding check does
+        ``then`` runs while the last latent's re-encoding checks do
         (:meth:`IsolatedEntropyCoder.decode_then`); its result is returned
-        only once every payload has passed.
+        only once every stream has passed.
         """
+        indexes = self._indexes(size)
+        if any(len(streams) != len(indexes) for streams in strings):
+            raise BitstreamError(f"corrupt payload: a latent of this size is coded in {len(indexes)} streams")
         latents = []
 
         def finish(values: np.ndarray) -> Tensor | T:
@@ -404,10 +454,10 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
             y_hat = torch.stack(latents)
             return y_hat if then is None else then(y_hat)
 
-        for string, s_i in zip(strings[:-1], scale[:-1]):
-            values = self.entropy_coder.decode_with_indexes(string, self._indexes(size), *self.tables(s_i))
+        for streams, s_i in zip(strings[:-1], scale[:-1]):
+            values = self.entropy_coder.decode_then(streams, indexes, self.tables(s_i), lambda v: v)
             latents.append(self._latent(values, size, s_i))
-        return self.entropy_coder.decode_then(strings[-1], self._indexes(size), self.tables(scale[-1]), finish)
+        return self.entropy_coder.decode_then(strings[-1], indexes, self.tables(scale[-1]), finish)
 
     def _latent(self, values: np.ndarray, size: tuple[int, int], scale: Tensor) -> Tensor:
         symbols = torch.from_numpy(values.astype(np.float32)).reshape(self.channels, *size)

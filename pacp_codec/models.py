@@ -155,7 +155,11 @@ class ModulatedAutoencoder(CompressionModel):
 
     @torch.no_grad()
     def compress(self, x: Tensor, lmbda: Tensor | float) -> dict:
-        """Rounds the latent and range-codes it; ``x`` must be padded to :data:`STRIDE`."""
+        """Rounds the latent and range-codes it; ``x`` must be padded to :data:`STRIDE`.
+
+        ``strings[0][i]`` holds image i's range-coder streams, one per channel
+        group (:meth:`~pacp_codec.entropy.ScaledEntropyBottleneck.stream_channels`).
+        """
         y, gain = self.analysis(x, lmbda)
         return {"strings": [self.entropy_bottleneck.compress(y, gain)], "shape": tuple(y.shape[-2:])}
 

@@ -10,7 +10,7 @@
   and the MAE decoder's stages timed one by one;
 * peak resident memory of a fresh process that encodes and decodes a
   2048x1536 image (the limit set for the project is 3 GB), and of its range
-  decoder's child process;
+  decoder's child processes (the largest, and all processes together);
 * training steps per second at the default config and the share of step time
   spent outside the model's forward/backward/optimiser step.
 """
@@ -60,9 +60,11 @@ def load_768x512(path: str | None) -> np.ndarray:
 def decode_stages(codec, data: bytes, repeats: int) -> dict:
     """Median time of each stage of ``Codec.decompress``, run one by one in this process.
 
-    The stages of the decoder child (range decoding, the list -> int32 copy,
-    the re-encoding check) run here on the trusted payload just encoded; in
-    ``decompress`` the check overlaps the synthesis.
+    The stages of the decoder children (range decoding, the list -> int32
+    copy, the re-encoding check) run here on the trusted streams just
+    encoded; each figure is that of the slowest stream, as the streams run in
+    parallel, one child each. In ``decompress`` the check overlaps the
+    synthesis.
     """
     import torch
 
@@ -70,22 +72,27 @@ def decode_stages(codec, data: bytes, repeats: int) -> dict:
     from pacp_codec.entropy import symbols_to_int32
     from pacp_codec.models import STRIDE
 
-    header, payload = bitstream.unpack(data, STRIDE)
+    header, streams = bitstream.unpack(data, STRIDE)
     model, eb = codec.model, codec.model.entropy_bottleneck
     size = header.latent_size(STRIDE)
     gain = model.latent_gain(header.lmbda)[0]
     indexes, tables = eb._indexes(size), eb.tables(gain)
     coder = eb.entropy_coder._coder  # CompressAI's own coder, in process
-    values = coder.decode_with_indexes(payload, indexes, *tables)
-    y_hat = eb._latent(np.frombuffer(symbols_to_int32(values), dtype=np.int32), size, gain)[None]
+    values = [coder.decode_with_indexes(string, idx, *tables) for string, idx in zip(streams, indexes)]
+    y_hat = eb._latent(np.frombuffer(b"".join(map(symbols_to_int32, values)), dtype=np.int32), size, gain)[None]
     with torch.no_grad():
         synthesis = median_time(
             lambda: model.synthesis(y_hat.contiguous(memory_format=torch.channels_last), header.lmbda), repeats
         )
+
+    def slowest_stream(stage) -> float:
+        return max(median_time(lambda: stage(k), repeats) for k in range(len(streams)))
+
     return {
-        "mae_decode_range_decoding_s": median_time(lambda: coder.decode_with_indexes(payload, indexes, *tables), repeats),
-        "mae_decode_to_int32_s": median_time(lambda: symbols_to_int32(values), repeats),
-        "mae_decode_reencode_check_s": median_time(lambda: coder.encode_with_indexes(values, indexes, *tables), repeats),
+        "mae_streams": len(streams),
+        "mae_decode_range_decoding_s": slowest_stream(lambda k: coder.decode_with_indexes(streams[k], indexes[k], *tables)),
+        "mae_decode_to_int32_s": slowest_stream(lambda k: symbols_to_int32(values[k])),
+        "mae_decode_reencode_check_s": slowest_stream(lambda k: coder.encode_with_indexes(values[k], indexes[k], *tables)),
         "mae_decode_synthesis_s": synthesis,
     }
 
@@ -143,11 +150,19 @@ data = codec.compress(image, codec.lmbda_range[1])
 after_encode = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 out = codec.decompress(data)
 after_decode = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+def pss_MiB(pid):  # proportional set size: shared pages counted once across the processes
+    with open(f"/proc/{pid}/smaps_rollup") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("Pss:")) / 1024
+
+children = [worker.pid for worker in codec.model.entropy_bottleneck.entropy_coder._workers]
+tree = pss_MiB("self") + sum(pss_MiB(pid) for pid in children)
 del codec, out
-gc.collect()  # ends (and reaps) the range decoder's child process
+gc.collect()  # ends (and reaps) the range decoder's child processes
 decoder_child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
 print(json.dumps({"rss_after_load_MiB": before / 1024, "peak_encode_MiB": after_encode / 1024,
-                  "peak_decode_MiB": after_decode / 1024, "decoder_child_peak_MiB": decoder_child / 1024,
+                  "peak_decode_MiB": after_decode / 1024, "decoder_children": len(children),
+                  "decoder_child_peak_MiB": decoder_child / 1024, "pss_all_after_decode_MiB": tree,
                   "bytes": len(data)}))
 """
 
@@ -194,16 +209,20 @@ def main() -> None:
     for name in ("mae", "jpeg", "compressai"):
         print(f"  {name:<11} encode {1000 * speed[name + '_encode_s']:8.1f} ms   decode {1000 * speed[name + '_decode_s']:8.1f} ms")
     print(f"  (MAE at the middle λ: {speed['mae_bpp']:.3f} bpp; compressai = bmshj2018_factorized(quality=3), untrained)")
-    print("  MAE decode stages, each alone (the check overlaps the synthesis in decode): "
+    print(f"  MAE decode stages, each alone (the slowest of the {speed['mae_streams']} streams, which decode in "
+          "parallel; the check overlaps the synthesis in decode): "
           + ", ".join(f"{k[len('mae_decode_'):-2].replace('_', ' ')} {1000 * v:.1f} ms"
                       for k, v in speed.items() if k.startswith("mae_decode_") and k != "mae_decode_s"))
 
     mem_image = Path(args.image) if args.image else (KODIM01 if KODIM01.is_file() else REPO / "samples" / "dashcam_000.png")
     mem = bench_memory(args.checkpoint, mem_image)
+    bound = mem["peak_decode_MiB"] + mem["decoder_children"] * mem["decoder_child_peak_MiB"]
     print(f"2048x1536: RSS after model load {mem['rss_after_load_MiB']:.0f} MiB, peak while encoding "
-          f"{mem['peak_encode_MiB']:.0f} MiB, peak while decoding {mem['peak_decode_MiB']:.0f} MiB (limit 3072 MiB); "
-          f"the range decoder's child process peaked at {mem['decoder_child_peak_MiB']:.0f} MiB resident, "
-          f"most of it pages shared with the parent")
+          f"{mem['peak_encode_MiB']:.0f} MiB, peak while decoding {mem['peak_decode_MiB']:.0f} MiB; "
+          f"{mem['decoder_children']} range decoder processes, the largest peaked at "
+          f"{mem['decoder_child_peak_MiB']:.0f} MiB resident, most of it pages shared with the parent; "
+          f"upper bound for all processes together (every peak counted in full) {bound:.0f} MiB "
+          f"(limit 3072 MiB); all together after the decode {mem['pss_all_after_decode_MiB']:.0f} MiB (PSS)")
     result = {"speed": speed, "memory": mem}
     if not args.skip_training:
         train = bench_training(args.train_data, args.train_steps)

@@ -76,8 +76,8 @@ def test_bpp_is_whole_file(codec, sample_image):
     data = codec.compress(sample_image, 0.01)
     h, w = sample_image.shape[:2]
     assert bits_per_pixel(data, h, w) == 8 * len(data) / (h * w)
-    header, payload = bitstream.unpack(data, 16)
-    assert len(data) == bitstream.HEADER_SIZE + len(payload) + bitstream.CRC_SIZE
+    header, streams = bitstream.unpack(data, 16)
+    assert len(data) == bitstream.HEADER_SIZE + 4 * len(streams) + sum(map(len, streams)) + bitstream.CRC_SIZE
 
 
 def test_same_file_decodes_identically(codec, sample_image):

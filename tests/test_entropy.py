@@ -39,7 +39,39 @@ def test_unit_gain_is_compressai_entropy_bottleneck(bottlenecks):
     y_scaled, lk_scaled = scaled(y, ones)
     torch.testing.assert_close(y_scaled, y_plain)
     torch.testing.assert_close(lk_scaled, lk_plain)
-    assert scaled.compress(y, ones) == plain.compress(y)
+    one_stream = ScaledEntropyBottleneck(8, streams=1)
+    one_stream.load_state_dict(scaled.state_dict())
+    assert [streams for (streams,) in one_stream.compress(y, ones)] == plain.compress(y)
+
+
+def test_streams_split_the_channels_and_decode_to_the_same_latent(bottlenecks):
+    _, scaled = bottlenecks
+    one_stream = ScaledEntropyBottleneck(8, streams=1)
+    one_stream.load_state_dict(scaled.state_dict())
+    y, gains = 4 * torch.randn(2, 8, 3, 5), torch.exp(torch.randn(2, 8, 1, 1))
+    strings = scaled.compress(y, gains)
+    assert [len(streams) for streams in strings] == [2, 2]
+    assert scaled.stream_channels((3, 5)) == [range(0, 4), range(4, 8)]
+    torch.testing.assert_close(scaled.decompress(strings, (3, 5), gains), one_stream.decompress(
+        one_stream.compress(y, gains), (3, 5), gains))
+    assert len(scaled.entropy_coder._workers) == 2  # one decoder process per stream
+    with pytest.raises(BitstreamError, match="coded in 2 streams"):
+        scaled.decompress([strings[0][:1]], (3, 5), gains[:1])
+
+
+@pytest.mark.parametrize(
+    "channels, size, groups",
+    [(8, (1, 1), [4, 4]), (3, (1, 1), [3]), (2, (1, 1), [2]), (1, (1, 1), [1]), (1, (4, 4), [1]), (5, (1, 1), [2, 3])],
+)
+def test_no_stream_is_left_with_a_single_symbol(channels, size, groups):
+    """CompressAI's encoder aborts on a one-symbol stream, so streams are merged rather than made that small."""
+    assert [len(g) for g in ScaledEntropyBottleneck(channels).stream_channels(size)] == groups
+
+
+def test_a_one_symbol_stream_is_refused_not_a_crash():
+    bottleneck = ScaledEntropyBottleneck(1).eval()
+    with pytest.raises(ValueError, match="at least 2 symbols"):
+        bottleneck.compress(torch.zeros(1, 1, 1, 1), torch.ones(1, 1, 1, 1))
 
 
 def test_round_trip_at_any_gain_returns_the_rounded_latent(bottlenecks):
@@ -58,7 +90,7 @@ def test_round_trip_at_any_gain_returns_the_rounded_latent(bottlenecks):
 def test_larger_gain_costs_more_bits_for_the_same_signal(bottlenecks):
     _, scaled = bottlenecks
     z = 4 * torch.randn(1, 8, 16, 16)
-    sizes = [len(scaled.compress(z * g, torch.full((1, 8, 1, 1), g))[0]) for g in (0.25, 1.0, 4.0)]
+    sizes = [sum(map(len, scaled.compress(z * g, torch.full((1, 8, 1, 1), g))[0])) for g in (0.25, 1.0, 4.0)]
     assert sizes[0] < sizes[1] < sizes[2]
 
 
@@ -69,7 +101,7 @@ def test_real_bytes_match_the_models_estimate(codec, sample_image):
     for lmbda in (lo, math.sqrt(lo * hi), hi):
         with torch.no_grad():
             estimate = float(-torch.log2(codec.model(x, lmbda)["likelihoods"]["y"]).sum()) / 8
-        real = len(codec.model.compress(x, lmbda)["strings"][0][0])
+        real = sum(map(len, codec.model.compress(x, lmbda)["strings"][0][0]))
         assert abs(real - estimate) <= 0.03 * estimate + 8, (lmbda, real, estimate)
 
 
@@ -102,8 +134,8 @@ def test_decoder_process_is_reused_for_good_payloads_and_replaced_after_a_bad_on
         return coder.decode_with_indexes(payload, [0] * len(payload), [], [], [])
 
     assert decode(b"abc").tolist() == [97, 98, 99]
-    pid = coder._worker.pid
-    assert decode(b"xyz").tolist() == [120, 121, 122] and coder._worker.pid == pid
+    pid = coder._workers[0].pid
+    assert decode(b"xyz").tolist() == [120, 121, 122] and coder._workers[0].pid == pid
     for payload, message in [
         (b"crash", "failed on it"),
         (b"hang", "did not finish"),
@@ -113,11 +145,11 @@ def test_decoder_process_is_reused_for_good_payloads_and_replaced_after_a_bad_on
     ]:
         with pytest.raises(BitstreamError, match=message):
             decode(payload)
-        assert coder._worker is None
+        assert coder._workers == []
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)  # ended and reaped
         assert decode(b"ok").tolist() == [111, 107]
-        pid = coder._worker.pid
+        pid = coder._workers[0].pid
     del coder
     gc.collect()
     with pytest.raises(ProcessLookupError):
@@ -127,27 +159,48 @@ def test_decoder_process_is_reused_for_good_payloads_and_replaced_after_a_bad_on
 def test_result_of_overlapped_work_is_withheld_when_the_check_fails():
     coder = IsolatedEntropyCoder(ByteCoder())
     seen = []
-    assert coder.decode_then(b"hi", [0, 0], ([], [], []), lambda v: seen.append(v.tolist()) or "done") == "done"
+    assert coder.decode_then([b"hi"], [[0, 0]], ([], [], []), lambda v: seen.append(v.tolist()) or "done") == "done"
     with pytest.raises(BitstreamError, match="valid latent"):
-        coder.decode_then(b"hi!", [0, 0, 0], ([], [], []), lambda v: seen.append(v.tolist()) or "done")
+        coder.decode_then([b"hi!"], [[0, 0, 0]], ([], [], []), lambda v: seen.append(v.tolist()) or "done")
     assert seen == [[104, 105], [104, 105, 0]]  # it ran on the symbols, but its result was not returned
+
+
+def test_streams_decode_in_processes_of_their_own_and_one_bad_stream_ends_them_all(monkeypatch):
+    monkeypatch.setattr(entropy, "DECODE_BASE_S", 1.0)
+    coder = IsolatedEntropyCoder(ByteCoder())
+    tables = ([], [], [])
+    assert coder.decode_then([b"ab", b"cde"], [[0] * 2, [0] * 3], tables, lambda v: v.tolist()) == [97, 98, 99, 100, 101]
+    pids = [worker.pid for worker in coder._workers]
+    assert len(set(pids)) == 2
+    assert coder.decode_then([b"fg", b"h"], [[0] * 2, [0]], tables, lambda v: v.tolist()) == [102, 103, 104]
+    assert [worker.pid for worker in coder._workers] == pids  # reused
+    for streams, message in [([b"ok", b"crash"], "failed on it"), ([b"hang", b"ok"], "did not finish"),
+                             ([b"ok", b"ab!"], "valid latent"), ([b"short", b"ok"], "do not fit")]:
+        with pytest.raises(BitstreamError, match=message):
+            coder.decode_then(streams, [[0] * len(s) for s in streams], tables, lambda v: v)
+        assert coder._workers == []
+        for pid in pids:
+            with pytest.raises(ProcessLookupError):
+                os.kill(pid, 0)  # every child ended and reaped, the good stream's too
+        assert coder.decode_then([b"x", b"yz"], [[0], [0, 0]], tables, lambda v: v.tolist()) == [120, 121, 122]
+        pids = [worker.pid for worker in coder._workers]
 
 
 def test_a_forked_process_gets_its_own_decoder_and_leaves_the_parents_alone():
     coder = IsolatedEntropyCoder(ByteCoder())
     assert coder.decode_with_indexes(b"ab", [0, 0], [], [], []).tolist() == [97, 98]
-    parent_child = coder._worker.pid
+    parent_child = coder._workers[0].pid
     pid = os.fork()
     if pid == 0:  # a forked copy decodes with a child of its own, then exits normally
         ok = coder.decode_with_indexes(b"cd", [0, 0], [], [], []).tolist() == [99, 100]
-        ok = ok and coder._worker.pid != parent_child
+        ok = ok and coder._workers[0].pid != parent_child
         del coder
         gc.collect()
         os._exit(0 if ok else 1)
     assert os.waitpid(pid, 0)[1] == 0
     os.kill(parent_child, 0)  # still running
     assert coder.decode_with_indexes(b"ef", [0, 0], [], [], []).tolist() == [101, 102]
-    assert coder._worker.pid == parent_child
+    assert coder._workers[0].pid == parent_child
 
 
 def test_encoder_refuses_symbols_beyond_the_coders_range():

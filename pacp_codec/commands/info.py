@@ -21,12 +21,12 @@ def run(args: argparse.Namespace) -> int:
         raise BitstreamError(f"{path}: no such file")
     data = path.read_bytes()
     try:
-        header, payload = unpack(data, STRIDE)
+        header, streams = unpack(data, STRIDE)
     except BitstreamError as exc:
         raise BitstreamError(f"{path}: {exc}") from None
     print(
         f"{path}: {header.width}x{header.height}, λ={header.lmbda:.6g}, model {header.model_id.hex()}, "
-        f"{len(data)} bytes ({len(payload)} payload), {bits_per_pixel(data, header.height, header.width):.4f} bpp, "
+        f"{len(data)} bytes ({sum(map(len, streams))} payload in {len(streams)} streams), {bits_per_pixel(data, header.height, header.width):.4f} bpp, "
         f"compression ratio r={ratio_from_bpp(bits_per_pixel(data, header.height, header.width)):.5f}"
     )
     return 0
