@@ -110,3 +110,28 @@ def test_lambda_outside_range_is_clamped_with_warning(codec, sample_image):
     assert low == codec.compress(sample_image, lo)
     with pytest.raises(ValueError, match="positive number"):
         codec.compress(sample_image, float("nan"))
+
+
+def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, tmp_path):
+    """scripts/transform_ceiling.py: its 'rounded' PSNR is that of a real file; a missing folder is a clean error."""
+    import importlib.util
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from pacp_codec.metrics import psnr
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "transform_ceiling.py"
+    spec = importlib.util.spec_from_file_location("transform_ceiling", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    image = sample_image[:64, :96].copy()
+    lo, hi = codec.lmbda_range
+    rows = module.ceiling(codec, [image], [lo, hi])
+    for row in rows:
+        real = psnr(image, codec.decompress(codec.compress(image, row["lmbda"])))
+        assert abs(row["rounded_psnr"] - real) < 0.01, (row, real)
+        assert row["unquantised_psnr"] > row["rounded_psnr"] - 0.5
+    assert rows[1]["rounded_psnr"] > rows[0]["rounded_psnr"]
+    bad = subprocess.run([sys.executable, str(script), "--data", str(tmp_path / "none")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "none" in bad.stderr and "Traceback" not in bad.stderr

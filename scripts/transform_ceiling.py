@@ -1,0 +1,93 @@
+#!/usr/bin/env python
+"""Is a model limited by its transforms or by the quantiser? Prints PSNR with and without rounding.
+
+    .venv/bin/python scripts/transform_ceiling.py --data ../shared/data/kodak [--checkpoint CKPT] [--lmbdas 5]
+
+For λ values log-spaced over the model's trained range, the mean PSNR over
+the images of the folder (RGB, 8-bit) of three reconstructions:
+
+* ``rounded``: the decoder's input is the rounded latent ŷ, as in a real
+  file (the codec's own output, before conversion to 8 bits);
+* ``unquantised``: the decoder's input is the encoder's latent y itself;
+  its PSNR is what the analysis and synthesis transforms can reach at that
+  λ with no quantisation at all, the ceiling that more bits cannot pass;
+* the gap between the two, what rounding costs.
+
+A ceiling that barely moves with λ and sits close to the rounded PSNR at the
+top λ means the high-rate end is limited by the transforms (training length,
+capacity), not by the rate the entropy model allows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+
+import numpy as np
+
+
+def ceiling(codec, arrays: list[np.ndarray], lmbdas: list[float]) -> list[dict]:
+    import torch
+
+    from pacp_codec.image import pad_to_multiple, to_tensor, to_uint8
+    from pacp_codec.metrics import psnr
+    from pacp_codec.models import STRIDE
+
+    model, eb = codec.model, codec.model.entropy_bottleneck
+    rows = []
+    with torch.no_grad():
+        for lmbda in lmbdas:
+            rounded, unquantised = [], []
+            for array in arrays:
+                h, w = array.shape[:2]
+                x, _ = pad_to_multiple(to_tensor(array), STRIDE)
+                y, gain = model.analysis(x.contiguous(memory_format=torch.channels_last), lmbda)
+                offsets = eb.medians(eb.coding_scale(gain).view(1, -1, 1, 1))  # as the range coder rounds
+                for latent, scores in ((torch.round(y - offsets) + offsets, rounded), (y, unquantised)):
+                    x_hat = model.synthesis(latent, lmbda).clamp(0, 1)[..., :h, :w]
+                    scores.append(psnr(array, to_uint8(x_hat)))
+            rows.append({"lmbda": lmbda, "rounded_psnr": float(np.mean(rounded)),
+                         "unquantised_psnr": float(np.mean(unquantised))})
+    return rows
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--data", required=True, help="folder of images")
+    p.add_argument("--checkpoint", help="model file or checkpoint (default: the shipped model)")
+    p.add_argument("--lmbdas", type=int, default=5, help="how many λ, log-spaced over the trained range")
+    p.add_argument("--limit", type=int, help="use only the first N images")
+    p.add_argument("--threads", type=int, default=2)
+    args = p.parse_args()
+    warnings.filterwarnings("ignore")
+
+    import torch
+
+    from pacp_codec.codec import Codec
+    from pacp_codec.errors import PacpError
+    from pacp_training.train import log_spaced
+    from pacp_eval.data import load_folder
+
+    torch.set_num_threads(args.threads)
+    try:
+        codec = Codec.from_checkpoint(args.checkpoint)
+        images, _ = load_folder(args.data, args.limit)
+    except (PacpError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not images:
+        print(f"error: no images in {args.data}", file=sys.stderr)
+        return 2
+    lo, hi = codec.lmbda_range
+    rows = ceiling(codec, [image.array for image in images], log_spaced(lo, hi, args.lmbdas))
+    print(f"{len(images)} images of {args.data}, mean PSNR (dB):")
+    print(f"{'λ':>10} {'rounded':>9} {'unquantised':>12} {'rounding costs':>15}")
+    for row in rows:
+        print(f"{row['lmbda']:10.5g} {row['rounded_psnr']:9.2f} {row['unquantised_psnr']:12.2f} "
+              f"{row['unquantised_psnr'] - row['rounded_psnr']:15.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
