@@ -1,4 +1,4 @@
-# GPU variant of configs/default.yaml: the same model, the shipped model's λ range (stage 4's),
+# GPU variant of configs/default.yaml: the same model, the shipped model's λ range,
 # bigger batches and crops.
 # Used by scripts/device_train.sh on the device machine, whose data is the subset that
 # scripts/device_prepare.sh copies into .device_data/ (the carry limit is 64 MiB).

@@ -43,7 +43,7 @@ def ceiling(codec, arrays: list[np.ndarray], lmbdas: list[float]) -> list[dict]:
                 h, w = array.shape[:2]
                 x, _ = pad_to_multiple(to_tensor(array), STRIDE)
                 y, gain = model.analysis(x.contiguous(memory_format=torch.channels_last), lmbda)
-                offsets = eb.medians(eb.coding_scale(gain).view(1, -1, 1, 1))  # as the range coder rounds
+                offsets = eb._symbol_offsets(gain[0])  # as the range coder rounds
                 for latent, scores in ((torch.round(y - offsets) + offsets, rounded), (y, unquantised)):
                     x_hat = model.synthesis(latent, lmbda).clamp(0, 1)[..., :h, :w]
                     scores.append(psnr(array, to_uint8(x_hat)))
