@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 
+from pacp_codec.commands import add_model_arguments
+
 from .cli import add_threads_argument, torch_threads
 
 #: λ grid size of a table when --points is not given.
@@ -20,7 +22,7 @@ DEFAULT_POINTS = 16
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="folder of calibration images")
     p.add_argument("--out", required=True, help="table to write (JSON); ship it beside the model as NAME_lut.json")
-    p.add_argument("--checkpoint", help="model file or training checkpoint (default: the shipped model)")
+    add_model_arguments(p)
     p.add_argument("--points", type=int, default=DEFAULT_POINTS, help=f"λ grid size, log-spaced (default {DEFAULT_POINTS})")
     p.add_argument("--limit", type=int, help="use only the first N images (in name order)")
     add_threads_argument(p)
@@ -44,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     if not out.parent.is_dir():
         raise ConfigError(f"{out}: folder {out.parent} does not exist")
     images, skipped = load_folder(args.data, args.limit)
-    codec = Codec.from_checkpoint(args.checkpoint)
+    codec = Codec.from_checkpoint(args.checkpoint, args.precision)
     lmbdas = default_lmbdas(codec, args.points)
     with torch_threads(args.threads), tqdm(total=len(images) * len(lmbdas), desc="lut", unit="encode") as bar:
         table = build_table(

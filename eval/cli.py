@@ -11,6 +11,8 @@ import contextlib
 import sys
 from pathlib import Path
 
+from pacp_codec.commands import add_model_arguments
+
 #: Names ``--codecs`` accepts (kept literal here: building the parser must not import torch).
 CODEC_NAMES = ("mae", "jpeg", "jpeg-cv", "webp", "avif", "jpeg2000")
 
@@ -40,7 +42,7 @@ def torch_threads(threads: int):
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="folder of images (PNG, JPEG, ...; any sizes, greyscale allowed)")
     p.add_argument("--out", required=True, help="output folder (created if missing)")
-    p.add_argument("--checkpoint", help="model file or training checkpoint (default: the shipped model)")
+    add_model_arguments(p)
     p.add_argument("--limit", type=int, help="evaluate only the first N images (in name order)")
     p.add_argument("--codecs", nargs="+", metavar="NAME",
                    help=f"codecs to run (default: all available): {', '.join(CODEC_NAMES)}")
@@ -52,14 +54,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_threads_argument(p)
 
 
-def evaluate_folder(data, out, *, checkpoint=None, codecs=None, lmbdas=None, n_lmbdas: int = 8, limit=None,
+def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None, lmbdas=None, n_lmbdas: int = 8, limit=None,
                     reference=None, crops: int = 3, keep_mae: bool = False, report_non_images: bool = True):
     """Runs the whole evaluation and writes the report files; returns (Evaluation, rd.json record).
 
     Without ``lmbdas`` the MAE is run at ``n_lmbdas`` log-spaced λ over its range.
     ``keep_mae`` keeps every decoded MAE image in the returned evaluation (the
     demo writes them out); otherwise only those the crops need are kept.
-    ``report_non_images`` is passed to :func:`pacp_eval.data.load_folder`.
+    ``report_non_images`` is passed to :func:`pacp_eval.data.load_folder`;
+    ``precision`` to :meth:`pacp_codec.codec.Codec.from_checkpoint`.
     """
     from pacp_codec.codec import Codec
     from pacp_codec.errors import ConfigError
@@ -77,7 +80,7 @@ def evaluate_folder(data, out, *, checkpoint=None, codecs=None, lmbdas=None, n_l
         raise ConfigError(f"--crops must be 0 or more, got {crops}")
     ref = load_reference(reference) if reference else None
     images, skipped = load_folder(data, limit, report_non_images)
-    codec = Codec.from_checkpoint(checkpoint) if MAE in names else None
+    codec = Codec.from_checkpoint(checkpoint, precision) if MAE in names else None
     if codec is not None:
         try:
             lmbdas = sorted({codec.check_lmbda(l) for l in lmbdas}) if lmbdas else default_lmbdas(codec, n_lmbdas)
@@ -111,7 +114,7 @@ def evaluate_folder(data, out, *, checkpoint=None, codecs=None, lmbdas=None, n_l
 
 def run(args: argparse.Namespace) -> int:
     with torch_threads(args.threads):
-        ev, record = evaluate_folder(args.data, args.out, checkpoint=args.checkpoint, codecs=args.codecs,
+        ev, record = evaluate_folder(args.data, args.out, checkpoint=args.checkpoint, precision=args.precision, codecs=args.codecs,
                                      lmbdas=args.lmbdas, limit=args.limit, reference=args.reference, crops=args.crops)
     out = Path(args.out)
     print(f"{len(ev.images)} images, {len(ev.points)} R-D points; wrote "

@@ -14,6 +14,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pacp_codec.commands import add_model_arguments
+
 from .cli import add_threads_argument
 
 #: λ values of the demo (log-spaced over the model's range; 4 is the fewest a BD fit takes here).
@@ -24,7 +26,7 @@ SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="pacp-demo", help="output folder (default: ./pacp-demo)")
-    p.add_argument("--checkpoint", help="model file or training checkpoint (default: the shipped model)")
+    add_model_arguments(p)
     add_threads_argument(p)
 
 
@@ -43,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"{SAMPLES}: sample folder not found (the demo runs from a checkout of the repository)")
     out = Path(args.out)
     with torch_threads(args.threads):
-        ev, record = evaluate_folder(SAMPLES, out, checkpoint=args.checkpoint, codecs=list(DEMO_CODECS),
+        ev, record = evaluate_folder(SAMPLES, out, checkpoint=args.checkpoint, precision=args.precision, codecs=list(DEMO_CODECS),
                                      n_lmbdas=DEMO_LMBDAS, keep_mae=True, report_non_images=False)
     decoded_dir = out / "decoded"
     decoded_dir.mkdir(exist_ok=True)

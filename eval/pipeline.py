@@ -42,6 +42,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pacp_codec.commands import add_model_arguments
+
 from .cli import add_threads_argument
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "small.yaml"
@@ -67,7 +69,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default=str(DEFAULT_SCENARIO),
                    help="scenario YAML (default: configs/scenarios/small.yaml of this checkout)")
     p.add_argument("--out", default="out/pipeline", help="output folder (default out/pipeline)")
-    p.add_argument("--checkpoint", help="model file or training checkpoint (default: the shipped model)")
+    add_model_arguments(p)
     p.add_argument("--lut", metavar="JSON", help="λ table of the model (default: the one beside the checkpoint)")
     p.add_argument("--exact", action="store_true",
                    help="search λ per frame to within 2%% of each link's byte budget instead of one encode at G(r)")
@@ -153,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     out = output_folder(args.out)
     frames = _frames(SAMPLES)
     scn = load_scenario(args.scenario)
-    codec = Codec.from_checkpoint(args.checkpoint)
+    codec = Codec.from_checkpoint(args.checkpoint, args.precision)
     table = load_table_for(codec, args.lut, required=not args.exact)
     problem = build_problem(scn)
     alloc = pacp(problem)

@@ -57,11 +57,11 @@ def software_versions() -> dict:
 
 
 def checkpoint_info(codec: Codec) -> dict:
-    """Which model made the MAE points: file, SHA-256 of the file, model id, provenance, λ range."""
+    """Which model made the MAE points: file, SHA-256 of the file, model id, provenance, λ range, precision."""
     path = codec.checkpoint_path
     digest = hashlib.sha256(path.read_bytes()).hexdigest() if path is not None and path.is_file() else None
     return {"path": str(path) if path else None, "sha256": digest, "model_id": codec.model_id.hex(),
-            "provenance": codec.provenance, "lmbda_range": list(codec.lmbda_range)}
+            "provenance": codec.provenance, "lmbda_range": list(codec.lmbda_range), "precision": codec.precision}
 
 
 def load_reference(path: str | Path) -> dict:
@@ -247,7 +247,8 @@ def _html(record: dict, plots: dict[str, bytes], crops: list[dict]) -> str:
         "<h1>Rate-distortion report</h1>",
         f"<p>{len(record['images'])} images from <code>{e(str(record['settings']['data']))}</code>; "
         f"created {e(record['created'])}."
-        + (f" Model <code>{e(ck['model_id'])}</code> (file SHA-256 <code>{e(str(ck['sha256']))}</code>)." if ck else "")
+        + (f" Model <code>{e(ck['model_id'])}</code> (file SHA-256 <code>{e(str(ck['sha256']))}</code>),"
+           f" transforms in {e(ck['precision'])}." if ck else "")
         + " Every point comes from real encoded bytes and real decoded pixels; bpp counts the whole file.</p>",
     ]
     if record["reference"]:

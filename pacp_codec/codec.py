@@ -21,6 +21,7 @@ from .checkpoint import load_model, model_id
 from .errors import BitstreamError, ImageError
 from .image import load_image, pad_to_multiple, to_tensor, to_uint8
 from .models import STRIDE, ModulatedAutoencoder
+from .precision import resolve_precision
 
 PRETRAINED_DIR = Path(__file__).parent / "pretrained"
 DEFAULT_CHECKPOINT = PRETRAINED_DIR / "mae_default.safetensors"
@@ -29,22 +30,27 @@ DEFAULT_CHECKPOINT = PRETRAINED_DIR / "mae_default.safetensors"
 class Codec:
     """Compresses images with a :class:`ModulatedAutoencoder` at any λ of its trained range."""
 
-    def __init__(self, model: ModulatedAutoencoder, provenance: dict | None = None) -> None:
+    def __init__(self, model: ModulatedAutoencoder, provenance: dict | None = None, precision: str = "auto") -> None:
+        """``precision``: the transforms' arithmetic (:data:`~pacp_codec.precision.PRECISION_CHOICES`,
+        :meth:`ModulatedAutoencoder.set_precision`). Files do not depend on it:
+        a file made in one precision decodes in the other."""
         self.model_id = model_id(model)
         # Inference runs in channels-last layout (weights and activations): the
         # same arithmetic, faster oneDNN convolutions on the CPU
         # (scripts/bench_inference.py times both layouts).
         self.model = model.eval().to(memory_format=torch.channels_last)
+        self.precision = resolve_precision(precision)
+        self.model.set_precision(self.precision)
         self.provenance = provenance or {}
         #: the file the model was loaded from (set by :meth:`from_checkpoint`); its λ table lies beside it
         self.checkpoint_path: Path | None = None
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike | None = None) -> Codec:
+    def from_checkpoint(cls, path: str | os.PathLike | None = None, precision: str = "auto") -> Codec:
         """Loads a model file or training checkpoint; ``None`` means the shipped default model."""
         path = Path(DEFAULT_CHECKPOINT if path is None else path)
         model, provenance = load_model(path)
-        codec = cls(model, provenance)
+        codec = cls(model, provenance, precision)
         codec.checkpoint_path = path
         return codec
 

@@ -27,6 +27,7 @@ from torch import Tensor, nn
 
 from .entropy import ScaledEntropyBottleneck
 from .layers import ModulationNetwork, SubpixelConvTranspose2d
+from .precision import PRECISIONS
 
 #: The network's total down-sampling factor (4 · 2 · 2); inputs are padded to it.
 STRIDE = 16
@@ -90,6 +91,7 @@ class ModulatedAutoencoder(CompressionModel):
         )
 
         self.entropy_bottleneck = ScaledEntropyBottleneck(M)
+        self.precision = "fp32"
 
     @property
     def lmbda_range(self) -> tuple[float, float]:
@@ -107,6 +109,24 @@ class ModulatedAutoencoder(CompressionModel):
             network.set_lmbda_range((lmbda_min, lmbda_max))
         self.config = config
 
+    def set_precision(self, precision: str) -> None:
+        """Runs the convolutions and GDNs of both transforms in ``"fp32"`` or ``"bf16"``.
+
+        ``"bf16"`` is autocast: weights stay float32, and so do the modulation
+        networks, the latent y handed to the entropy model and x̂. What is coded
+        (the gain m3(λ), the medians, the CDF tables) is computed in float32
+        either way, so files made in one precision decode in the other. On CPUs
+        with AMX or AVX512-BF16 it is several times faster
+        (``scripts/bench_codec.py`` times both); it changes x̂ by a few 8-bit
+        levels at most (``pacp eval --precision`` measures the R-D cost).
+        """
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        self.precision = precision
+
+    def _transform_arithmetic(self, device: torch.device):
+        return torch.autocast(device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+
     def _lmbda_vector(self, lmbda: Tensor | float, batch: int, device: torch.device) -> Tensor:
         lmbda = torch.as_tensor(lmbda, dtype=torch.float32, device=device).reshape(-1)
         if lmbda.numel() == 1:
@@ -118,8 +138,12 @@ class ModulatedAutoencoder(CompressionModel):
     def analysis(self, x: Tensor, lmbda: Tensor | float) -> tuple[Tensor, Tensor]:
         """Encoder transform f(x; θ, λ): image in [0, 1] -> latent y, and y's gain m3(λ)."""
         scales = self.modulation(self._lmbda_vector(lmbda, x.shape[0], x.device))
-        for conv_layer, gdn, m in zip(self.g_a, self.gdn, scales):
-            x = gdn(conv_layer(x)) * m
+        with self._transform_arithmetic(x.device):
+            for conv_layer, gdn, m in zip(self.g_a, self.gdn, scales):
+                x = gdn(conv_layer(x))
+                # m1, m2 in the activations' precision (no bf16 -> fp32 -> bf16 round trip);
+                # y = x·m3 in float32, as the entropy model codes it.
+                x = x * m.to(x.dtype) if m is not scales[-1] else x.float() * m
         return x, scales[-1]
 
     def latent_gain(self, lmbda: Tensor | float) -> Tensor:
@@ -129,9 +153,11 @@ class ModulatedAutoencoder(CompressionModel):
     def synthesis(self, y_hat: Tensor, lmbda: Tensor | float) -> Tensor:
         """Decoder transform H(ŷ; ξ, λ): quantised latent -> image (not clamped)."""
         scales = self.demodulation(self._lmbda_vector(lmbda, y_hat.shape[0], y_hat.device))
-        for igdn, d, deconv_layer in zip(self.igdn, scales, self.g_s):
-            y_hat = deconv_layer(igdn(y_hat) * d)
-        return y_hat
+        with self._transform_arithmetic(y_hat.device):
+            for igdn, d, deconv_layer in zip(self.igdn, scales, self.g_s):
+                y_hat = igdn(y_hat)
+                y_hat = deconv_layer(y_hat * d.to(y_hat.dtype))
+        return y_hat.float()
 
     def forward(self, x: Tensor, lmbda: Tensor | float, quantization: str = "noise") -> dict:
         """Training pass: returns x̂ and the latent likelihoods.

@@ -13,6 +13,9 @@
   decoder's child processes (the largest, and all processes together);
 * training steps per second at the default config and the share of step time
   spent outside the model's forward/backward/optimiser step.
+
+The MAE and its training are timed in each precision of ``--precisions``
+(default fp32 and bf16; :mod:`pacp_codec.precision`).
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+
+from pacp_codec.precision import PRECISIONS
 
 REPO = Path(__file__).resolve().parents[1]
 KODIM01 = REPO.parent / "shared" / "data" / "kodak" / "kodim01.png"
@@ -89,15 +94,17 @@ def decode_stages(codec, data: bytes, repeats: int) -> dict:
         return max(median_time(lambda: stage(k), repeats) for k in range(len(streams)))
 
     return {
-        "mae_streams": len(streams),
-        "mae_decode_range_decoding_s": slowest_stream(lambda k: coder.decode_with_indexes(streams[k], indexes[k], *tables)),
-        "mae_decode_to_int32_s": slowest_stream(lambda k: symbols_to_int32(values[k])),
-        "mae_decode_reencode_check_s": slowest_stream(lambda k: coder.encode_with_indexes(values[k], indexes[k], *tables)),
-        "mae_decode_synthesis_s": synthesis,
+        "streams": len(streams),
+        "range_decoding_s": slowest_stream(lambda k: coder.decode_with_indexes(streams[k], indexes[k], *tables)),
+        "to_int32_s": slowest_stream(lambda k: symbols_to_int32(values[k])),
+        "reencode_check_s": slowest_stream(lambda k: coder.encode_with_indexes(values[k], indexes[k], *tables)),
+        "synthesis_s": synthesis,
     }
 
 
-def bench_speed(image: np.ndarray, checkpoint: str | None, repeats: int) -> dict:
+def bench_speed(image: np.ndarray, checkpoint: str | None, repeats: int, precisions: list[str]) -> dict:
+    """Times JPEG, CompressAI's model and the MAE in each of ``precisions``
+    (:mod:`pacp_codec.precision`), the MAE with its decoder's stages."""
     import torch
     from compressai.zoo import bmshj2018_factorized
     from PIL import Image
@@ -105,18 +112,17 @@ def bench_speed(image: np.ndarray, checkpoint: str | None, repeats: int) -> dict
     from pacp_codec.codec import Codec
     from pacp_codec.image import pad_to_multiple, to_tensor
 
-    codec = Codec.from_checkpoint(checkpoint)
-    lmbda = (codec.lmbda_range[0] * codec.lmbda_range[1]) ** 0.5
-    data = codec.compress(image, lmbda)
-    results = {
-        "image": f"{image.shape[1]}x{image.shape[0]}",
-        "threads": torch.get_num_threads(),
-        "mae_encode_s": median_time(lambda: codec.compress(image, lmbda), repeats),
-        "mae_decode_s": median_time(lambda: codec.decompress(data), repeats),
-        "mae_bpp": 8 * len(data) / (image.shape[0] * image.shape[1]),
-        **decode_stages(codec, data, repeats),
-    }
-
+    results = {"image": f"{image.shape[1]}x{image.shape[0]}", "threads": torch.get_num_threads(), "mae": {}}
+    for precision in precisions:
+        codec = Codec.from_checkpoint(checkpoint, precision)
+        lmbda = (codec.lmbda_range[0] * codec.lmbda_range[1]) ** 0.5
+        data = codec.compress(image, lmbda)
+        results["mae"][precision] = {
+            "encode_s": median_time(lambda: codec.compress(image, lmbda), repeats),
+            "decode_s": median_time(lambda: codec.decompress(data), repeats),
+            "bpp": 8 * len(data) / (image.shape[0] * image.shape[1]),
+            "stages": decode_stages(codec, data, repeats),
+        }
     def jpeg_encode() -> bytes:
         buf = io.BytesIO()
         Image.fromarray(image).save(buf, format="JPEG", quality=75)
@@ -175,11 +181,12 @@ def bench_memory(checkpoint: str | None, image_path: Path) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def bench_training(train_data: str | None, steps: int) -> dict:
+def bench_training(train_data: str | None, steps: int, precision: str) -> dict:
     from pacp_training.config import load_config
     from pacp_training.train import Trainer
 
-    overrides = {"optim.max_steps": steps, "log.out": "/tmp/pacp_bench_train", "data.val": ""}
+    overrides = {"optim.max_steps": steps, "log.out": "/tmp/pacp_bench_train", "data.val": "",
+                 "optim.precision": precision}
     if train_data:
         overrides["data.train"] = train_data
     cfg = load_config(REPO / "configs" / "default.yaml", overrides)
@@ -189,7 +196,7 @@ def bench_training(train_data: str | None, steps: int) -> dict:
     return {
         "train_steps": t["steps"], "train_steps_per_s": t["steps"] / t["wall_s"],
         "train_overhead_share": 1 - t["model_s"] / t["wall_s"], "batch": cfg.optim.batch_size,
-        "crop": cfg.data.crop,
+        "crop": cfg.data.crop, "precision": precision,
     }
 
 
@@ -198,21 +205,27 @@ def main() -> None:
     p.add_argument("--image", help="768x512 test image (default: kodim01 or a sample)")
     p.add_argument("--checkpoint", help="model (default: shipped)")
     p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--precisions", nargs="+", choices=PRECISIONS, default=list(PRECISIONS),
+                   help="the MAE's arithmetic to time (default: both)")
     p.add_argument("--train-data", help="training folder (default: the config's, CID22)")
     p.add_argument("--train-steps", type=int, default=200)
     p.add_argument("--skip-training", action="store_true")
     args = p.parse_args()
 
     image = load_768x512(args.image)
-    speed = bench_speed(image, args.checkpoint, args.repeats)
+    speed = bench_speed(image, args.checkpoint, args.repeats, args.precisions)
     print(f"encode/decode of one {speed['image']} image, {speed['threads']} threads, median of {args.repeats}:")
-    for name in ("mae", "jpeg", "compressai"):
-        print(f"  {name:<11} encode {1000 * speed[name + '_encode_s']:8.1f} ms   decode {1000 * speed[name + '_decode_s']:8.1f} ms")
-    print(f"  (MAE at the middle λ: {speed['mae_bpp']:.3f} bpp; compressai = bmshj2018_factorized(quality=3), untrained)")
-    print(f"  MAE decode stages, each alone (the slowest of the {speed['mae_streams']} streams, which decode in "
-          "parallel; the check overlaps the synthesis in decode): "
-          + ", ".join(f"{k[len('mae_decode_'):-2].replace('_', ' ')} {1000 * v:.1f} ms"
-                      for k, v in speed.items() if k.startswith("mae_decode_") and k != "mae_decode_s"))
+    rows = [(f"mae {precision}", m["encode_s"], m["decode_s"]) for precision, m in speed["mae"].items()]
+    rows += [(name, speed[name + "_encode_s"], speed[name + "_decode_s"]) for name in ("jpeg", "compressai")]
+    for name, encode_s, decode_s in rows:
+        print(f"  {name:<11} encode {1000 * encode_s:8.1f} ms   decode {1000 * decode_s:8.1f} ms")
+    print(f"  (MAE at the middle λ: {next(iter(speed['mae'].values()))['bpp']:.3f} bpp; "
+          "compressai = bmshj2018_factorized(quality=3), untrained)")
+    for precision, m in speed["mae"].items():
+        stages = m["stages"]
+        print(f"  MAE {precision} decode stages, each alone (the slowest of the {stages['streams']} streams, which "
+              "decode in parallel; the check overlaps the synthesis in decode): "
+              + ", ".join(f"{k[:-2].replace('_', ' ')} {1000 * v:.1f} ms" for k, v in stages.items() if k != "streams"))
 
     mem_image = Path(args.image) if args.image else (KODIM01 if KODIM01.is_file() else REPO / "samples" / "dashcam_000.png")
     mem = bench_memory(args.checkpoint, mem_image)
@@ -225,11 +238,13 @@ def main() -> None:
           f"(limit 3072 MiB); all together after the decode {mem['pss_all_after_decode_MiB']:.0f} MiB (PSS)")
     result = {"speed": speed, "memory": mem}
     if not args.skip_training:
-        train = bench_training(args.train_data, args.train_steps)
-        print(f"training at configs/default.yaml (batch {train['batch']}, crop {train['crop']}): "
-              f"{train['train_steps_per_s']:.2f} steps/s over {train['train_steps']} steps, "
-              f"{100 * train['train_overhead_share']:.1f} % of the time outside the model's step")
-        result["training"] = train
+        result["training"] = {}
+        for precision in args.precisions:
+            train = bench_training(args.train_data, args.train_steps, precision)
+            print(f"training at configs/default.yaml (batch {train['batch']}, crop {train['crop']}, {precision}): "
+                  f"{train['train_steps_per_s']:.2f} steps/s over {train['train_steps']} steps, "
+                  f"{100 * train['train_overhead_share']:.1f} % of the time outside the model's step")
+            result["training"][precision] = train
     print(json.dumps(result))
 
 

@@ -31,6 +31,13 @@ def test_encode_info_decode_round_trip(tmp_path):
     assert dec.returncode == 0, dec.stderr
     decoded = load_image(tmp_path / "f.png")
     assert decoded.shape == load_image(SAMPLE).shape
+    # either precision reads the file, and encodes the same format
+    for precision in ("fp32", "bf16"):
+        dec = pacp("decode", out, tmp_path / f"{precision}.png", "--precision", precision)
+        assert dec.returncode == 0, dec.stderr
+        assert np.abs(load_image(tmp_path / f"{precision}.png").astype(int) - decoded.astype(int)).max() <= 8
+    enc = pacp("encode", SAMPLE, tmp_path / "g.pacp", "--lmbda", "0.01", "--precision", "fp32")
+    assert enc.returncode == 0 and abs((tmp_path / "g.pacp").stat().st_size - size) < 0.02 * size, enc.stderr
 
 
 @pytest.mark.parametrize(

@@ -135,3 +135,30 @@ def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, t
     assert rows[1]["rounded_psnr"] > rows[0]["rounded_psnr"]
     bad = subprocess.run([sys.executable, str(script), "--data", str(tmp_path / "none")], capture_output=True, text=True)
     assert bad.returncode == 2 and "none" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_files_do_not_depend_on_the_transforms_precision(sample_image):
+    """bf16 and fp32 codecs read each other's files; x̂ differs by a few 8-bit levels at most."""
+    from pacp_codec.codec import Codec
+
+    fp32, bf16 = Codec.from_checkpoint(precision="fp32"), Codec.from_checkpoint(precision="bf16")
+    assert (fp32.precision, bf16.precision) == ("fp32", "bf16")
+    for lmbda in fp32.lmbda_range:
+        from_fp32, from_bf16 = fp32.compress(sample_image, lmbda), bf16.compress(sample_image, lmbda)
+        for data in (from_fp32, from_bf16):
+            a, b = fp32.decompress(data), bf16.decompress(data)
+            assert np.abs(a.astype(int) - b.astype(int)).max() <= 8
+            assert abs(psnr(sample_image, a) - psnr(sample_image, b)) < 0.1
+        assert abs(len(from_bf16) - len(from_fp32)) < 0.02 * len(from_fp32)
+
+
+def test_precision_auto_and_bad_values():
+    from pacp_codec.models import ModulatedAutoencoder
+    from pacp_codec.precision import PRECISIONS, resolve_precision
+
+    assert resolve_precision("auto") in PRECISIONS
+    assert resolve_precision("fp32") == "fp32"
+    with pytest.raises(ValueError, match="precision must be one of"):
+        resolve_precision("fp16")
+    with pytest.raises(ValueError, match="precision must be one of"):
+        ModulatedAutoencoder().set_precision("auto")

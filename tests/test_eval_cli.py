@@ -36,7 +36,7 @@ def report(data, tmp_path_factory):
         "someone's codec": {"bpp": [0.2, 0.5, 1.0], "psnr_rgb": [28, 32, 36], "ms_ssim": [0.93, 0.97, 0.985]}}}))
     with pytest.warns(UserWarning):
         rc = main(["eval", "--data", str(data), "--out", str(out), "--codecs", "mae", "jpeg", "webp",
-                   "--lmbdas", *LMBDAS, "--reference", str(reference), "--crops", "1"])
+                   "--lmbdas", *LMBDAS, "--reference", str(reference), "--crops", "1", "--precision", "fp32"])
     assert rc == 0
     return out
 
@@ -49,6 +49,7 @@ def test_every_output_is_written_and_parses(report):
     assert [p["param"] for p in rd["codecs"]["mae"]["mean"]] == pytest.approx([float(x) for x in LMBDAS], rel=1e-6)
     assert len(rd["codecs"]["mae"]["points"]) == 3 * len(LMBDAS)
     assert rd["checkpoint"]["model_id"] and len(rd["checkpoint"]["sha256"]) == 64
+    assert rd["checkpoint"]["precision"] == "fp32"
     assert rd["software"]["torch"] and rd["software"]["bjontegaard"]
     assert [s["file"] for s in rd["skipped"]] == ["README.txt"]
     grey = next(im for im in rd["images"] if im["name"] == "c_grey.png")

@@ -43,6 +43,7 @@ def write_config(tmp_path, **sections) -> Path:
         ({"data": {"train": "/nonexistent/folder"}}, "does not exist"),
         ({"optim": {"lmbdas": [0.5]}}, "model's λ range"),
         ({"optim": {"distortion": "l1"}}, "'mse' or 'ms-ssim'"),
+        ({"optim": {"precision": "fp16"}}, "optim.precision must be one of fp32, bf16"),
         ({"model": {"N": 0}}, "positive integer"),
         ({"extra": {"a": 1}}, "unknown section"),
     ],
@@ -85,9 +86,12 @@ def _fixed_batch_loss(trainer: Trainer) -> float:
     return loss
 
 
-def test_training_lowers_the_loss(tmp_path):
-    cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")}, optim={"max_steps": 60}))
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_training_lowers_the_loss(tmp_path, precision):
+    cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")},
+                                   optim={"max_steps": 60, "precision": precision}))
     trainer = Trainer(cfg)
+    assert trainer.model.precision == precision
     before = _fixed_batch_loss(trainer)
     model_path = trainer.run()
     after = _fixed_batch_loss(trainer)

@@ -92,6 +92,7 @@ class Trainer:
 
         torch.manual_seed(o.seed)  # identical initial weights on every process
         self.model = ModulatedAutoencoder(cfg.model).to(self.device)
+        self.model.set_precision(o.precision)
         main_params = [p for n, p in self.model.named_parameters() if not n.endswith(".quantiles")]
         aux_params = [p for n, p in self.model.named_parameters() if n.endswith(".quantiles")]
         self.opt = torch.optim.Adam(main_params, lr=o.lr)

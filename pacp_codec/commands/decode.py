@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from . import add_model_arguments
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", help="the .pacp file")
     p.add_argument("output", help="image file to write (.png recommended)")
-    p.add_argument("--checkpoint", help="model file or training checkpoint (default: the shipped model)")
+    add_model_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -20,7 +22,7 @@ def run(args: argparse.Namespace) -> int:
     path = Path(args.input)
     if not path.is_file():
         raise BitstreamError(f"{path}: no such file")
-    codec = Codec.from_checkpoint(args.checkpoint)
+    codec = Codec.from_checkpoint(args.checkpoint, args.precision)
     try:
         image = codec.decompress(path.read_bytes())
     except BitstreamError as exc:

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 
+from . import add_model_arguments
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", help="image file (PNG, JPEG, ...; RGB, RGBA, greyscale or 16-bit)")
@@ -23,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exact", action="store_true",
                    help="with --ratio/--bpp: search λ for this image to within 2%% of the byte budget (a few encodes)")
     p.add_argument("--lut", help="λ table (JSON from `pacp lut`; default: the one beside the checkpoint)")
-    p.add_argument("--checkpoint", help="model file or training checkpoint (default: the shipped model)")
+    add_model_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     if args.lmbda is not None and (args.exact or args.lut):
         raise ConfigError("--exact and --lut go with --ratio or --bpp, not with --lmbda")
     image = load_image(args.input)
-    codec = Codec.from_checkpoint(args.checkpoint)
+    codec = Codec.from_checkpoint(args.checkpoint, args.precision)
     note = ""
     try:
         if args.lmbda is not None:
