@@ -1,7 +1,6 @@
 # Stage 6 of the default model: the stage-5 recipe from the stage-5 weights with the transforms
-# in bf16 (autocast, 1.6x the steps per second on this machine's AMX cores), so about twice the
-# steps in the same time, a new seed, and the learning-rate steps a little earlier (stage 5
-# gained most at its first step):
+# in bf16 (autocast; up to 1.6x the steps per second on this machine's AMX cores), 45,000 steps
+# with a new seed, learning-rate steps at 22,500 and 33,750:
 #   pacp train --config configs/default_stage6.yaml --init STAGE5.safetensors --out runs/v2s6
 # where STAGE5 is `git show 2ad296f:pacp_codec/pretrained/mae_default.safetensors`.
 # Relative data paths are resolved against this file's folder; log.out against the working directory.
@@ -18,10 +17,10 @@ data:
 optim:
   seed: 6
   batch_size: 8
-  max_steps: 50000
+  max_steps: 45000
   lr: 1.0e-4
   aux_lr: 1.0e-3
-  lr_milestones: [0.45, 0.75]
+  lr_milestones: [0.5, 0.75]
   lr_gamma: 0.3
   clip_grad: 1.0
   distortion: mse
