@@ -32,6 +32,12 @@ from .precision import PRECISIONS
 #: The network's total down-sampling factor (4 · 2 · 2); inputs are padded to it.
 STRIDE = 16
 
+#: bf16 runs only where the latent has at least this many rows and columns; smaller ones
+#: run in float32. oneDNN's bf16 (AMX) strided convolutions in PyTorch 2.14.1 return wrong
+#: values (NaN, or errors of 10 and more) when their output is one column wide and five or
+#: more rows high, as the analysis' last layer is for an image 16 px wide.
+MIN_BF16_LATENT_SIDE = 2
+
 
 @dataclass(frozen=True)
 class MAEConfig:
@@ -119,13 +125,16 @@ class ModulatedAutoencoder(CompressionModel):
         with AMX or AVX512-BF16 it is several times faster
         (``scripts/bench_codec.py`` times both); it changes x̂ by a few 8-bit
         levels at most (``pacp eval --precision`` measures the R-D cost).
+        Latents smaller than :data:`MIN_BF16_LATENT_SIDE` a side run in float32.
         """
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         self.precision = precision
 
-    def _transform_arithmetic(self, device: torch.device):
-        return torch.autocast(device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+    def _transform_arithmetic(self, latent_size, device: torch.device):
+        """bf16 autocast in bf16 mode, unless the latent (rows, columns) is smaller than MIN_BF16_LATENT_SIDE."""
+        bf16 = self.precision == "bf16" and min(latent_size) >= MIN_BF16_LATENT_SIDE
+        return torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16)
 
     def _lmbda_vector(self, lmbda: Tensor | float, batch: int, device: torch.device) -> Tensor:
         lmbda = torch.as_tensor(lmbda, dtype=torch.float32, device=device).reshape(-1)
@@ -138,7 +147,7 @@ class ModulatedAutoencoder(CompressionModel):
     def analysis(self, x: Tensor, lmbda: Tensor | float) -> tuple[Tensor, Tensor]:
         """Encoder transform f(x; θ, λ): image in [0, 1] -> latent y, and y's gain m3(λ)."""
         scales = self.modulation(self._lmbda_vector(lmbda, x.shape[0], x.device))
-        with self._transform_arithmetic(x.device):
+        with self._transform_arithmetic([-(-side // STRIDE) for side in x.shape[-2:]], x.device):
             for conv_layer, gdn, m in zip(self.g_a, self.gdn, scales):
                 x = gdn(conv_layer(x))
                 # m1, m2 in the activations' precision (no bf16 -> fp32 -> bf16 round trip);
@@ -153,7 +162,7 @@ class ModulatedAutoencoder(CompressionModel):
     def synthesis(self, y_hat: Tensor, lmbda: Tensor | float) -> Tensor:
         """Decoder transform H(ŷ; ξ, λ): quantised latent -> image (not clamped)."""
         scales = self.demodulation(self._lmbda_vector(lmbda, y_hat.shape[0], y_hat.device))
-        with self._transform_arithmetic(y_hat.device):
+        with self._transform_arithmetic(y_hat.shape[-2:], y_hat.device):
             for igdn, d, deconv_layer in zip(self.igdn, scales, self.g_s):
                 y_hat = igdn(y_hat)
                 y_hat = deconv_layer(y_hat * d.to(y_hat.dtype))

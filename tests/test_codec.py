@@ -162,3 +162,23 @@ def test_precision_auto_and_bad_values():
         resolve_precision("fp16")
     with pytest.raises(ValueError, match="precision must be one of"):
         ModulatedAutoencoder().set_precision("auto")
+
+
+@pytest.mark.parametrize("size", [(112, 16), (304, 16), (16, 304), (64, 48)])
+def test_bf16_transforms_agree_with_fp32_on_thin_images(size):
+    """oneDNN's bf16 strided convolutions return NaN or garbage for one-column outputs
+    (PyTorch 2.14.1): latents that thin run in float32 (``MIN_BF16_LATENT_SIDE``)."""
+    import torch
+
+    from pacp_codec.codec import Codec
+
+    model = Codec.from_checkpoint(precision="bf16").model
+    x = torch.rand(1, 3, *size, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        y = {}
+        for precision in ("fp32", "bf16"):
+            model.set_precision(precision)
+            y[precision], _ = model.analysis(x, 0.01)
+            x_hat = model.synthesis(torch.round(y["fp32"]), 0.01)
+            assert torch.isfinite(y[precision]).all() and torch.isfinite(x_hat).all()
+    assert (y["bf16"] - y["fp32"]).abs().max() < 1.0
