@@ -35,7 +35,8 @@ STRIDE = 16
 #: bf16 runs only where the latent has at least this many rows and columns; smaller ones
 #: run in float32. oneDNN's bf16 (AMX) strided convolutions in PyTorch 2.14.1 return wrong
 #: values (NaN, or errors of 10 and more) when their output is one column wide and five or
-#: more rows high, as the analysis' last layer is for an image 16 px wide.
+#: more rows high, as the analysis' last layer is for an image 16 px wide
+#: (scripts/probe_bf16_conv.py lists the failing shapes).
 MIN_BF16_LATENT_SIDE = 2
 
 
@@ -122,10 +123,11 @@ class ModulatedAutoencoder(CompressionModel):
         networks, the latent y handed to the entropy model and x̂. What is coded
         (the gain m3(λ), the medians, the CDF tables) is computed in float32
         either way, so files made in one precision decode in the other. On CPUs
-        with AMX or AVX512-BF16 it is several times faster
-        (``scripts/bench_codec.py`` times both); it changes x̂ by a few 8-bit
-        levels at most (``pacp eval --precision`` measures the R-D cost).
-        Latents smaller than :data:`MIN_BF16_LATENT_SIDE` a side run in float32.
+        with AMX or AVX512-BF16 it is faster (``scripts/bench_codec.py`` times
+        both); it changes x̂ by a few 8-bit levels at most (``pacp eval
+        --precision`` measures the R-D cost). Latents smaller than
+        :data:`MIN_BF16_LATENT_SIDE` a side run in float32
+        (``scripts/probe_bf16_conv.py`` shows why).
         """
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")

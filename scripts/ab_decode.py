@@ -10,7 +10,8 @@ encodes the image at λ (each checkout writes its own format), and times
 the checkouts so that the machine's drifting speed affects both alike. Prints
 each run's median and, per checkout, the range and the median of the
 medians. Give both the same ``--checkpoint``: each checkout's shipped model
-may differ.
+may differ. Each checkout runs at its own default precision (checkouts from
+before ``--precision`` existed run fp32; later ones ``auto``, bf16 on AMX CPUs).
 """
 
 from __future__ import annotations

@@ -123,6 +123,7 @@ def bench_speed(image: np.ndarray, checkpoint: str | None, repeats: int, precisi
             "bpp": 8 * len(data) / (image.shape[0] * image.shape[1]),
             "stages": decode_stages(codec, data, repeats),
         }
+
     def jpeg_encode() -> bytes:
         buf = io.BytesIO()
         Image.fromarray(image).save(buf, format="JPEG", quality=75)

@@ -175,10 +175,11 @@ def test_bf16_transforms_agree_with_fp32_on_thin_images(size):
     model = Codec.from_checkpoint(precision="bf16").model
     x = torch.rand(1, 3, *size, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
-        y = {}
+        y, x_hat = {}, {}
         for precision in ("fp32", "bf16"):
             model.set_precision(precision)
             y[precision], _ = model.analysis(x, 0.01)
-            x_hat = model.synthesis(torch.round(y["fp32"]), 0.01)
-            assert torch.isfinite(y[precision]).all() and torch.isfinite(x_hat).all()
+            x_hat[precision] = model.synthesis(torch.round(y["fp32"]), 0.01)
+    assert torch.isfinite(y["bf16"]).all() and torch.isfinite(x_hat["bf16"]).all()
     assert (y["bf16"] - y["fp32"]).abs().max() < 1.0
+    assert (x_hat["bf16"] - x_hat["fp32"]).abs().max() < 8 / 255
