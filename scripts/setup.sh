@@ -9,6 +9,17 @@ command -v "$PY" >/dev/null 2>&1 || PY=python3
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
+# PyTorch's x86_64 build is a CUDA build: with its NVIDIA libraries it takes about 6.4 GB in the
+# venv. Refuse before installing anything when the disk cannot hold it, rather than leave a
+# half-installed venv behind pip's "No space left on device".
+if ! .venv/bin/python -c "import torch" >/dev/null 2>&1; then
+  need_kb=$((6600 * 1024))
+  free_kb=$(df -Pk .venv | awk 'NR == 2 {print $4}')
+  if [ "$free_kb" -lt "$need_kb" ]; then
+    echo "scripts/setup.sh: PyTorch needs about 6.6 GB in .venv, but only $((free_kb / 1024)) MB are free there; free some space and run it again" >&2
+    exit 1
+  fi
+fi
 # PyTorch first and pinned, so that no other requirement pulls a different build.
 .venv/bin/python -m pip install --quiet "torch==2.14.1" "torchvision==0.29.1"
 .venv/bin/python -m pip install --quiet -e ".[test]"
