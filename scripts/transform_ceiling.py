@@ -13,6 +13,11 @@ the images of the folder (RGB, 8-bit) of three reconstructions:
   λ with no quantisation at all, the ceiling that more bits cannot pass;
 * the gap between the two, what rounding costs.
 
+A decoder trained on rounded latents (``quantization: mixed``) never saw an
+unrounded one: where rounding is fine (the top λ) it can decode ŷ better
+than y, a negative cost. There the unquantised figure is no ceiling, and the
+rounded one is what the transforms give.
+
 A ceiling that barely moves with λ and sits close to the rounded PSNR at the
 top λ means the high-rate end is limited by the transforms (training length,
 capacity), not by the rate the entropy model allows.
