@@ -131,9 +131,9 @@ def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, t
     for row in rows:
         real = psnr(image, codec.decompress(codec.compress(image, row["lmbda"])))
         assert abs(row["rounded_psnr"] - real) < 0.01, (row, real)
-    # At the lowest λ rounding is coarse and costs quality; at the top λ the decoder, trained
-    # on rounded latents, may decode them better than unrounded ones (see the script's doc).
-    assert rows[0]["unquantised_psnr"] > rows[0]["rounded_psnr"]
+        # The 'unquantised' decode really bypasses rounding. Which of the two is better depends
+        # on the model (a decoder trained on rounded latents can prefer them; see the script's doc).
+        assert abs(row["unquantised_psnr"] - row["rounded_psnr"]) > 1e-3, row
     assert rows[1]["rounded_psnr"] > rows[0]["rounded_psnr"]
     bad = subprocess.run([sys.executable, str(script), "--data", str(tmp_path / "none")], capture_output=True, text=True)
     assert bad.returncode == 2 and "none" in bad.stderr and "Traceback" not in bad.stderr
