@@ -116,6 +116,47 @@ class ModulatedAutoencoder(CompressionModel):
             network.set_lmbda_range((lmbda_min, lmbda_max))
         self.config = config
 
+    @torch.no_grad()
+    def widen(self, N: int) -> ModulatedAutoencoder:
+        """A model with ``N`` channels in the hidden stages that computes exactly what this one does.
+
+        Net2Net-style growth (Chen et al., 2016) so that a trained model can go on
+        training with more capacity (``pacp train --init`` with a larger
+        ``model.N``) instead of starting again. The new channels start as a fresh
+        model's would (random incoming weights, GDN with β = 1 and γ = 0.1·I,
+        modulation near 1), and every weight from a new channel into an old one
+        is zero: a new channel's activity reaches neither an old channel nor a
+        GDN denominator of one, so x̂ and the rate are unchanged at every λ, while
+        the gradients into the zero weights are not zero, so training can use
+        the new channels. The latent (M) and the entropy model are unchanged.
+        """
+        if N < self.config.N:
+            raise ValueError(f"can only widen: model.N {N} is smaller than the model's {self.config.N}")
+        wide = ModulatedAutoencoder(replace(self.config, N=N))
+        for narrow_layer, wide_layer in zip(self.modules(), wide.modules()):
+            if isinstance(narrow_layer, (nn.Conv2d, nn.ConvTranspose2d, GDN)):
+                for narrow_param, wide_param in zip(narrow_layer.parameters(), wide_layer.parameters()):
+                    wide_param[tuple(slice(0, side) for side in narrow_param.shape)] = narrow_param
+            # weights from new input channels into old output channels
+            if isinstance(narrow_layer, nn.ConvTranspose2d):  # weight: (in, out, k, k)
+                old_in, old_out = narrow_layer.weight.shape[:2]
+                wide_layer.weight[old_in:, :old_out] = 0
+            elif isinstance(narrow_layer, nn.Conv2d):  # weight: (out, in, k, k)
+                old_out, old_in = narrow_layer.weight.shape[:2]
+                wide_layer.weight[:old_out, old_in:] = 0
+        for narrow_net, wide_net in ((self.modulation, wide.modulation), (self.demodulation, wide.demodulation)):
+            wide_net.log_lmbda_range.copy_(narrow_net.log_lmbda_range)
+            for layer in ("fc1", "fc2"):
+                getattr(wide_net, layer).load_state_dict(getattr(narrow_net, layer).state_dict())
+            # the output rows of each stage go to the start of that stage's wider block
+            wide_starts = [sum(wide_net.channels[:k]) for k in range(len(wide_net.channels))]
+            rows = torch.cat([torch.arange(c) + s for c, s in zip(narrow_net.channels, wide_starts)])
+            wide_net.out.weight[rows] = narrow_net.out.weight
+            wide_net.out.bias[rows] = narrow_net.out.bias
+        wide.entropy_bottleneck.load_state_dict(self.entropy_bottleneck.state_dict())
+        wide.precision = self.precision
+        return wide.train(self.training)
+
     def set_precision(self, precision: str) -> None:
         """Runs the convolutions and GDNs of both transforms in ``"fp32"`` or ``"bf16"``.
 

@@ -215,6 +215,21 @@ def test_frames_then_fine_tune_from_weights(tmp_path):
         for new, old in zip(getattr(rebased, network)(lmbdas), getattr(base, network)(lmbdas)):
             torch.testing.assert_close(new, old, rtol=1e-5, atol=1e-6)
 
+    widened_cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "n")}, model={"N": 24}))
+    widened = Trainer(widened_cfg, init=str(tmp_path / "base.safetensors")).model.eval()
+    assert widened.config.N == 24 and widened.g_a[1].weight.shape == (24, 24, 5, 5)
+    x = torch.rand(2, 3, 32, 48)
+    with torch.no_grad():
+        for lmbda in lmbdas:
+            new, old = widened(x, lmbda), base.eval()(x, lmbda)
+            torch.testing.assert_close(new["x_hat"], old["x_hat"], rtol=1e-5, atol=1e-5)
+            torch.testing.assert_close(new["likelihoods"]["y"], old["likelihoods"]["y"])
+    widened.train()
+    loss = ((widened(x, 0.01, "mixed")["x_hat"] - x) ** 2).mean()
+    loss.backward()  # the zero weights from new channels into old ones can learn
+    assert widened.g_a[1].weight.grad[:16, 16:].abs().sum() > 0
+    assert widened.g_s[2].weight.grad[16:].abs().sum() > 0
+
     other = load_config(write_config(tmp_path, log={"out": str(tmp_path / "x")}, model={"N": 8}))
     with pytest.raises(Exception, match="differs from the config"):
         Trainer(other, init=str(tmp_path / "base.safetensors"))

@@ -168,7 +168,7 @@ class Trainer:
         random.setstate(state["python_rng"])
 
     def _init_weights(self, path: str) -> None:
-        """Starts from a model file's weights; a different λ range is re-anchored, not refused."""
+        """Starts from a model file's weights; a different λ range is re-anchored, a smaller N widened."""
         model, _ = load_model(path)
         wanted = self.cfg.model
         if (model.config.lmbda_min, model.config.lmbda_max) != (wanted.lmbda_min, wanted.lmbda_max):
@@ -178,6 +178,10 @@ class Trainer:
                     f"its modulation is re-anchored to [{wanted.lmbda_min}, {wanted.lmbda_max}]"
                 )
             model.set_lmbda_range(wanted.lmbda_min, wanted.lmbda_max)
+        if model.config.N < wanted.N:
+            if self.rank == 0:
+                tqdm.write(f"--init: {path} has N = {model.config.N}; widened to {wanted.N} (same x̂ and rate)")
+            model = model.widen(wanted.N)
         if model.config != wanted:
             raise CheckpointError(
                 f"{path}: model {model.config.to_dict()} differs from the config's {self.cfg.model.to_dict()}"
