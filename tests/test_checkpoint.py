@@ -58,10 +58,11 @@ def test_model_of_an_older_format_is_refused(tmp_path):
         load_model(state)
 
 
-def test_shipped_model_loads(codec):
+def test_shipped_model_loads_and_fits_the_repository(codec):
     model, provenance = load_model(DEFAULT_CHECKPOINT)
     assert model.config == codec.model.config
     assert "step" in provenance
+    assert DEFAULT_CHECKPOINT.stat().st_size < 10_000_000  # the repository ships it: under 10 MB
 
 
 def test_failed_write_keeps_previous_file(tmp_path):
