@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Speed and memory of the codec, and training throughput; prints its figures.
 
-    .venv/bin/python scripts/bench_codec.py [--image IMG] [--checkpoint CKPT] [--train-data DIR]
+    .venv/bin/python scripts/bench_codec.py [--image IMG] [--checkpoint CKPT] [--train-config CFG] [--train-data DIR]
 
 * encode/decode time of one 768x512 image (default: Kodak kodim01 when
   ../shared/data is present, else a sample upscaled to 768x512) for the MAE,
@@ -11,7 +11,9 @@
 * peak resident memory of a fresh process that encodes and decodes a
   2048x1536 image (the limit set for the project is 3 GB), and of its range
   decoder's child processes (the largest, and all processes together);
-* training steps per second at the default config and the share of step time
+* training steps per second at ``--train-config`` (default: configs/default.yaml,
+  N = 96; the shipped model's last stage, configs/default_stage11.yaml, has
+  N = 128) and the share of step time
   spent outside the model's forward/backward/optimiser step.
 
 The MAE and its training are timed in each precision of ``--precisions``
@@ -182,7 +184,7 @@ def bench_memory(checkpoint: str | None, image_path: Path) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def bench_training(train_data: str | None, steps: int, precision: str) -> dict:
+def bench_training(config: Path, train_data: str | None, steps: int, precision: str) -> dict:
     from pacp_training.config import load_config
     from pacp_training.train import Trainer
 
@@ -190,14 +192,14 @@ def bench_training(train_data: str | None, steps: int, precision: str) -> dict:
                  "optim.precision": precision}
     if train_data:
         overrides["data.train"] = train_data
-    cfg = load_config(REPO / "configs" / "default.yaml", overrides)
+    cfg = load_config(config, overrides)
     trainer = Trainer(cfg)
     trainer.run()
     t = trainer.timing
     return {
         "train_steps": t["steps"], "train_steps_per_s": t["steps"] / t["wall_s"],
         "train_overhead_share": 1 - t["model_s"] / t["wall_s"], "batch": cfg.optim.batch_size,
-        "crop": cfg.data.crop, "precision": precision,
+        "crop": cfg.data.crop, "precision": precision, "config": str(config), "N": cfg.model.N,
     }
 
 
@@ -208,6 +210,8 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--precisions", nargs="+", choices=PRECISIONS, default=list(PRECISIONS),
                    help="the MAE's arithmetic to time (default: both)")
+    p.add_argument("--train-config", type=Path, default=REPO / "configs" / "default.yaml",
+                   help="training config to time (default: configs/default.yaml)")
     p.add_argument("--train-data", help="training folder (default: the config's, CID22)")
     p.add_argument("--train-steps", type=int, default=200)
     p.add_argument("--skip-training", action="store_true")
@@ -241,8 +245,9 @@ def main() -> None:
     if not args.skip_training:
         result["training"] = {}
         for precision in args.precisions:
-            train = bench_training(args.train_data, args.train_steps, precision)
-            print(f"training at configs/default.yaml (batch {train['batch']}, crop {train['crop']}, {precision}): "
+            train = bench_training(args.train_config, args.train_data, args.train_steps, precision)
+            print(f"training at {args.train_config.name} (N {train['N']}, batch {train['batch']}, "
+                  f"crop {train['crop']}, {precision}): "
                   f"{train['train_steps_per_s']:.2f} steps/s over {train['train_steps']} steps, "
                   f"{100 * train['train_overhead_share']:.1f} % of the time outside the model's step")
             result["training"][precision] = train
