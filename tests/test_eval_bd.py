@@ -1,4 +1,4 @@
-"""BD-rate / BD-quality (pacp_eval.bd, scripts/compare_rd.py) against hand-computed cases."""
+"""BD-rate / BD-quality (pacp_eval.bd, scripts/compare_rd.py) and crossovers (scripts/crossovers.py) against hand-computed cases."""
 
 import json
 import math
@@ -63,3 +63,20 @@ def test_compare_rd_script_reports_the_bd_rate_between_two_eval_runs(tmp_path):
     bad = subprocess.run([sys.executable, str(script), str(tmp_path / "none.json"), write("new.json", 1.0)],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and "none.json" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_crossovers_script_finds_where_two_codecs_curves_cross(tmp_path):
+    """scripts/crossovers.py: 3 dB per doubling against 6 dB per doubling through (0.8 bpp, 34 dB) cross at 0.8."""
+    anchor = [34.0 + 6 * math.log2(r / 0.8) for r in RATES]
+    record = {"codecs": {
+        "mae": {"mean": [{"bpp": r, "psnr": q, "ms_ssim_db": q - 15} for r, q in zip(RATES, PSNR)]},
+        "jpeg": {"mean": [{"bpp": r, "psnr": q, "ms_ssim_db": q - 15} for r, q in zip(RATES, anchor)]},
+    }}
+    path = tmp_path / "rd.json"
+    path.write_text(json.dumps(record))
+    script = Path(__file__).resolve().parents[1] / "scripts" / "crossovers.py"
+    out = subprocess.run([sys.executable, str(script), str(path), "--at", "0.4"],
+                         capture_output=True, text=True, check=True).stdout
+    assert out.count("mae crosses jpeg at 0.800 bpp; ahead from the low end: mae then jpeg") == 2, out
+    assert out.count("0.400 bpp: mae 31.00, jpeg 28.00 (+3.00)") == 1, out
+    assert out.count("3.200 bpp: mae 40.00, jpeg 46.00 (-6.00)") == 1, out
