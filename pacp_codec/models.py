@@ -125,8 +125,8 @@ class ModulatedAutoencoder(CompressionModel):
         ``model.N``) instead of starting again. The new channels start as a fresh
         model's would (random incoming weights, GDN with β = 1 and γ = 0.1·I,
         modulation near 1), and every weight from a new channel into an old one
-        is zero: a new channel's activity reaches neither an old channel nor a
-        GDN denominator of one, so x̂ and the rate are unchanged at every λ, while
+        is zero: a new channel's activity reaches neither an old channel nor an
+        old channel's GDN denominator, so x̂ and the rate are unchanged at every λ, while
         the gradients into the zero weights are not zero, so training can use
         the new channels. The latent (M) and the entropy model are unchanged.
         """

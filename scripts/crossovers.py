@@ -27,16 +27,21 @@ GRID_PER_LOG_UNIT = 2000
 def fit(curve: list[dict], key: str) -> tuple[PchipInterpolator, float, float]:
     """pchip fit of ``key`` against log bpp, and the curve's bpp range."""
     points = sorted((m["bpp"], m[key]) for m in curve)
+    if len(points) < 2 or points[0][0] <= 0:
+        raise SystemExit(f"a {key} curve needs two or more points at positive bpp, got {points}")
     bpp, value = np.array(points).T
     return PchipInterpolator(np.log(bpp), value), float(bpp[0]), float(bpp[-1])
 
 
 def sides(diff: np.ndarray) -> np.ndarray:
-    """+1 where the codec is ahead, -1 where the anchor is; a point where both are equal takes the side before it."""
+    """+1 where the codec is ahead, -1 where the anchor is; a point where both are equal takes the side before it.
+
+    All zeros where the two curves are the same.
+    """
     side = np.sign(diff)
     known = np.flatnonzero(side)
-    if known.size == 0:  # the same curve twice: nothing crosses
-        return np.ones_like(side)
+    if known.size == 0:
+        return side
     last_known = np.maximum.accumulate(np.where(side != 0, np.arange(side.size), -1))
     return np.where(last_known >= 0, side[np.maximum(last_known, 0)], side[known[0]])
 
@@ -63,13 +68,15 @@ def main() -> None:
         roots = x[cross] - diff[cross] * (x[cross + 1] - x[cross]) / (diff[cross + 1] - diff[cross])
         at = ", ".join(f"{np.exp(r):.3f}" for r in roots)
         crossing = f"crosses {args.anchor} at {at} bpp" if at else f"does not cross {args.anchor}"
-        ahead = [args.codec if d > 0 else args.anchor for d in side[np.r_[0, cross + 1]]]
+        ahead = [args.codec if d > 0 else args.anchor if d < 0 else "neither" for d in side[np.r_[0, cross + 1]]]
         print(f"{label}: both cover {lo:.3f}-{hi:.3f} bpp; {args.codec} {crossing}; "
               f"ahead from the low end: {' then '.join(ahead)}")
         for bpp in sorted({*args.at, f_hi}):
-            if lo <= bpp <= hi:
-                a, b = float(f(np.log(bpp))), float(g(np.log(bpp)))
-                print(f"  {bpp:.3f} bpp: {args.codec} {a:.2f}, {args.anchor} {b:.2f} ({a - b:+.2f})")
+            if not lo <= bpp <= hi:
+                print(f"  {bpp:.3f} bpp: outside the range both cover")
+                continue
+            a, b = float(f(np.log(bpp))), float(g(np.log(bpp)))
+            print(f"  {bpp:.3f} bpp: {args.codec} {a:.2f}, {args.anchor} {b:.2f} ({a - b:+.2f})")
 
 
 if __name__ == "__main__":

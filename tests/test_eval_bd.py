@@ -75,8 +75,13 @@ def test_crossovers_script_finds_where_two_codecs_curves_cross(tmp_path):
     path = tmp_path / "rd.json"
     path.write_text(json.dumps(record))
     script = Path(__file__).resolve().parents[1] / "scripts" / "crossovers.py"
-    out = subprocess.run([sys.executable, str(script), str(path), "--at", "0.4"],
+    out = subprocess.run([sys.executable, str(script), str(path), "--at", "0.4", "5"],
                          capture_output=True, text=True, check=True).stdout
     assert out.count("mae crosses jpeg at 0.800 bpp; ahead from the low end: mae then jpeg") == 2, out
     assert out.count("0.400 bpp: mae 31.00, jpeg 28.00 (+3.00)") == 1, out
     assert out.count("3.200 bpp: mae 40.00, jpeg 46.00 (-6.00)") == 1, out
+    assert out.count("5.000 bpp: outside the range both cover") == 2, out
+    record["codecs"]["jpeg"] = record["codecs"]["mae"]
+    path.write_text(json.dumps(record))
+    same = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True, check=True).stdout
+    assert same.count("mae does not cross jpeg; ahead from the low end: neither") == 2, same
