@@ -1,4 +1,4 @@
-# Stage 1 of the shipped default model (pacp_codec/pretrained/mae_default.safetensors); stages 2 to 11 are configs/default_stage2.yaml to configs/default_stage11.yaml (stage 11 widens N to 128).
+# Stage 1 of the shipped default model (pacp_codec/pretrained/mae_default.safetensors); stages 2 to 13 are configs/default_stage2.yaml to configs/default_stage13.yaml (stage 11 widens N to 128).
 # Relative data paths are resolved against this file's folder; log.out against the working directory.
 model:
   N: 96
