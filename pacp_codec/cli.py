@@ -4,12 +4,16 @@ Every sub-command lives next to the code it drives and registers itself here
 with ``add_arguments``/``run``. Errors caused by the user's input
 (:class:`~pacp_codec.errors.PacpError`) are printed as one line and exit with
 status 2; nothing is left half-written, since every output is written atomically.
+A reader that closes standard output early (``pacp ... | head``) ends the command
+quietly with status 141, as the shell reports a command stopped by SIGPIPE.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import select
 import sys
 import warnings
 
@@ -52,6 +56,22 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"pacp {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        if not _stdout_closed():
+            raise  # a pipe of our own (e.g. a range-decoder child) broke: a real error
+        # Python would report the unflushed output again at exit: point stdout at /dev/null
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+
+
+def _stdout_closed() -> bool:
+    """Whether standard output is a pipe or socket whose reader has gone."""
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & (select.POLLERR | select.POLLHUP) for _, events in poller.poll(0))
+    except (OSError, ValueError):  # stdout closed or not a file
+        return False
 
 
 if __name__ == "__main__":

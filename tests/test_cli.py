@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -89,3 +90,16 @@ def test_help_lists_commands():
     assert proc.returncode == 0
     for command in ("encode", "decode", "info", "train"):
         assert command in proc.stdout
+
+
+def test_closed_stdout_ends_quietly(tmp_path):
+    """``pacp info F | head -0``: the reader is gone before the first line, no traceback."""
+    out = tmp_path / "f.pacp"
+    assert pacp("encode", SAMPLE, out, "--lmbda", "0.01").returncode == 0
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # every write to stdout now fails with EPIPE
+    with os.fdopen(write_end, "wb") as stdout:
+        proc = subprocess.run([sys.executable, "-m", "pacp_codec.cli", "info", str(out)],
+                              stdout=stdout, stderr=subprocess.PIPE, text=True)
+    assert proc.returncode == 141
+    assert proc.stderr == ""
