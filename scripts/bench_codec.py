@@ -12,8 +12,8 @@
   2048x1536 image (the limit set for the project is 3 GB), and of its range
   decoder's child processes (the largest, and all processes together);
 * training steps per second at ``--train-config`` (default: configs/default.yaml,
-  N = 96; the shipped model's last stage, configs/default_stage11.yaml, has
-  N = 128) and the share of step time
+  N = 96; the shipped model's later stages, configs/default_stage11.yaml on,
+  have N = 128) and the share of step time
   spent outside the model's forward/backward/optimiser step.
 
 The MAE and its training are timed in each precision of ``--precisions``

@@ -73,6 +73,75 @@ def test_cli_reports_config_error_without_traceback(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+def test_extends_merges_key_by_key_and_resolves_paths_per_file(tmp_path):
+    base_dir = tmp_path / "base"
+    base_dir.mkdir()
+    (base_dir / "samples").symlink_to(REPO / "samples")
+    base = yaml.safe_load(SMOKE.read_text())
+    base["data"].update(train="samples", val="samples")  # relative to base/, not to the child
+    (base_dir / "base.yaml").write_text(yaml.safe_dump(base))
+    child = tmp_path / "child.yaml"
+    child.write_text("extends: base/base.yaml\noptim:\n  seed: 7\nlog:\n  out: elsewhere\n")
+    cfg, ref = load_config(child), load_config(base_dir / "base.yaml")
+    assert cfg.optim.seed == 7 and ref.optim.seed != 7
+    assert cfg.data.train == str((base_dir / "samples").resolve()) == ref.data.train
+    assert cfg.optim.lr == ref.optim.lr and cfg.model == ref.model
+    assert cfg.log.out.endswith("elsewhere") and cfg.source == str(child)
+
+
+@pytest.mark.parametrize(
+    "files, message",
+    [
+        ({"a.yaml": "extends: a.yaml\n"}, "makes a cycle"),
+        ({"a.yaml": "extends: b.yaml\n", "b.yaml": "extends: a.yaml\n"}, "makes a cycle"),
+        ({"a.yaml": "extends: missing.yaml\n"}, r"missing.yaml does not exist \(extended by"),
+        ({"a.yaml": "extends: [b.yaml]\n"}, "'extends' must be the path"),
+        ({"a.yaml": "extends: b.yaml\n", "b.yaml": "optim:\n  lerning_rate: 1\n"}, r"b.yaml: unknown key"),
+    ],
+)
+def test_extends_errors_name_the_file(tmp_path, files, message):
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load_config(tmp_path / "a.yaml")
+
+
+SHIPPED_CONFIGS = sorted((REPO / "configs").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED_CONFIGS, ids=[p.name for p in SHIPPED_CONFIGS])
+def test_shipped_configs_load(path):
+    samples = str(REPO / "samples")
+    cfg = load_config(path, {"data.train": samples, "data.val": samples})
+    assert cfg.optim.max_steps > 0 and cfg.data.crop % 16 == 0
+
+
+def test_stage_configs_keep_their_recorded_recipe():
+    """The stage chain (each extends the one before) still resolves to the recipe the README records."""
+    samples = str(REPO / "samples")
+    cfg = load_config(REPO / "configs" / "default_stage14.yaml", {"data.train": samples})
+    assert (cfg.model.N, cfg.model.M, cfg.model.lmbda_min, cfg.model.lmbda_max) == (128, 160, 0.00045, 0.18)
+    assert (cfg.data.crop, cfg.optim.seed, cfg.optim.max_steps, cfg.optim.lr) == (256, 14, 16000, 1e-4)
+    assert (cfg.optim.precision, cfg.optim.quantization, cfg.optim.lmbdas) == ("bf16", "mixed", [0.00045, 0.18])
+    stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples})
+    assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
+
+
+def test_print_config_shows_the_resolved_chain(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "pacp_codec.cli", "train", "--config", str(REPO / "configs" / "default_stage15.yaml"),
+         "--train-data", str(REPO / "samples"), "--out", str(tmp_path / "run"), "--print-config"],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    shown = yaml.safe_load(proc.stdout)
+    assert shown["optim"]["seed"] == 15 and shown["data"]["crop"] == 256 and shown["model"]["N"] == 128
+    assert shown["log"]["out"] == str(tmp_path / "run") and not (tmp_path / "run").exists()
+    printed = tmp_path / "printed.yaml"
+    printed.write_text(proc.stdout)
+    assert load_config(printed).to_dict() == shown  # the printout is a complete config of its own
+
+
 def _fixed_batch_loss(trainer: Trainer) -> float:
     gen = torch.Generator().manual_seed(99)
     from pacp_training.data import RandomCrops

@@ -14,6 +14,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", metavar="CKPT", help="continue from a training checkpoint (OUT/checkpoint.pt)")
     p.add_argument("--init", metavar="MODEL", help="start from these weights (fine-tuning); a new run, step 0")
     p.add_argument("--threads", type=int, help="CPU threads for PyTorch (default: PyTorch's choice)")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the resolved config (after 'extends' and these overrides) as YAML and exit")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -31,6 +33,11 @@ def run(args: argparse.Namespace) -> int:
             "data.train": args.train_data, "data.val": args.val_data,
         },
     )
+    if args.print_config:
+        import yaml
+
+        print(yaml.safe_dump(cfg.to_dict(), sort_keys=False, allow_unicode=True), end="")
+        return 0
     trainer = Trainer(cfg, resume=args.resume, init=args.init)
     path = trainer.run()
     if trainer.rank == 0:

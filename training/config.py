@@ -96,7 +96,8 @@ def _check_type(section: str, name: str, value, expected) -> object:
     raise AssertionError(expected)  # pragma: no cover - programming error
 
 
-def _section(cls, section: str, data) -> object:
+def _section_values(cls, section: str, data) -> dict:
+    """A section's keys and types checked against the dataclass ``cls``; values converted."""
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -106,7 +107,11 @@ def _section(cls, section: str, data) -> object:
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"unknown key(s) in {section!r}: {', '.join(unknown)} (known: {', '.join(sorted(known))})")
-    values = {k: _check_type(section, k, v, hints[k]) for k, v in data.items()}
+    return {k: _check_type(section, k, v, hints[k]) for k, v in data.items()}
+
+
+def _section(cls, section: str, data) -> object:
+    values = _section_values(cls, section, data)
     try:
         return cls(**values)
     except ValueError as exc:
@@ -157,39 +162,74 @@ def check_data_folder(path: str, what: str) -> None:
         raise ConfigError(f"{what} folder {p} does not exist")
 
 
-def load_config(path: str | Path, overrides: dict | None = None) -> TrainConfig:
-    """Reads, resolves and validates a training config; raises :class:`ConfigError`."""
-    path = Path(path)
+SECTIONS = {"model": MAEConfig, "data": DataConfig, "optim": OptimConfig, "log": LogConfig}
+DATA_PATH_KEYS = ("train", "val")
+
+
+def _read_sections(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, dict]:
+    """One config file's sections merged over those of the config it ``extends``.
+
+    ``extends: OTHER.yaml`` (relative to the file's folder) names a base config; the
+    file's keys replace the base's key by key within each section. Each file is checked on
+    its own (unknown sections or keys, wrong types), so an error names the file it is in,
+    and data folders are resolved against the folder of the file that sets them.
+    """
     if not path.is_file():
-        raise ConfigError(f"config file {path} does not exist")
+        raise ConfigError(f"config file {path} does not exist"
+                          + (f" (extended by {chain[-1]})" if chain else ""))
+    resolved = path.resolve()
+    if resolved in chain:
+        raise ConfigError(f"{path}: 'extends' makes a cycle ({' -> '.join(str(c) for c in chain + (resolved,))})")
     try:
         raw = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({exc})") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: top level must be a mapping of sections")
-    sections = {"model": MAEConfig, "data": DataConfig, "optim": OptimConfig, "log": LogConfig}
-    unknown = sorted(set(raw) - set(sections))
+    parent = raw.pop("extends", None)
+    if parent is not None and not isinstance(parent, str):
+        raise ConfigError(f"{path}: 'extends' must be the path of another config, got {parent!r}")
+    unknown = sorted(set(raw) - set(SECTIONS))
     if unknown:
-        raise ConfigError(f"{path}: unknown section(s) {', '.join(unknown)} (known: {', '.join(sections)})")
-    parts = {}
-    for name, cls in sections.items():
-        try:
-            parts[name] = _section(cls, name, raw.get(name))
-        except ConfigError as exc:
-            raise ConfigError(f"{path}: {exc}") from None
+        raise ConfigError(f"{path}: unknown section(s) {', '.join(map(str, unknown))} "
+                          f"(known: extends, {', '.join(SECTIONS)})")
+    try:
+        own = {name: _section_values(cls, name, raw.get(name)) for name, cls in SECTIONS.items()}
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    for key in DATA_PATH_KEYS:
+        value = own["data"].get(key)
+        if value and not Path(value).is_absolute():
+            own["data"][key] = str((path.parent / value).resolve())
+    if parent is None:
+        return own
+    merged = _read_sections(path.parent / parent, chain + (resolved,))
+    for name in SECTIONS:
+        merged[name].update(own[name])
+    return merged
+
+
+def load_config(path: str | Path, overrides: dict | None = None) -> TrainConfig:
+    """Reads, resolves and validates a training config; raises :class:`ConfigError`.
+
+    A config may start with ``extends: OTHER.yaml`` and give only what differs from it
+    (see :func:`_read_sections`).
+    """
+    path = Path(path)
+    sections = _read_sections(path)
+    try:
+        parts = {name: _section(cls, name, sections[name]) for name, cls in SECTIONS.items()}
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
     cfg = TrainConfig(**parts, source=str(path))
-    base = path.parent
-    for key in ("train", "val"):
-        value = getattr(cfg.data, key)
-        if value:
-            setattr(cfg.data, key, str((base / value).resolve()) if not Path(value).is_absolute() else value)
     if not Path(cfg.log.out).is_absolute():
         cfg.log.out = str(Path.cwd() / cfg.log.out)
     for key, value in (overrides or {}).items():
         if value is None:
             continue
         section, name = key.split(".")
+        if section == "data" and name in DATA_PATH_KEYS:
+            value = str(Path(value).resolve())  # a command-line path is relative to the working directory
         setattr(getattr(cfg, section), name, value)
     try:
         _validate(cfg)
