@@ -16,6 +16,7 @@ import os
 import select
 import sys
 import warnings
+from typing import Callable
 
 from .errors import PacpError
 
@@ -48,13 +49,22 @@ def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
     warnings.formatwarning = lambda msg, cat, *a, **k: f"warning: {msg}\n"
     args = build_parser().parse_args(argv)
+    return run_guarded(f"pacp {args.command}", lambda: importlib.import_module(args.module).run(args))
+
+
+def run_guarded(name: str, run: Callable[[], int | None]) -> int:
+    """Runs ``run()`` with the exit statuses of the module docstring; ``name`` prefixes messages.
+
+    The scripts in ``scripts/`` end with ``sys.exit(run_guarded(...))`` too, so a user
+    error or ``| head`` behaves there as it does in ``pacp``.
+    """
     try:
-        return importlib.import_module(args.module).run(args)
+        return run() or 0
     except PacpError as exc:
-        print(f"pacp {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"pacp {args.command}: interrupted", file=sys.stderr)
+        print(f"{name}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         if not _stdout_closed():

@@ -255,4 +255,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from pacp_codec.cli import run_guarded
+
+    sys.exit(run_guarded(Path(__file__).name, main))

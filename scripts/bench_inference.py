@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import torch
 from torch import nn
@@ -94,4 +96,6 @@ def bench_layout(checkpoint: str, repeats: int) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from pacp_codec.cli import run_guarded
+
+    sys.exit(run_guarded(Path(__file__).name, main))

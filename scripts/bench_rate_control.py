@@ -39,19 +39,14 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from pacp_codec.codec import Codec
-    from pacp_codec.errors import PacpError
     from pacp_codec.fileio import atomic_write_text
     from pacp_codec.lut import EXACT_TOLERANCE, RateTargetWarning, load_table_for, ratio_from_bpp
     from pacp_eval.data import load_folder
 
     torch.set_num_threads(args.threads)
-    try:
-        images, _ = load_folder(args.data, args.limit)
-        codec = Codec.from_checkpoint(args.checkpoint)
-        table = load_table_for(codec, args.lut)
-    except PacpError as exc:
-        print(f"bench_rate_control: error: {exc}", file=sys.stderr)
-        return 2
+    images, _ = load_folder(args.data, args.limit)
+    codec = Codec.from_checkpoint(args.checkpoint)
+    table = load_table_for(codec, args.lut)
     targets = [float(t) for t in np.geomspace(*table.bpp_range, args.targets)]
     rows = []
     for target in targets:
@@ -97,4 +92,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from pacp_codec.cli import run_guarded
+
+    sys.exit(run_guarded(Path(__file__).name, main))

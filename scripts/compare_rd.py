@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from pacp_eval.bd import bd_delta
@@ -42,4 +43,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from pacp_codec.cli import run_guarded
+
+    sys.exit(run_guarded(Path(__file__).name, main))

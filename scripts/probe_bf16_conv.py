@@ -15,6 +15,8 @@ keeps such latents in float32; rerun this after a PyTorch upgrade.
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
@@ -47,4 +49,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from pacp_codec.cli import run_guarded
+
+    sys.exit(run_guarded(Path(__file__).name, main))

@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -77,15 +78,10 @@ def main() -> int:
     from pacp_eval.data import load_folder
 
     torch.set_num_threads(args.threads)
-    try:
-        codec = Codec.from_checkpoint(args.checkpoint)
-        images, _ = load_folder(args.data, args.limit)
-    except (PacpError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    codec = Codec.from_checkpoint(args.checkpoint)
+    images, _ = load_folder(args.data, args.limit)
     if not images:
-        print(f"error: no images in {args.data}", file=sys.stderr)
-        return 2
+        raise PacpError(f"no images in {args.data}")
     lo, hi = codec.lmbda_range
     rows = ceiling(codec, [image.array for image in images], log_spaced(lo, hi, args.lmbdas))
     print(f"{len(images)} images of {args.data}, mean PSNR (dB):")
@@ -97,4 +93,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from pacp_codec.cli import run_guarded
+
+    sys.exit(run_guarded(Path(__file__).name, main))

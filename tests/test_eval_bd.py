@@ -2,6 +2,7 @@
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -81,6 +82,11 @@ def test_crossovers_script_finds_where_two_codecs_curves_cross(tmp_path):
     assert out.count("0.400 bpp: mae 31.00, jpeg 28.00 (+3.00)") == 1, out
     assert out.count("3.200 bpp: mae 40.00, jpeg 46.00 (-6.00)") == 1, out
     assert out.count("5.000 bpp: outside the range both cover") == 2, out
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # `crossovers.py ... | head -0`: scripts end as quietly as `pacp` does
+    with os.fdopen(write_end, "wb") as stdout:
+        gone = subprocess.run([sys.executable, str(script), str(path)], stdout=stdout, stderr=subprocess.PIPE, text=True)
+    assert (gone.returncode, gone.stderr) == (141, "")
     record["codecs"]["jpeg"] = record["codecs"]["mae"]
     path.write_text(json.dumps(record))
     same = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True, check=True).stdout
