@@ -139,6 +139,30 @@ def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, t
     assert bad.returncode == 2 and "none" in bad.stderr and "Traceback" not in bad.stderr
 
 
+def test_klt_ceiling_script_rebuilds_blocks_from_their_first_coefficients(tmp_path):
+    """scripts/klt_ceiling.py: every coefficient rebuilds the blocks exactly, fewer cost PSNR; bad --keep is a clean error."""
+    import importlib.util
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from pacp_codec.image import load_image
+
+    repo = Path(__file__).resolve().parents[1]
+    script = repo / "scripts" / "klt_ceiling.py"
+    spec = importlib.util.spec_from_file_location("klt_ceiling", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    images = [load_image(path) for path in sorted((repo / "samples").glob("*.png"))]
+    mean, vectors = module.learn_klt(images[1:])
+    held_out = images[0]
+    psnrs = [module.klt_psnr(held_out, mean, vectors, keep) for keep in (16, 96, 768)]
+    assert psnrs[0] < psnrs[1] < psnrs[2] and psnrs[2] > 60, psnrs
+    bad = subprocess.run([sys.executable, str(script), "--train", str(repo / "samples"), "--data", str(repo / "samples"),
+                          "--keep", "0"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--keep" in bad.stderr and "Traceback" not in bad.stderr
+
+
 def test_files_do_not_depend_on_the_transforms_precision(sample_image):
     """bf16 and fp32 codecs read each other's files; x̂ differs by a few 8-bit levels at most."""
     from pacp_codec.codec import Codec
