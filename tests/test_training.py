@@ -73,7 +73,7 @@ def test_cli_reports_config_error_without_traceback(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
-def test_extends_merges_key_by_key_and_resolves_paths_per_file(tmp_path):
+def test_extends_merges_key_by_key_and_resolves_paths_per_file(tmp_path, monkeypatch):
     base_dir = tmp_path / "base"
     base_dir.mkdir()
     (base_dir / "samples").symlink_to(REPO / "samples")
@@ -87,6 +87,9 @@ def test_extends_merges_key_by_key_and_resolves_paths_per_file(tmp_path):
     assert cfg.data.train == str((base_dir / "samples").resolve()) == ref.data.train
     assert cfg.optim.lr == ref.optim.lr and cfg.model == ref.model
     assert cfg.log.out.endswith("elsewhere") and cfg.source == str(child)
+    monkeypatch.chdir(REPO)  # a command-line data path is relative to the working directory
+    no_val = load_config(child, {"data.val": "", "data.train": "samples"})  # "" switches validation off
+    assert no_val.data.val == "" and no_val.data.train == str(REPO / "samples")
 
 
 @pytest.mark.parametrize(

@@ -228,7 +228,7 @@ def load_config(path: str | Path, overrides: dict | None = None) -> TrainConfig:
         if value is None:
             continue
         section, name = key.split(".")
-        if section == "data" and name in DATA_PATH_KEYS:
+        if section == "data" and name in DATA_PATH_KEYS and value:
             value = str(Path(value).resolve())  # a command-line path is relative to the working directory
         setattr(getattr(cfg, section), name, value)
     try:
