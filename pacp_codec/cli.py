@@ -45,9 +45,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def one_line_warnings() -> None:
+    """Warnings print as ``warning: message``, without the source line; PyTorch's own
+    deprecation notice for ``torch.jit.script`` (used by the TorchScript export) is hidden."""
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
     warnings.formatwarning = lambda msg, cat, *a, **k: f"warning: {msg}\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    one_line_warnings()
     args = build_parser().parse_args(argv)
     return run_guarded(f"pacp {args.command}", lambda: importlib.import_module(args.module).run(args))
 
@@ -56,8 +62,9 @@ def run_guarded(name: str, run: Callable[[], int | None]) -> int:
     """Runs ``run()`` with the exit statuses of the module docstring; ``name`` prefixes messages.
 
     The scripts in ``scripts/`` end with ``sys.exit(run_guarded(...))`` too, so a user
-    error or ``| head`` behaves there as it does in ``pacp``.
+    error, a warning or ``| head`` behaves there as it does in ``pacp``.
     """
+    one_line_warnings()
     try:
         return run() or 0
     except PacpError as exc:
