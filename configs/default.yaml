@@ -1,4 +1,4 @@
-# Stage 1 of the shipped default model (pacp_codec/pretrained/mae_default.safetensors); stages 2 to 14 are configs/default_stage2.yaml to configs/default_stage14.yaml (stage 11 widens N to 128, stage 14 trains on 256x256 crops).
+# Stage 1 of the shipped default model (pacp_codec/pretrained/mae_default.safetensors); stages 2 to 15 are configs/default_stage2.yaml to configs/default_stage15.yaml, each extending the one before (stage 11 widens N to 128, stages 14 and 15 train on 256x256 crops).
 # Relative data paths are resolved against this file's folder; log.out against the working directory.
 model:
   N: 96
