@@ -122,18 +122,19 @@ def test_shipped_configs_load(path):
 def test_stage_configs_keep_their_recorded_recipe():
     """The stage chain (each extends the one before) still resolves to the recipe the README records."""
     samples = str(REPO / "samples")
-    cfg = load_config(REPO / "configs" / "default_stage14.yaml", {"data.train": samples})
+    cfg = load_config(REPO / "configs" / "default_stage14.yaml", {"data.train": samples, "data.val": samples})
     assert (cfg.model.N, cfg.model.M, cfg.model.lmbda_min, cfg.model.lmbda_max) == (128, 160, 0.00045, 0.18)
     assert (cfg.data.crop, cfg.optim.seed, cfg.optim.max_steps, cfg.optim.lr) == (256, 14, 16000, 1e-4)
     assert (cfg.optim.precision, cfg.optim.quantization, cfg.optim.lmbdas) == ("bf16", "mixed", [0.00045, 0.18])
-    stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples})
+    stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
 
 def test_print_config_shows_the_resolved_chain(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "pacp_codec.cli", "train", "--config", str(REPO / "configs" / "default_stage15.yaml"),
-         "--train-data", str(REPO / "samples"), "--out", str(tmp_path / "run"), "--print-config"],
+         "--train-data", str(REPO / "samples"), "--val-data", str(REPO / "samples"),
+         "--out", str(tmp_path / "run"), "--print-config"],
         capture_output=True, text=True,
     )
     assert proc.returncode == 0, proc.stderr
