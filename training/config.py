@@ -1,7 +1,8 @@
 """Training configuration: a YAML file checked completely before any work starts.
 
 Relative paths in a config are resolved against the folder of the config file,
-so a config works from any working directory.
+so a config works from any working directory. A config may start with
+``extends: OTHER.yaml`` and give only what differs from that one.
 """
 
 from __future__ import annotations
