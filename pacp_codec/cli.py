@@ -53,18 +53,23 @@ def one_line_warnings() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    one_line_warnings()
+    one_line_warnings()  # before build_parser imports the sub-commands' modules
     args = build_parser().parse_args(argv)
-    return run_guarded(f"pacp {args.command}", lambda: importlib.import_module(args.module).run(args))
+    return _exit_status(f"pacp {args.command}", lambda: importlib.import_module(args.module).run(args))
 
 
 def run_guarded(name: str, run: Callable[[], int | None]) -> int:
-    """Runs ``run()`` with the exit statuses of the module docstring; ``name`` prefixes messages.
+    """Runs ``run()`` as ``pacp`` runs a sub-command; ``name`` prefixes messages.
 
-    The scripts in ``scripts/`` end with ``sys.exit(run_guarded(...))`` too, so a user
+    The scripts in ``scripts/`` end with ``sys.exit(run_guarded(...))``, so a user
     error, a warning or ``| head`` behaves there as it does in ``pacp``.
     """
     one_line_warnings()
+    return _exit_status(name, run)
+
+
+def _exit_status(name: str, run: Callable[[], int | None]) -> int:
+    """``run()``'s status, or that of the module docstring for a user error, Ctrl-C or a closed stdout."""
     try:
         return run() or 0
     except PacpError as exc:

@@ -113,10 +113,12 @@ SHIPPED_CONFIGS = sorted((REPO / "configs").glob("*.yaml"))
 
 
 @pytest.mark.parametrize("path", SHIPPED_CONFIGS, ids=[p.name for p in SHIPPED_CONFIGS])
-def test_shipped_configs_load(path):
+def test_shipped_configs_load_and_print_as_complete_configs(path, tmp_path):
     samples = str(REPO / "samples")
     cfg = load_config(path, {"data.train": samples, "data.val": samples})
-    assert cfg.optim.max_steps > 0 and cfg.data.crop % 16 == 0
+    printed = tmp_path / "printed.yaml"  # what --print-config writes: loads back to the same config
+    printed.write_text(cfg.to_yaml())
+    assert load_config(printed).to_dict() == cfg.to_dict()
 
 
 def test_stage_configs_keep_their_recorded_recipe():

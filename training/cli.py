@@ -34,9 +34,7 @@ def run(args: argparse.Namespace) -> int:
         },
     )
     if args.print_config:
-        import yaml
-
-        print(yaml.safe_dump(cfg.to_dict(), sort_keys=False, allow_unicode=True), end="")
+        print(cfg.to_yaml(), end="")
         return 0
     trainer = Trainer(cfg, resume=args.resume, init=args.init)
     path = trainer.run()

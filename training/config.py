@@ -73,6 +73,10 @@ class TrainConfig:
             "log": dataclasses.asdict(self.log),
         }
 
+    def to_yaml(self) -> str:
+        """The resolved config as YAML: a complete config of its own (``pacp train --print-config``)."""
+        return yaml.safe_dump(self.to_dict(), sort_keys=False, allow_unicode=True)
+
 
 def _check_type(section: str, name: str, value, expected) -> object:
     where = f"{section}.{name}"
@@ -111,12 +115,6 @@ def _section_values(cls, section: str, data) -> dict:
     return {k: _check_type(section, k, v, hints[k]) for k, v in data.items()}
 
 
-def _section(cls, section: str, data) -> object:
-    values = _section_values(cls, section, data)
-    try:
-        return cls(**values)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
 
 
 def _validate(cfg: TrainConfig) -> None:
@@ -217,10 +215,10 @@ def load_config(path: str | Path, overrides: dict | None = None) -> TrainConfig:
     (see :func:`_read_sections`).
     """
     path = Path(path)
-    sections = _read_sections(path)
+    sections = _read_sections(path)  # every key and type already checked, file by file
     try:
-        parts = {name: _section(cls, name, sections[name]) for name, cls in SECTIONS.items()}
-    except ConfigError as exc:
+        parts = {name: cls(**sections[name]) for name, cls in SECTIONS.items()}
+    except ValueError as exc:  # a dataclass's own range checks (MAEConfig)
         raise ConfigError(f"{path}: {exc}") from None
     cfg = TrainConfig(**parts, source=str(path))
     if not Path(cfg.log.out).is_absolute():
