@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pacp_codec.errors import PacpError
+
 BLOCK = 16
 
 
@@ -46,7 +48,7 @@ def learn_klt(images: list[np.ndarray], seed: int = 0) -> tuple[np.ndarray, np.n
         outer += b.T @ b
         count += len(b)
     if count < 2:
-        raise ValueError("need at least two blocks to learn a transform")
+        raise PacpError(f"need at least two {BLOCK}x{BLOCK} blocks to learn a transform, got {count}")
     mean = total / count
     cov = outer / count - np.outer(mean, mean)
     _, vectors = np.linalg.eigh(cov)
@@ -70,7 +72,6 @@ def main() -> None:
                    help="coefficients kept of 768 (the MAE's latent width M is the comparable figure)")
     args = p.parse_args()
 
-    from pacp_codec.errors import PacpError
     from pacp_eval.data import load_folder
 
     if not all(0 < k <= BLOCK * BLOCK * 3 for k in args.keep):
