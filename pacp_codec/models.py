@@ -16,6 +16,7 @@ One set of weights serves every λ in the trained range, which is the multi-R-D 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import asdict, dataclass, fields, replace
 
 import torch
@@ -27,7 +28,7 @@ from torch import Tensor, nn
 
 from .entropy import ScaledEntropyBottleneck
 from .layers import ModulationNetwork, SubpixelConvTranspose2d
-from .precision import PRECISIONS
+from .precision import PRECISIONS, native_bf16
 
 #: The network's total down-sampling factor (4 · 2 · 2); inputs are padded to it.
 STRIDE = 16
@@ -165,13 +166,18 @@ class ModulatedAutoencoder(CompressionModel):
         (the gain m3(λ), the medians, the CDF tables) is computed in float32
         either way, so files made in one precision decode in the other. On CPUs
         with AMX or AVX512-BF16 it is faster (``scripts/bench_codec.py`` times
-        both); it changes x̂ by a few 8-bit levels at most (``pacp eval
+        both); elsewhere PyTorch emulates it, many times slower, and this warns; it changes x̂ by a few 8-bit levels at most (``pacp eval
         --precision`` measures the R-D cost). Latents smaller than
         :data:`MIN_BF16_LATENT_SIDE` a side run in float32
         (``scripts/probe_bf16_conv.py`` shows why).
         """
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        device_type = next(self.parameters()).device.type
+        if precision == "bf16" and not native_bf16(device_type):
+            warnings.warn("bf16 was asked for, but this CPU has neither AMX nor AVX512-BF16: PyTorch "
+                          "emulates bf16 here, many times slower than fp32; use fp32 or auto",
+                          RuntimeWarning, stacklevel=2)
         self.precision = precision
 
     def _transform_arithmetic(self, latent_size, device: torch.device):

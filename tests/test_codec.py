@@ -193,6 +193,26 @@ def test_precision_auto_and_bad_values():
         ModulatedAutoencoder().set_precision("auto")
 
 
+@pytest.mark.parametrize("native", [True, False])
+def test_bf16_warns_where_the_cpu_would_emulate_it(monkeypatch, native):
+    """An AVX2-only CPU emulates bf16 (6-22x slower than fp32, scripts/bench_codec.py): asking for it there warns."""
+    import warnings
+
+    from pacp_codec import models
+    from pacp_codec.precision import resolve_precision
+
+    monkeypatch.setattr(models, "native_bf16", lambda device_type: native)
+    model = models.ModulatedAutoencoder()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model.set_precision("bf16")
+        model.set_precision("fp32")
+    assert [str(w.message) for w in caught if "emulates bf16" in str(w.message)] == ([] if native else [
+        "bf16 was asked for, but this CPU has neither AMX nor AVX512-BF16: PyTorch emulates bf16 here, "
+        "many times slower than fp32; use fp32 or auto"])
+    assert resolve_precision("auto", "cuda") == "bf16"
+
+
 @pytest.mark.parametrize("size", [(112, 16), (304, 16), (16, 304), (64, 48)])
 def test_bf16_transforms_agree_with_fp32_on_thin_images(size):
     """oneDNN's bf16 strided convolutions return NaN or garbage for one-column outputs

@@ -43,7 +43,7 @@ def write_config(tmp_path, **sections) -> Path:
         ({"data": {"train": "/nonexistent/folder"}}, "does not exist"),
         ({"optim": {"lmbdas": [0.5]}}, "model's λ range"),
         ({"optim": {"distortion": "l1"}}, "'mse' or 'ms-ssim'"),
-        ({"optim": {"precision": "fp16"}}, "optim.precision must be one of fp32, bf16"),
+        ({"optim": {"precision": "fp16"}}, "optim.precision must be one of auto, fp32, bf16"),
         ({"model": {"N": 0}}, "positive integer"),
         ({"extra": {"a": 1}}, "unknown section"),
     ],
@@ -136,12 +136,13 @@ def test_print_config_shows_the_resolved_chain(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "pacp_codec.cli", "train", "--config", str(REPO / "configs" / "default_stage15.yaml"),
          "--train-data", str(REPO / "samples"), "--val-data", str(REPO / "samples"),
-         "--out", str(tmp_path / "run"), "--print-config"],
+         "--out", str(tmp_path / "run"), "--precision", "fp32", "--print-config"],
         capture_output=True, text=True,
     )
     assert proc.returncode == 0, proc.stderr
     shown = yaml.safe_load(proc.stdout)
     assert shown["optim"]["seed"] == 15 and shown["data"]["crop"] == 256 and shown["model"]["N"] == 128
+    assert shown["optim"]["precision"] == "fp32"  # the stage's bf16, overridden
     assert shown["log"]["out"] == str(tmp_path / "run") and not (tmp_path / "run").exists()
     printed = tmp_path / "printed.yaml"
     printed.write_text(proc.stdout)
@@ -173,6 +174,13 @@ def test_training_lowers_the_loss(tmp_path, precision):
     assert after < 0.7 * before, (before, after)
     assert model_path.is_file() and (tmp_path / "run" / CHECKPOINT_NAME).is_file()
     assert any((tmp_path / "run" / "tb").iterdir())
+
+
+def test_auto_precision_trains_in_what_the_cpu_runs_natively(tmp_path):
+    from pacp_codec.precision import resolve_precision
+
+    cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")}, optim={"precision": "auto"}))
+    assert Trainer(cfg).model.precision == resolve_precision("auto")
 
 
 def test_resume_continues_exactly(tmp_path):

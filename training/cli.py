@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from pacp_codec.precision import PRECISION_CHOICES
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, help="training config (YAML), e.g. configs/default.yaml")
@@ -14,6 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", metavar="CKPT", help="continue from a training checkpoint (OUT/checkpoint.pt)")
     p.add_argument("--init", metavar="MODEL", help="start from these weights (fine-tuning); a new run, step 0")
     p.add_argument("--threads", type=int, help="CPU threads for PyTorch (default: PyTorch's choice)")
+    p.add_argument("--precision", choices=PRECISION_CHOICES,
+                   help="arithmetic of the transforms (overrides optim.precision; auto: bf16 where the "
+                        "CPU has AMX or AVX512-BF16 or on a GPU, else fp32)")
     p.add_argument("--print-config", action="store_true",
                    help="print the resolved config (after 'extends' and these overrides) as YAML and exit")
 
@@ -31,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
         {
             "log.out": args.out, "optim.max_steps": args.max_steps,
             "data.train": args.train_data, "data.val": args.val_data,
+            "optim.precision": args.precision,
         },
     )
     if args.print_config:

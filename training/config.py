@@ -17,7 +17,7 @@ import yaml
 
 from pacp_codec.errors import ConfigError
 from pacp_codec.models import MAEConfig
-from pacp_codec.precision import PRECISIONS
+from pacp_codec.precision import PRECISION_CHOICES
 
 
 @dataclass
@@ -43,7 +43,7 @@ class OptimConfig:
     lmbdas: list = field(default_factory=lambda: [0.0018, 0.0035, 0.0067, 0.013, 0.025, 0.0483])
     lmbda_sampling: str = "log_uniform"  # or "discrete": one of `lmbdas` per sample
     quantization: str = "noise"  # decoder input in training: "noise" (paper) or "mixed" (rounded, STE)
-    precision: str = "fp32"  # transforms' arithmetic: "fp32" or "bf16" (autocast; ModulatedAutoencoder.set_precision)
+    precision: str = "fp32"  # transforms' arithmetic: "fp32", "bf16" (autocast; ModulatedAutoencoder.set_precision) or "auto" (bf16 where native)
     max_bad_steps: int = 20  # consecutive non-finite/exploding steps before a rollback
     max_rollbacks: int = 3
 
@@ -139,8 +139,8 @@ def _validate(cfg: TrainConfig) -> None:
         raise ConfigError("optim.distortion 'ms-ssim' needs data.crop >= 176 (5 MS-SSIM scales)")
     if o.quantization not in ("noise", "mixed"):
         raise ConfigError(f"optim.quantization must be 'noise' or 'mixed', got {o.quantization!r}")
-    if o.precision not in PRECISIONS:
-        raise ConfigError(f"optim.precision must be one of {', '.join(PRECISIONS)}, got {o.precision!r}")
+    if o.precision not in PRECISION_CHOICES:
+        raise ConfigError(f"optim.precision must be one of {', '.join(PRECISION_CHOICES)}, got {o.precision!r}")
     if o.lmbda_sampling not in ("log_uniform", "discrete"):
         raise ConfigError(f"optim.lmbda_sampling must be 'log_uniform' or 'discrete', got {o.lmbda_sampling!r}")
     if not o.lmbdas or any(v <= 0 for v in o.lmbdas):

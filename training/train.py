@@ -26,6 +26,7 @@ from pacp_codec.errors import CheckpointError, PacpError
 from pacp_codec.image import pad_to_multiple, to_uint8
 from pacp_codec.metrics import psnr
 from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
+from pacp_codec.precision import resolve_precision
 
 from .config import TrainConfig
 from .data import RandomCrops, load_folder
@@ -92,7 +93,7 @@ class Trainer:
 
         torch.manual_seed(o.seed)  # identical initial weights on every process
         self.model = ModulatedAutoencoder(cfg.model).to(self.device)
-        self.model.set_precision(o.precision)
+        self.model.set_precision(resolve_precision(o.precision, self.device.type))
         main_params = [p for n, p in self.model.named_parameters() if not n.endswith(".quantiles")]
         aux_params = [p for n, p in self.model.named_parameters() if n.endswith(".quantiles")]
         self.opt = torch.optim.Adam(main_params, lr=o.lr)
