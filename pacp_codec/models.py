@@ -176,7 +176,7 @@ class ModulatedAutoencoder(CompressionModel):
         device_type = next(self.parameters()).device.type
         if precision == "bf16" and not native_bf16(device_type):
             warnings.warn("bf16 was asked for, but this CPU has neither AMX nor AVX512-BF16: PyTorch "
-                          "emulates bf16 here, many times slower than fp32; use fp32 or auto",
+                          "emulates bf16 here, many times slower than fp32; use fp32 or auto (--precision)",
                           RuntimeWarning, stacklevel=2)
         self.precision = precision
 

@@ -209,7 +209,7 @@ def test_bf16_warns_where_the_cpu_would_emulate_it(monkeypatch, native):
         model.set_precision("fp32")
     assert [str(w.message) for w in caught if "emulates bf16" in str(w.message)] == ([] if native else [
         "bf16 was asked for, but this CPU has neither AMX nor AVX512-BF16: PyTorch emulates bf16 here, "
-        "many times slower than fp32; use fp32 or auto"])
+        "many times slower than fp32; use fp32 or auto (--precision)"])
     assert resolve_precision("auto", "cuda") == "bf16"
 
 
