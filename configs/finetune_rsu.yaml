@@ -6,7 +6,7 @@
 #       --train-data runs/rsu/train --val-data runs/rsu/val --out runs/rsu/model
 # The model section must equal the architecture of the --init weights.
 model:
-  N: 96
+  N: 128
   M: 160
   hidden: 64
   lmbda_min: 0.00045

@@ -132,6 +132,18 @@ def test_stage_configs_keep_their_recorded_recipe():
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
 
+def test_finetune_config_matches_the_shipped_model():
+    """configs/finetune_rsu.yaml starts from the shipped weights (--init), so its model section must be theirs."""
+    from dataclasses import asdict
+
+    from pacp_codec.checkpoint import load_model
+    from pacp_codec.codec import DEFAULT_CHECKPOINT
+
+    samples = str(REPO / "samples")
+    cfg = load_config(REPO / "configs" / "finetune_rsu.yaml", {"data.train": samples, "data.val": samples})
+    assert asdict(cfg.model) == asdict(load_model(DEFAULT_CHECKPOINT)[0].config)
+
+
 def test_print_config_shows_the_resolved_chain(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "pacp_codec.cli", "train", "--config", str(REPO / "configs" / "default_stage15.yaml"),
