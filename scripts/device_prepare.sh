@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 TRAIN=${1:-../shared/data/cid22/train}
 VAL=${2:-../shared/data/cid22/val}
-DATA_MB=${DATA_MB:-40}
+DATA_MB=${DATA_MB:-34}  # with the repository (17 MiB) under the 64 MiB the device machine takes
 [ -d "$TRAIN" ] || { echo "error: $TRAIN: no such folder" >&2; exit 2; }
 [ -d "$VAL" ] || { echo "error: $VAL: no such folder" >&2; exit 2; }
 rm -rf .whl .device_data

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs ON the device machine (after scripts/device_prepare.sh here; carry .whl and .device_data):
-# installs the carried wheels, times a short probe, trains configs/gpu.yaml for as many steps as
-# fit in MINUTES, and leaves the model, its log and the probe's speed in $OUT.
+# installs the carried wheels, times a short probe, continues the shipped model with
+# configs/gpu.yaml for as many steps as fit in MINUTES, and leaves the model, its log and the
+# probe's speed in $OUT.
 #   MINUTES=8 bash scripts/device_train.sh
 set -euo pipefail
 MINUTES=${MINUTES:-8}
@@ -18,7 +19,7 @@ ln -s "$PWD/pacp_codec" "$links/pacp_codec"; ln -s "$PWD/training" "$links/pacp_
 ln -s "$PWD/eval" "$links/pacp_eval"; ln -s "$PWD/optimizer" "$links/pacp_optimizer"
 export PYTHONPATH=$links:${PYTHONPATH:-} PYTHONUNBUFFERED=1
 $PY -c "import torch, compressai; print('torch', torch.__version__, 'cuda', torch.cuda.is_available(), 'compressai', compressai.__version__)"
-train() { $PY -m pacp_codec.cli train --config configs/gpu.yaml "$@"; }
+train() { $PY -m pacp_codec.cli train --config configs/gpu.yaml --init pacp_codec/pretrained/mae_default.safetensors "$@"; }
 probe_steps=${PROBE_STEPS:-300}
 t0=$(date +%s.%N)
 train --out /tmp/pacp_probe --max-steps "$probe_steps" > "$OUT/probe.log" 2>&1
