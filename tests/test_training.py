@@ -45,6 +45,8 @@ def write_config(tmp_path, **sections) -> Path:
         ({"optim": {"distortion": "l1"}}, "'mse' or 'ms-ssim'"),
         ({"optim": {"precision": "fp16"}}, "optim.precision must be one of auto, fp32, bf16"),
         ({"model": {"N": 0}}, "positive integer"),
+        ({"optim": {"warmup_steps": -1}}, "optim.warmup_steps must be >= 0"),
+        ({"optim": {"warmup_steps": 10**6}}, "less than max_steps"),
         ({"extra": {"a": 1}}, "unknown section"),
     ],
 )
@@ -132,15 +134,16 @@ def test_stage_configs_keep_their_recorded_recipe():
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
 
-def test_finetune_config_matches_the_shipped_model():
-    """configs/finetune_rsu.yaml starts from the shipped weights (--init), so its model section must be theirs."""
+@pytest.mark.parametrize("name", ["finetune_rsu.yaml", "gpu.yaml"])
+def test_configs_that_continue_the_shipped_model_match_it(name):
+    """These configs start from the shipped weights (--init), so their model section must be theirs."""
     from dataclasses import asdict
 
     from pacp_codec.checkpoint import load_model
     from pacp_codec.codec import DEFAULT_CHECKPOINT
 
     samples = str(REPO / "samples")
-    cfg = load_config(REPO / "configs" / "finetune_rsu.yaml", {"data.train": samples, "data.val": samples})
+    cfg = load_config(REPO / "configs" / name, {"data.train": samples, "data.val": samples})
     assert asdict(cfg.model) == asdict(load_model(DEFAULT_CHECKPOINT)[0].config)
 
 
@@ -186,6 +189,18 @@ def test_training_lowers_the_loss(tmp_path, precision):
     assert after < 0.7 * before, (before, after)
     assert model_path.is_file() and (tmp_path / "run" / CHECKPOINT_NAME).is_file()
     assert any((tmp_path / "run" / "tb").iterdir())
+
+
+def test_learning_rate_warms_up_then_steps_down(tmp_path):
+    cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")},
+                                   optim={"max_steps": 100, "lr": 1e-3, "warmup_steps": 4,
+                                          "lr_milestones": [0.5], "lr_gamma": 0.1}))
+    trainer = Trainer(cfg)
+    lrs = {}
+    for step in (0, 1, 3, 49, 50):
+        trainer.step = step
+        lrs[step] = trainer._lr()
+    assert lrs == pytest.approx({0: 2.5e-4, 1: 5e-4, 3: 1e-3, 49: 1e-3, 50: 1e-4})
 
 
 def test_auto_precision_trains_in_what_the_cpu_runs_natively(tmp_path):

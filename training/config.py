@@ -38,6 +38,7 @@ class OptimConfig:
     aux_lr: float = 1e-3
     lr_milestones: list = field(default_factory=lambda: [0.8, 0.95])  # fractions of max_steps
     lr_gamma: float = 0.3
+    warmup_steps: int = 0  # linear learning-rate ramp over a run's first steps (Trainer._lr)
     clip_grad: float = 1.0
     distortion: str = "mse"  # "mse": R + λ·255²·MSE; "ms-ssim": R + λ·(1 - MS-SSIM)
     lmbdas: list = field(default_factory=lambda: [0.0018, 0.0035, 0.0067, 0.013, 0.025, 0.0483])
@@ -151,6 +152,8 @@ def _validate(cfg: TrainConfig) -> None:
             f"optim.lmbdas span [{lo}, {hi}] but the model's λ range is "
             f"[{cfg.model.lmbda_min}, {cfg.model.lmbda_max}]"
         )
+    if o.warmup_steps < 0 or o.warmup_steps >= o.max_steps:
+        raise ConfigError(f"optim.warmup_steps must be >= 0 and less than max_steps ({o.max_steps}), got {o.warmup_steps}")
     if not all(0 < m <= 1 for m in o.lr_milestones):
         raise ConfigError(f"optim.lr_milestones are fractions of max_steps in (0, 1], got {o.lr_milestones}")
 
