@@ -2,11 +2,11 @@
 """What a fresh optimiser's first steps do to a trained model, with and without a warm-up.
 
     .venv/bin/python scripts/probe_warmup.py [--config configs/gpu.yaml] [--init MODEL]
-        [--train-data DIR] [--val-data DIR] [--warmups 0 300] [--steps 1 10 100 300]
+        [--train-data DIR] [--val-data DIR] [--warmups 0 300] [--steps 1 10 100 300] [--lr LR]
 
 Starts a run from trained weights (``--init``, default the shipped model) once
 per ``--warmups`` value (``optim.warmup_steps``; the rest of the recipe is the
-config's), takes up to the largest ``--steps`` optimiser steps, and prints the
+config's, ``--lr`` aside), takes up to the largest ``--steps`` optimiser steps, and prints the
 validation bpp / PSNR (rounded latent, as :func:`pacp_training.train.validate`)
 at two λ on the first ``--val-images`` validation images before the first step
 and after each of ``--steps``. Every arm draws the same crops and λ (the
@@ -27,7 +27,7 @@ def probe(args: argparse.Namespace, warmup: int) -> None:
     from pacp_training.config import load_config
     from pacp_training.train import Trainer, validate
 
-    overrides = {"optim.warmup_steps": warmup, "optim.max_steps": 10**9,  # no learning-rate step within the probe
+    overrides = {"optim.warmup_steps": warmup, "optim.lr": args.lr, "optim.max_steps": 10**9,  # no learning-rate step within the probe
                  "optim.batch_size": args.batch, "log.out": args.out,
                  "data.train": args.train_data, "data.val": args.val_data}
     trainer = Trainer(load_config(args.config, overrides), init=args.init)
@@ -60,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmups", type=int, nargs="+", default=[0, 300])
     p.add_argument("--steps", type=int, nargs="+", default=[1, 10, 100, 300])
     p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--lr", type=float, help="learning rate (default: the config's)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", default="/tmp/pacp_probe_warmup", help="scratch folder (nothing is saved there)")
     args = p.parse_args(argv)
