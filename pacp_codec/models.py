@@ -166,7 +166,8 @@ class ModulatedAutoencoder(CompressionModel):
         (the gain m3(λ), the medians, the CDF tables) is computed in float32
         either way, so files made in one precision decode in the other. On CPUs
         with AMX or AVX512-BF16 it is faster (``scripts/bench_codec.py`` times
-        both); elsewhere PyTorch emulates it, many times slower, and this warns; it changes x̂ by a few 8-bit levels at most (``pacp eval
+        both); elsewhere PyTorch emulates it, many times slower, and this
+        warns. It changes x̂ by a few 8-bit levels at most (``pacp eval
         --precision`` measures the R-D cost). Latents smaller than
         :data:`MIN_BF16_LATENT_SIDE` a side run in float32
         (``scripts/probe_bf16_conv.py`` shows why).

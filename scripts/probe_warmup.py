@@ -6,14 +6,14 @@
 
 Starts a run from trained weights (``--init``, default the shipped model) once
 per ``--warmups`` value (``optim.warmup_steps``; the rest of the recipe is the
-config's, ``--lr`` aside), takes up to the largest ``--steps`` optimiser steps, and prints the
-validation bpp / PSNR (rounded latent, as :func:`pacp_training.train.validate`)
-at two λ on the first ``--val-images`` validation images before the first step
-and after each of ``--steps``. Every arm draws the same crops and λ (the
-config's seed). Adam's
+config's, ``--lr`` aside, with no learning-rate step), takes up to the largest
+``--steps`` optimiser steps, and prints the validation bpp / PSNR (rounded
+latent, as :func:`pacp_training.train.validate`) at two λ on the first
+``--val-images`` validation images before the first step and after each of
+``--steps``. Every arm draws the same crops and λ (the config's seed). Adam's
 first step moves each weight by about the learning rate whatever its
-gradient; the README ("Training") gives what that cost the shipped model
-and how fast it recovered.
+gradient; the README ("Training") gives what that cost the shipped model and
+how fast it recovered.
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ def probe(args: argparse.Namespace, warmup: int) -> None:
     from pacp_training.config import load_config
     from pacp_training.train import Trainer, validate
 
-    overrides = {"optim.warmup_steps": warmup, "optim.lr": args.lr, "optim.max_steps": 10**9,  # no learning-rate step within the probe
+    overrides = {"optim.warmup_steps": warmup, "optim.lr": args.lr,
+                 "optim.max_steps": 10**9,  # so that no learning-rate milestone falls within the probe
                  "optim.batch_size": args.batch, "log.out": args.out,
                  "data.train": args.train_data, "data.val": args.val_data}
     trainer = Trainer(load_config(args.config, overrides), init=args.init)

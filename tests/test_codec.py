@@ -187,6 +187,7 @@ def test_precision_auto_and_bad_values():
 
     assert resolve_precision("auto") in PRECISIONS
     assert resolve_precision("fp32") == "fp32"
+    assert resolve_precision("auto", "cuda") == "bf16"
     with pytest.raises(ValueError, match="precision must be one of"):
         resolve_precision("fp16")
     with pytest.raises(ValueError, match="precision must be one of"):
@@ -199,7 +200,6 @@ def test_bf16_warns_where_the_cpu_would_emulate_it(monkeypatch, native):
     import warnings
 
     from pacp_codec import models
-    from pacp_codec.precision import resolve_precision
 
     monkeypatch.setattr(models, "native_bf16", lambda device_type: native)
     model = models.ModulatedAutoencoder()
@@ -210,7 +210,6 @@ def test_bf16_warns_where_the_cpu_would_emulate_it(monkeypatch, native):
     assert [str(w.message) for w in caught if "emulates bf16" in str(w.message)] == ([] if native else [
         "bf16 was asked for, but this CPU has neither AMX nor AVX512-BF16: PyTorch emulates bf16 here, "
         "many times slower than fp32; use fp32 or auto (--precision)"])
-    assert resolve_precision("auto", "cuda") == "bf16"
 
 
 @pytest.mark.parametrize("size", [(112, 16), (304, 16), (16, 304), (64, 48)])

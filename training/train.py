@@ -215,12 +215,12 @@ class Trainer:
     # ------------------------------------------------------------------ step
     def _lr(self) -> float:
         """``optim.lr``, ramped up linearly over the first ``warmup_steps`` and cut by
-        ``lr_gamma`` at each milestone passed. The ramp matters for a run started
-        from trained weights (``--init``): a fresh Adam's first step moves every
-        weight by about the learning rate whatever its gradient, and one such
-        step at 1e-4 costs the shipped model 3 dB of validation PSNR at the top λ
-        (``scripts/probe_warmup.py``; the README's Training section gives how it
-        recovers with and without a ramp)."""
+        ``lr_gamma`` at each milestone passed. The ramp is for runs started from
+        trained weights (``--init``): a fresh Adam's first step moves every
+        weight by about the learning rate whatever its gradient; one such step
+        at 1e-4 costs the shipped model 3 dB of validation PSNR at the top λ,
+        most of it back within 10 steps (``scripts/probe_warmup.py``; the
+        README's Training section has the figures with and without a ramp)."""
         o = self.cfg.optim
         passed = sum(self.step >= int(m * o.max_steps) for m in o.lr_milestones)
         ramp = min(1.0, (self.step + 1) / o.warmup_steps) if o.warmup_steps else 1.0
