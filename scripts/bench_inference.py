@@ -26,8 +26,6 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from pacp_codec.checkpoint import load_model
-from pacp_codec.codec import DEFAULT_CHECKPOINT
 from pacp_codec.layers import SubpixelConvTranspose2d
 
 
@@ -45,7 +43,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="model (default: shipped)")
+    parser.add_argument("--checkpoint", help="model (default: shipped)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -72,9 +70,13 @@ def main() -> None:
     bench_layout(args.checkpoint, args.repeats)
 
 
-def bench_layout(checkpoint: str, repeats: int) -> None:
+def bench_layout(checkpoint: str | None, repeats: int) -> None:
     """Analysis and synthesis of a 768x512 image, NCHW against channels-last (weights and activations)."""
-    model = load_model(checkpoint)[0].eval()
+    # imported here, not at the top: CompressAI's import warns before run_guarded can hide it
+    from pacp_codec.checkpoint import load_model
+    from pacp_codec.codec import DEFAULT_CHECKPOINT
+
+    model = load_model(checkpoint or DEFAULT_CHECKPOINT)[0].eval()
     lmbda = (model.lmbda_range[0] * model.lmbda_range[1]) ** 0.5
     x = torch.rand(1, 3, 512, 768)
     results = {}
