@@ -14,7 +14,7 @@ import yaml
 from pacp_codec.errors import ConfigError
 from pacp_training.config import load_config
 from pacp_training.losses import rate_distortion_loss
-from pacp_training.train import CHECKPOINT_NAME, Trainer, TrainingDiverged
+from pacp_training.train import CHECKPOINT_NAME, Trainer, TrainingDiverged, validate
 
 REPO = Path(__file__).resolve().parents[1]
 SMOKE = REPO / "configs" / "smoke.yaml"
@@ -243,6 +243,49 @@ def test_resume_continues_exactly(tmp_path):
         assert torch.allclose(a, b, rtol=1e-5, atol=1e-7), name
     for a, b in zip(reference.opt.state_dict()["state"].values(), resumed.opt.state_dict()["state"].values()):
         assert torch.allclose(a["exp_avg"], b["exp_avg"], rtol=1e-4, atol=1e-9)
+
+
+def test_best_model_is_the_lowest_validation_cost_and_resume_keeps_it(tmp_path, monkeypatch):
+    """best.safetensors holds the weights of the validation with the lowest R-D cost, not the last."""
+    import pacp_training.train as train_module
+    from pacp_codec.checkpoint import load_model
+
+    def config(steps):
+        return load_config(write_config(tmp_path, log={"out": str(tmp_path / "run"), "val_every": 2, "ckpt_every": 2},
+                                        optim={"max_steps": steps}))
+
+    trainer = Trainer(config(6))
+    rd_cost, real_costs = train_module.rd_cost, {}
+
+    def cost_with_a_worse_last_validation(results):
+        real_costs[trainer.step] = rd_cost(results)
+        return real_costs[trainer.step] * (2.0 if trainer.step == 6 else 1.0)
+
+    monkeypatch.setattr(train_module, "rd_cost", cost_with_a_worse_last_validation)
+    trainer.run()
+    assert sorted(real_costs) == [2, 4, 6]
+    best_step = min((2, 4), key=real_costs.get)
+    best, provenance = load_model(tmp_path / "run" / train_module.BEST_MODEL_NAME)
+    assert provenance["step"] == best_step and provenance["val_rd_cost"] == pytest.approx(real_costs[best_step])
+    assert trainer.best == {"rd_cost": pytest.approx(real_costs[best_step]), "step": best_step}
+    # the file holds that step's weights: validating it again gives that step's cost, not the last one's
+    again = rd_cost(validate(best, trainer.val_images, trainer.val_lmbdas))
+    assert again == pytest.approx(real_costs[best_step], rel=1e-5)
+    assert again != pytest.approx(real_costs[6], rel=1e-5)
+
+    resumed = Trainer(config(8), resume=str(tmp_path / "run" / CHECKPOINT_NAME))
+    assert resumed.step == 6 and resumed.best == trainer.best
+
+
+def test_train_cli_names_the_last_and_the_best_model(tmp_path, capsys):
+    from pacp_codec.cli import main
+
+    cfg = write_config(tmp_path, log={"val_every": 2}, optim={"max_steps": 2})
+    assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--threads", "1"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()[-2:]
+    assert lines[0] == f"model written to {tmp_path / 'run' / 'model.safetensors'} (last step)"
+    assert lines[1].startswith("lowest validation R-D cost ") and " at step 2: " in lines[1]
+    assert lines[1].endswith(str(tmp_path / "run" / "best.safetensors"))
 
 
 def test_divergence_guard_rolls_back_then_stops(tmp_path, monkeypatch):

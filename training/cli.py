@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from .config import load_config
-    from .train import Trainer
+    from .train import BEST_MODEL_NAME, Trainer
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -45,5 +45,8 @@ def run(args: argparse.Namespace) -> int:
     trainer = Trainer(cfg, resume=args.resume, init=args.init)
     path = trainer.run()
     if trainer.rank == 0:
-        print(f"model written to {path}")
+        print(f"model written to {path} (last step)")
+        if trainer.best is not None:
+            print(f"lowest validation R-D cost {trainer.best['rd_cost']:.4f} at step {trainer.best['step']}: "
+                  f"{trainer.out / BEST_MODEL_NAME}")
     return 0

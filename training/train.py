@@ -24,7 +24,7 @@ from tqdm import tqdm
 from pacp_codec.checkpoint import MODEL_FORMAT, check_format, load_model, load_training_state, save_model, save_training_state
 from pacp_codec.errors import CheckpointError, PacpError
 from pacp_codec.image import pad_to_multiple, to_uint8
-from pacp_codec.metrics import psnr
+from pacp_codec.metrics import ms_ssim, mse, psnr
 from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
 from pacp_codec.precision import resolve_precision
 
@@ -34,6 +34,7 @@ from .losses import bits_per_pixel, rate_distortion_loss
 
 CHECKPOINT_NAME = "checkpoint.pt"
 MODEL_NAME = "model.safetensors"
+BEST_MODEL_NAME = "best.safetensors"
 
 
 class TrainingDiverged(PacpError):
@@ -48,8 +49,11 @@ def log_spaced(lo: float, hi: float, n: int) -> list[float]:
 
 
 @torch.no_grad()
-def validate(model: ModulatedAutoencoder, images: list[torch.Tensor], lmbdas: list[float]) -> dict:
-    """Per λ: mean estimated bpp (rounded latent, model likelihoods) and mean PSNR.
+def validate(model: ModulatedAutoencoder, images: list[torch.Tensor], lmbdas: list[float],
+             distortion: str = "mse") -> dict:
+    """Per λ: mean estimated bpp (rounded latent, model likelihoods), mean PSNR and the
+    mean R-D cost ``bpp + λ·D`` with the training loss's distortion ``D``
+    (:func:`~pacp_training.losses.rate_distortion_loss`: 255²·MSE or 1 - MS-SSIM).
 
     The latent is rounded as in real coding (eval mode), so the rate is the
     entropy model's estimate of the real file size, close to it within the
@@ -60,17 +64,29 @@ def validate(model: ModulatedAutoencoder, images: list[torch.Tensor], lmbdas: li
     device = next(model.parameters()).device
     results = {}
     for lmbda in lmbdas:
-        bpps, psnrs = [], []
+        bpps, psnrs, costs = [], [], []
         for img in images:
             x = img[None].to(device).float().div(255.0)
             h, w = x.shape[-2:]
             padded, _ = pad_to_multiple(x, STRIDE)
             out = model(padded, lmbda)
-            bpps.append(float(bits_per_pixel(out["likelihoods"], h * w)))
-            psnrs.append(psnr(img.permute(1, 2, 0).numpy(), to_uint8(out["x_hat"][..., :h, :w].cpu())))
-        results[lmbda] = {"bpp": sum(bpps) / len(bpps), "psnr": sum(psnrs) / len(psnrs)}
+            ref, rec = img.permute(1, 2, 0).numpy(), to_uint8(out["x_hat"][..., :h, :w].cpu())
+            bpp = float(bits_per_pixel(out["likelihoods"], h * w))
+            dist = mse(ref, rec) if distortion == "mse" else 1.0 - ms_ssim(ref, rec)
+            bpps.append(bpp)
+            psnrs.append(psnr(ref, rec))
+            costs.append(bpp + lmbda * dist)
+        results[lmbda] = {"bpp": sum(bpps) / len(bpps), "psnr": sum(psnrs) / len(psnrs),
+                          "cost": sum(costs) / len(costs)}
     model.train(was_training)
     return results
+
+
+def rd_cost(results: dict) -> float:
+    """One figure for a validation (:func:`validate`): the geometric mean over λ of the
+    R-D cost, so each λ's relative gain counts the same (the cost at the top λ is ~40x
+    the lowest's). The trainer keeps the model where it is lowest."""
+    return math.exp(sum(math.log(r["cost"]) for r in results.values()) / len(results))
 
 
 class Trainer:
@@ -104,6 +120,8 @@ class Trainer:
         self.lr_scale = 1.0  # halved by each rollback
         self.rollbacks = 0
         self.loss_ema: float | None = None
+        #: The lowest validation R-D cost (:func:`rd_cost`) so far and its step; that model is BEST_MODEL_NAME.
+        self.best: dict | None = None
         if resume and init:
             raise CheckpointError("use either --resume (continue a run) or --init (start from weights), not both")
         if init:
@@ -150,6 +168,7 @@ class Trainer:
             "lr_scale": self.lr_scale,
             "rollbacks": self.rollbacks,
             "loss_ema": self.loss_ema,
+            "best": self.best,
             "generator": self._gather(self.generator.get_state()),
             "torch_rng": self._gather(torch.get_rng_state()),
             "python_rng": random.getstate(),
@@ -164,6 +183,7 @@ class Trainer:
         self.lr_scale = float(state["lr_scale"])
         self.rollbacks = int(state["rollbacks"])
         self.loss_ema = state["loss_ema"]
+        self.best = state.get("best")  # absent in checkpoints written before best.safetensors
         self.generator.set_state(state["generator"][self.rank])
         torch.set_rng_state(state["torch_rng"][self.rank])
         random.setstate(state["python_rng"])
@@ -292,14 +312,21 @@ class Trainer:
     def _log_validation(self) -> None:
         if self.rank != 0 or not self.val_images:
             return
-        results = validate(self.model, self.val_images, self.val_lmbdas)
+        results = validate(self.model, self.val_images, self.val_lmbdas, self.cfg.optim.distortion)
         for lmbda, r in results.items():
             self.writer.add_scalar(f"val_bpp/lmbda_{lmbda:.4g}", r["bpp"], self.step)
             self.writer.add_scalar(f"val_psnr/lmbda_{lmbda:.4g}", r["psnr"], self.step)
         lo, hi = results[self.val_lmbdas[0]], results[self.val_lmbdas[-1]]
         self.writer.add_scalar("val/bpp_spread", hi["bpp"] / max(lo["bpp"], 1e-9), self.step)
+        cost = rd_cost(results)
+        self.writer.add_scalar("val/rd_cost", cost, self.step)
         summary = " ".join(f"{r['bpp']:.3f}/{r['psnr']:.2f}" for r in results.values())
-        tqdm.write(f"step {self.step} val bpp/PSNR per λ {['%.4g' % v for v in self.val_lmbdas]}: {summary}")
+        tqdm.write(f"step {self.step} val bpp/PSNR per λ {['%.4g' % v for v in self.val_lmbdas]}: {summary}; "
+                   f"R-D cost {cost:.4f}")
+        if math.isfinite(cost) and (self.best is None or cost < self.best["rd_cost"]):
+            self.best = {"rd_cost": cost, "step": self.step}
+            save_model(self.model, self.out / BEST_MODEL_NAME, step=self.step, val_rd_cost=cost,
+                       config=self.cfg.source, train_config=self.cfg.to_dict())
         with torch.no_grad():
             self.model.eval()
             img = self.val_images[0][None].float().div(255.0)
