@@ -130,6 +130,9 @@ def test_stage_configs_keep_their_recorded_recipe():
     assert (cfg.model.N, cfg.model.M, cfg.model.lmbda_min, cfg.model.lmbda_max) == (128, 160, 0.00045, 0.18)
     assert (cfg.data.crop, cfg.optim.seed, cfg.optim.max_steps, cfg.optim.lr) == (256, 14, 16000, 1e-4)
     assert (cfg.optim.precision, cfg.optim.quantization, cfg.optim.lmbdas) == ("bf16", "mixed", [0.00045, 0.18])
+    stage16 = load_config(REPO / "configs" / "default_stage16.yaml", {"data.train": samples, "data.val": samples})
+    assert (stage16.model.N, stage16.data.crop, stage16.optim.seed, stage16.optim.max_steps) == (128, 128, 16, 14000)
+    assert (stage16.optim.lr, stage16.optim.precision, stage16.log.val_every) == (3e-5, "fp32", 7000)
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
