@@ -2,7 +2,8 @@
 
 * :func:`psnr`: PSNR on RGB, ``10 · log10(255² / MSE)`` with the MSE taken over
   every pixel and all three channels of the 8-bit images (the distortion ``D``
-  of the paper's eq. "basic R-D equation" is this MSE).
+  of the paper's eq. "basic R-D equation" is this MSE); :func:`psnr_from_mse`
+  the same from an MSE already computed.
 * :func:`ms_ssim`: multi-scale SSIM (Wang et al. 2003) computed by
   ``pytorch-msssim`` with its default 5 scales, 11-px Gaussian window
   (σ = 1.5) and ``data_range=255``, on the RGB channels (averaged).
@@ -43,7 +44,11 @@ def mse(ref: np.ndarray, test: np.ndarray) -> float:
 
 def psnr(ref: np.ndarray, test: np.ndarray) -> float:
     """PSNR in dB on 8-bit RGB (peak 255); ``inf`` for identical images."""
-    error = mse(ref, test)
+    return psnr_from_mse(mse(ref, test))
+
+
+def psnr_from_mse(error: float) -> float:
+    """PSNR in dB of an 8-bit MSE (:func:`mse`): ``10 · log10(255² / MSE)``, ``inf`` at 0."""
     return math.inf if error == 0 else 10.0 * math.log10(255.0**2 / error)
 
 

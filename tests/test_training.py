@@ -248,6 +248,15 @@ def test_resume_continues_exactly(tmp_path):
         assert torch.allclose(a["exp_avg"], b["exp_avg"], rtol=1e-4, atol=1e-9)
 
 
+def test_validation_cost_is_rate_plus_lambda_times_the_training_distortion(tmp_path):
+    trainer = Trainer(load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")}, data={"val_crop": 0})))
+    images, lmbdas = trainer.val_images[:1], [0.0018, 0.0932]
+    for lmbda, r in validate(trainer.model, images, lmbdas, "mse").items():
+        assert r["cost"] == pytest.approx(r["bpp"] + lmbda * 255.0**2 / 10 ** (r["psnr"] / 10), rel=1e-9)
+    for lmbda, r in validate(trainer.model, images, lmbdas, "ms-ssim").items():
+        assert r["bpp"] < r["cost"] < r["bpp"] + lmbda  # 1 - MS-SSIM lies in (0, 1) for an untrained model
+
+
 def test_best_model_is_the_lowest_validation_cost_and_resume_keeps_it(tmp_path, monkeypatch):
     """best.safetensors holds the weights of the validation with the lowest R-D cost, not the last."""
     import pacp_training.train as train_module

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from pacp_codec.checkpoint import MODEL_FORMAT, check_format, load_model, load_training_state, save_model, save_training_state
 from pacp_codec.errors import CheckpointError, PacpError
 from pacp_codec.image import pad_to_multiple, to_uint8
-from pacp_codec.metrics import ms_ssim, mse, psnr
+from pacp_codec.metrics import ms_ssim, mse, psnr_from_mse
 from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
 from pacp_codec.precision import resolve_precision
 
@@ -72,9 +72,10 @@ def validate(model: ModulatedAutoencoder, images: list[torch.Tensor], lmbdas: li
             out = model(padded, lmbda)
             ref, rec = img.permute(1, 2, 0).numpy(), to_uint8(out["x_hat"][..., :h, :w].cpu())
             bpp = float(bits_per_pixel(out["likelihoods"], h * w))
-            dist = mse(ref, rec) if distortion == "mse" else 1.0 - ms_ssim(ref, rec)
+            error = mse(ref, rec)
+            dist = error if distortion == "mse" else 1.0 - ms_ssim(ref, rec)
             bpps.append(bpp)
-            psnrs.append(psnr(ref, rec))
+            psnrs.append(psnr_from_mse(error))
             costs.append(bpp + lmbda * dist)
         results[lmbda] = {"bpp": sum(bpps) / len(bpps), "psnr": sum(psnrs) / len(psnrs),
                           "cost": sum(costs) / len(costs)}
@@ -371,7 +372,7 @@ class Trainer:
             if self.step % lg.log_every == 0 and self.rank == 0:
                 n = window["n"]
                 wall = time.perf_counter() - window["t0"]
-                psnr = 10 * math.log10(1.0 / max(window["mse"] / n, 1e-12))
+                psnr = psnr_from_mse(255.0**2 * window["mse"] / n)  # the window's MSE is on [0, 1] values
                 bar.set_postfix(loss=f"{window['loss'] / n:.3f}", bpp=f"{window['bpp'] / n:.3f}", psnr=f"{psnr:.2f}")
                 for k, v in {
                     "train/loss": window["loss"] / n, "train/bpp": window["bpp"] / n,
