@@ -43,6 +43,8 @@ def write_config(tmp_path, **sections) -> Path:
         ({"data": {"train": "/nonexistent/folder"}}, "does not exist"),
         ({"optim": {"lmbdas": [0.5]}}, "model's λ range"),
         ({"optim": {"distortion": "l1"}}, "'mse' or 'ms-ssim'"),
+        ({"optim": {"distortion": "ms-ssim"}}, "needs data.crop >= 176"),
+        ({"optim": {"distortion": "ms-ssim"}, "data": {"crop": 176, "val_crop": 128}}, "needs data.val_crop 0"),
         ({"optim": {"precision": "fp16"}}, "optim.precision must be one of auto, fp32, bf16"),
         ({"model": {"N": 0}}, "positive integer"),
         ({"optim": {"warmup_steps": -1}}, "optim.warmup_steps must be >= 0"),
@@ -167,15 +169,16 @@ def test_print_config_shows_the_resolved_chain(tmp_path):
     assert load_config(printed).to_dict() == shown  # the printout is a complete config of its own
 
 
-def _fixed_batch_loss(trainer: Trainer) -> float:
+def _fixed_batch_loss(trainer: Trainer, lmbda: float = 0.01) -> float:
     gen = torch.Generator().manual_seed(99)
     from pacp_training.data import RandomCrops
 
     x = RandomCrops(trainer.train_images, trainer.cfg.data.crop, gen).batch(8)
-    lmbda = torch.full((8,), 0.01)
+    lmbdas = torch.full((8,), lmbda)
     trainer.model.eval()
     with torch.no_grad():
-        loss = rate_distortion_loss(trainer.model(x, lmbda), x, lmbda)["loss"].item()
+        out = trainer.model(x, lmbdas)
+        loss = rate_distortion_loss(out, x, lmbdas, trainer.cfg.optim.distortion)["loss"].item()
     trainer.model.train()
     return loss
 
@@ -192,6 +195,36 @@ def test_training_lowers_the_loss(tmp_path, precision):
     assert after < 0.7 * before, (before, after)
     assert model_path.is_file() and (tmp_path / "run" / CHECKPOINT_NAME).is_file()
     assert any((tmp_path / "run" / "tb").iterdir())
+
+
+def test_ms_ssim_config_trains_and_validates_on_images_large_enough(tmp_path):
+    """configs/msssim.yaml's loss, on a tiny model: the loss falls, validation skips an image too
+    small for 5 MS-SSIM scales (whose NaN would stop any model becoming best.safetensors)."""
+    from PIL import Image
+
+    val = tmp_path / "val"
+    val.mkdir()
+    (val / "large.png").write_bytes((REPO / "samples" / "cid22_val_0.png").read_bytes())
+    Image.open(REPO / "samples" / "cid22_val_1.png").crop((0, 0, 128, 128)).save(val / "small.png")
+    shipped = load_config(REPO / "configs" / "msssim.yaml", {"data.train": str(REPO / "samples"), "data.val": str(val)})
+    assert (shipped.optim.distortion, shipped.data.crop, shipped.model.lmbda_max) == ("ms-ssim", 256, 115.37)
+    small_model = {"N": 16, "M": 24, "hidden": 16, "lmbda_min": shipped.model.lmbda_min,
+                   "lmbda_max": shipped.model.lmbda_max}
+    cfg = load_config(write_config(
+        tmp_path, model=small_model, data={"val": str(val), "crop": 176, "val_crop": 0},
+        optim={"distortion": "ms-ssim", "lmbdas": shipped.optim.lmbdas, "max_steps": 40},
+        log={"out": str(tmp_path / "run"), "val_every": 20}))
+    with pytest.warns(UserWarning, match="small.png: a side is below the 161 px of the 5 scales of the MS-SSIM"):
+        trainer = Trainer(cfg)
+    assert len(trainer.val_images) == 1
+    before = _fixed_batch_loss(trainer, lmbda=16.64)
+    trainer.run()
+    assert _fixed_batch_loss(trainer, lmbda=16.64) < 0.9 * before
+    assert trainer.best is not None and (tmp_path / "run" / "best.safetensors").is_file()
+
+    (val / "large.png").unlink()
+    with pytest.raises(ConfigError, match="at least 161 px a side for the 5 scales"), pytest.warns(UserWarning):
+        Trainer(cfg)
 
 
 def test_learning_rate_warms_up_then_steps_down(tmp_path):

@@ -30,11 +30,13 @@ def list_images(folder: str | Path) -> list[Path]:
     return files
 
 
-def load_folder(folder: str | Path, min_side: int = 0, limit: int = 0) -> list[torch.Tensor]:
+def load_folder(folder: str | Path, min_side: int = 0, limit: int = 0,
+                why: str = "the crop") -> list[torch.Tensor]:
     """Decodes the images of ``folder`` into (3, H, W) uint8 tensors.
 
-    Images with a side below ``min_side`` and unreadable files are skipped with
-    a warning; a folder left with no usable image is a :class:`ConfigError`.
+    Images with a side below ``min_side`` (which ``why`` needs, for the
+    messages) and unreadable files are skipped with a warning; a folder left
+    with no usable image is a :class:`ConfigError`.
     """
     images = []
     for path in list_images(folder):
@@ -46,13 +48,14 @@ def load_folder(folder: str | Path, min_side: int = 0, limit: int = 0) -> list[t
             warnings.warn(f"skipping {exc}", stacklevel=2)
             continue
         if min(array.shape[:2]) < min_side:
-            warnings.warn(f"skipping {path}: smaller than the {min_side} px crop", stacklevel=2)
+            warnings.warn(f"skipping {path}: a side is below the {min_side} px of {why}", stacklevel=2)
             continue
         images.append(torch.from_numpy(array).permute(2, 0, 1).contiguous())
         if limit and len(images) >= limit:
             break
     if not images:
-        raise ConfigError(f"{folder}: no usable image (need RGB/greyscale images of at least {min_side} px)")
+        raise ConfigError(f"{folder}: no usable image (need RGB/greyscale images of at least {min_side} px "
+                          f"a side for {why})")
     return images
 
 

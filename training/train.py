@@ -24,7 +24,7 @@ from tqdm import tqdm
 from pacp_codec.checkpoint import MODEL_FORMAT, check_format, load_model, load_training_state, save_model, save_training_state
 from pacp_codec.errors import CheckpointError, PacpError
 from pacp_codec.image import pad_to_multiple, to_uint8
-from pacp_codec.metrics import ms_ssim, mse, psnr_from_mse
+from pacp_codec.metrics import MS_SSIM_MIN_SIDE, ms_ssim, mse, psnr_from_mse
 from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
 from pacp_codec.precision import resolve_precision
 
@@ -135,7 +135,11 @@ class Trainer:
         self.crops = RandomCrops(self.train_images, cfg.data.crop, self.generator)
         self.val_images = []
         if cfg.data.val:
-            self.val_images = load_folder(cfg.data.val, limit=cfg.data.val_max_images)
+            # MS-SSIM is undefined under MS_SSIM_MIN_SIDE px: such an image would make every
+            # validation cost NaN, so no model would ever become BEST_MODEL_NAME.
+            ms_ssim_side = MS_SSIM_MIN_SIDE if cfg.optim.distortion == "ms-ssim" else 0
+            self.val_images = load_folder(cfg.data.val, min_side=ms_ssim_side, limit=cfg.data.val_max_images,
+                                          why="the 5 scales of the MS-SSIM distortion")
             if cfg.data.val_crop:
                 self.val_images = [self._centre_crop(i, cfg.data.val_crop) for i in self.val_images]
         self.val_lmbdas = log_spaced(cfg.model.lmbda_min, cfg.model.lmbda_max, cfg.log.val_lmbdas)
