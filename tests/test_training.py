@@ -135,6 +135,11 @@ def test_stage_configs_keep_their_recorded_recipe():
     stage16 = load_config(REPO / "configs" / "default_stage16.yaml", {"data.train": samples, "data.val": samples})
     assert (stage16.model.N, stage16.data.crop, stage16.optim.seed, stage16.optim.max_steps) == (128, 128, 16, 14000)
     assert (stage16.optim.lr, stage16.optim.precision, stage16.log.val_every) == (3e-5, "fp32", 7000)
+    stage17 = load_config(REPO / "configs" / "default_stage17.yaml", {"data.train": samples, "data.val": samples})
+    assert stage17.optim.seed == 17 and stage17.log.out.endswith("runs/v2s17")
+    assert {k: v for k, v in stage17.to_dict().items() if k != "log"} == {
+        **{k: v for k, v in stage16.to_dict().items() if k != "log"},
+        "optim": {**stage16.to_dict()["optim"], "seed": 17}}
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
