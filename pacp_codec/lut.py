@@ -94,6 +94,12 @@ def _positive(value: float, what: str) -> float:
     return float(value)
 
 
+def _inside(x: float, lo: float, hi: float) -> bool:
+    """``lo <= x <= hi`` up to a relative 1e-9: float round trips (exp of a log, r·24/24)
+    land a hair outside the ends of a table, which is no reason to warn."""
+    return lo * (1 - 1e-9) <= x <= hi * (1 + 1e-9)
+
+
 def _interp(x: float, xs: list[float], ys: list[float]) -> float:
     """Piecewise linear interpolation of increasing ``xs``; ``x`` must lie in [xs[0], xs[-1]]."""
     i = min(max(bisect.bisect_right(xs, x) - 1, 0), len(xs) - 2)
@@ -141,11 +147,11 @@ class LambdaTable:
         """Mean rate (bpp) the table predicts at ``lmbda``; λ outside the table is clamped with a warning."""
         lmbda = _positive(lmbda, "λ")
         lo, hi = self.lmbda_range
-        if not lo <= lmbda <= hi:
-            clamped = min(max(lmbda, lo), hi)
+        clamped = min(max(lmbda, lo), hi)
+        if not _inside(lmbda, lo, hi):
             warnings.warn(f"λ={lmbda:g} is outside the table's range [{lo:g}, {hi:g}]; clamped to λ={clamped:g}",
                           RateTargetWarning, stacklevel=2)
-            lmbda = clamped
+        lmbda = clamped
         return math.exp(_interp(math.log(lmbda), self._log_l, self._log_b))
 
     def ratio_for_lmbda(self, lmbda: float) -> float:
@@ -156,9 +162,9 @@ class LambdaTable:
         """``bpp`` clamped to the table's range, and whether it had to be (with a warning that says so)."""
         bpp = _positive(bpp, "target bpp")
         lo, hi = self.bpp_range
-        if lo <= bpp <= hi:
-            return bpp, False
         clamped = min(max(bpp, lo), hi)
+        if _inside(bpp, lo, hi):
+            return clamped, False
         warnings.warn(
             f"target {bpp:.4g} bpp (r={ratio_from_bpp(bpp):.4g}) is outside the model's range "
             f"[{lo:.4g}, {hi:.4g}] bpp (r in [{ratio_from_bpp(lo):.4g}, {ratio_from_bpp(hi):.4g}]); "

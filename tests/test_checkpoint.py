@@ -18,6 +18,8 @@ class _Exploit:
         return (os.system, ("touch pwned_marker",))
 
 
+# torch's unpickler also notes that protocol 4 is not its default; the refusal is what counts
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
 def test_pickled_code_is_not_executed(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     path = tmp_path / "evil.pt"

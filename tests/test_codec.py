@@ -57,7 +57,8 @@ def test_every_input_kind_round_trips(codec, sample_image, tmp_path):
         assert psnr(array, out) > 20, name
     grey = load_image(tmp_path / "grey.png")
     assert np.array_equal(grey[..., 0], grey[..., 1]) and np.array_equal(grey[..., 1], grey[..., 2])
-    assert np.array_equal(load_image(tmp_path / "grey16.png"), grey)
+    with pytest.warns(UserWarning, match="16-bit greyscale reduced to 8-bit RGB"):
+        assert np.array_equal(load_image(tmp_path / "grey16.png"), grey)
 
 
 def test_bad_images_are_refused(codec, tmp_path):

@@ -2,6 +2,7 @@
 
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -44,6 +45,16 @@ def test_round_trip_lambda_rate_lambda(log_l):
     lmbda = math.exp(log_l)
     assert SYNTHETIC.lmbda_for_bpp(SYNTHETIC.bpp_for_lmbda(lmbda)) == pytest.approx(lmbda, rel=1e-9)
     assert SYNTHETIC.lmbda_for_ratio(SYNTHETIC.ratio_for_lmbda(lmbda)) == pytest.approx(lmbda, rel=1e-9)
+
+
+def test_the_ends_of_the_table_are_inside_it():
+    """The table's own range, after float round trips (r = bpp/24, exp of a log), raises no warning."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for end in (0, 1):
+            assert SYNTHETIC.lmbda_for_ratio(SYNTHETIC.ratio_range[end]) == pytest.approx(SYNTHETIC.lmbda_range[end])
+            lmbda = SYNTHETIC.lmbda_for_bpp(SYNTHETIC.bpp_for_lmbda(SYNTHETIC.lmbda_range[end]))
+            assert SYNTHETIC.bpp_for_lmbda(lmbda) == pytest.approx(SYNTHETIC.bpp_range[end])
 
 
 def test_out_of_range_target_clamps_with_a_warning():
