@@ -65,6 +65,15 @@ def test_empty_data_folder_is_an_error(tmp_path):
     with pytest.raises(ConfigError, match="contains no image files"):
         Trainer(cfg)
 
+    (empty / "broken.png").write_text("not an image")
+    cfg = load_config(write_config(tmp_path, data={"val": str(empty)}, log={"out": str(tmp_path / "o")}))
+    with pytest.raises(ConfigError, match=r"no usable image \(need readable RGB/greyscale images\)$"), \
+            pytest.warns(UserWarning, match="skipping"):
+        Trainer(cfg)  # an MSE run asks nothing of the validation images' size
+    cfg = load_config(write_config(tmp_path, data={"train": str(empty)}, log={"out": str(tmp_path / "o")}))
+    with pytest.raises(ConfigError, match="of at least 64 px a side for the crop"), pytest.warns(UserWarning):
+        Trainer(cfg)
+
 
 def test_cli_reports_config_error_without_traceback(tmp_path):
     bad = write_config(tmp_path, optim={"max_stepz": 3})

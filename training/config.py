@@ -17,7 +17,7 @@ import yaml
 
 from pacp_codec.errors import ConfigError
 from pacp_codec.metrics import MS_SSIM_MIN_SIDE
-from pacp_codec.models import MAEConfig
+from pacp_codec.models import STRIDE, MAEConfig
 from pacp_codec.precision import PRECISION_CHOICES
 
 
@@ -117,6 +117,10 @@ def _section_values(cls, section: str, data) -> dict:
     return {k: _check_type(section, k, v, hints[k]) for k, v in data.items()}
 
 
+#: The smallest crop side, a multiple of the network's stride, on which MS-SSIM's 5 scales are defined.
+MS_SSIM_MIN_CROP = -(-MS_SSIM_MIN_SIDE // STRIDE) * STRIDE
+
+
 def _validate(cfg: TrainConfig) -> None:
     o, d, lg = cfg.optim, cfg.data, cfg.log
     positive = {
@@ -135,10 +139,10 @@ def _validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"data.val_crop must be 0 or a multiple of 16, got {d.val_crop}")
     if o.distortion not in ("mse", "ms-ssim"):
         raise ConfigError(f"optim.distortion must be 'mse' or 'ms-ssim', got {o.distortion!r}")
-    if o.distortion == "ms-ssim" and d.crop < 176:
-        raise ConfigError("optim.distortion 'ms-ssim' needs data.crop >= 176 (5 MS-SSIM scales)")
-    if o.distortion == "ms-ssim" and 0 < d.val_crop < MS_SSIM_MIN_SIDE:
-        raise ConfigError(f"optim.distortion 'ms-ssim' needs data.val_crop 0 (whole images) or >= 176 "
+    if o.distortion == "ms-ssim" and d.crop < MS_SSIM_MIN_CROP:
+        raise ConfigError(f"optim.distortion 'ms-ssim' needs data.crop >= {MS_SSIM_MIN_CROP} (5 MS-SSIM scales)")
+    if o.distortion == "ms-ssim" and 0 < d.val_crop < MS_SSIM_MIN_CROP:
+        raise ConfigError(f"optim.distortion 'ms-ssim' needs data.val_crop 0 (whole images) or >= {MS_SSIM_MIN_CROP} "
                           f"(MS-SSIM is undefined under {MS_SSIM_MIN_SIDE} px), got {d.val_crop}")
     if o.quantization not in ("noise", "mixed"):
         raise ConfigError(f"optim.quantization must be 'noise' or 'mixed', got {o.quantization!r}")

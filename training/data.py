@@ -34,7 +34,7 @@ def load_folder(folder: str | Path, min_side: int = 0, limit: int = 0,
                 why: str = "the crop") -> list[torch.Tensor]:
     """Decodes the images of ``folder`` into (3, H, W) uint8 tensors.
 
-    Images with a side below ``min_side`` (which ``why`` needs, for the
+    Images with a side below ``min_side`` (what needs it: ``why``, for the
     messages) and unreadable files are skipped with a warning; a folder left
     with no usable image is a :class:`ConfigError`.
     """
@@ -54,8 +54,8 @@ def load_folder(folder: str | Path, min_side: int = 0, limit: int = 0,
         if limit and len(images) >= limit:
             break
     if not images:
-        raise ConfigError(f"{folder}: no usable image (need RGB/greyscale images of at least {min_side} px "
-                          f"a side for {why})")
+        size = f" of at least {min_side} px a side for {why}" if min_side else ""
+        raise ConfigError(f"{folder}: no usable image (need readable RGB/greyscale images{size})")
     return images
 
 

@@ -137,9 +137,9 @@ class Trainer:
         if cfg.data.val:
             # MS-SSIM is undefined under MS_SSIM_MIN_SIDE px: such an image would make every
             # validation cost NaN, so no model would ever become BEST_MODEL_NAME.
-            ms_ssim_side = MS_SSIM_MIN_SIDE if cfg.optim.distortion == "ms-ssim" else 0
-            self.val_images = load_folder(cfg.data.val, min_side=ms_ssim_side, limit=cfg.data.val_max_images,
-                                          why="the 5 scales of the MS-SSIM distortion")
+            size = ({"min_side": MS_SSIM_MIN_SIDE, "why": "the 5 scales of the MS-SSIM distortion"}
+                    if cfg.optim.distortion == "ms-ssim" else {})
+            self.val_images = load_folder(cfg.data.val, limit=cfg.data.val_max_images, **size)
             if cfg.data.val_crop:
                 self.val_images = [self._centre_crop(i, cfg.data.val_crop) for i in self.val_images]
         self.val_lmbdas = log_spaced(cfg.model.lmbda_min, cfg.model.lmbda_max, cfg.log.val_lmbdas)
