@@ -45,6 +45,9 @@ DECODE_S_PER_SYMBOL = 2e-6
 #: Largest symbol magnitude coded. Real latents stay within a few hundred; the
 #: bound keeps CompressAI's bypass coding away from its integer-overflow cases.
 MAX_SYMBOL = 2**20
+#: A latent channel with less than this share of a latent's bits counts as dead
+#: (:meth:`ScaledEntropyBottleneck.channel_bits`).
+DEAD_CHANNEL_SHARE = 1e-3
 
 
 def _read_exactly(fd: int, n: int, deadline: float | None = None) -> bytes:
@@ -347,6 +350,18 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         if self.use_likelihood_bound:
             likelihood = self.likelihood_lower_bound(likelihood)
         return y_tilde, likelihood.reshape(shape).transpose(0, 1)
+
+    @torch.no_grad()
+    def channel_bits(self, y: Tensor, scale: Tensor) -> Tensor:
+        """Bits of each channel (C,) of the rounded latent ``y``, summed over its batch and positions.
+
+        The entropy model's estimate of what the range coder writes; a channel
+        with under :data:`DEAD_CHANNEL_SHARE` of the total carries next to no
+        information (see :meth:`ModulatedAutoencoder.revive_latents
+        <pacp_codec.models.ModulatedAutoencoder.revive_latents>`).
+        """
+        _, likelihoods = self(y, scale, training=False)
+        return -torch.log2(likelihoods).sum((0, 2, 3))
 
     def _bin_mass(self, z: Tensor, half: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """F(z + half) - F(z - half) per channel (inputs (C, 1, N)), and the two CDF logits."""

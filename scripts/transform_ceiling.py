@@ -11,7 +11,12 @@ the images of the folder (RGB, 8-bit) of three reconstructions:
 * ``unquantised``: the decoder's input is the encoder's latent y itself;
   its PSNR is what the analysis and synthesis transforms can reach at that
   λ with no quantisation at all, the ceiling that more bits cannot pass;
-* the gap between the two, what rounding costs.
+* the gap between the two, what rounding costs;
+
+and how many of the latent's channels are live, carrying at least
+:data:`~pacp_codec.entropy.DEAD_CHANNEL_SHARE` of an image's bits (mean over
+the images): a dead channel is rounded to a constant at every position and
+tells the decoder nothing.
 
 A decoder trained on rounded latents (``quantization: mixed``) never saw an
 unrounded one, so how well it decodes y can change from one training stage
@@ -38,6 +43,7 @@ import numpy as np
 def ceiling(codec, arrays: list[np.ndarray], lmbdas: list[float]) -> list[dict]:
     import torch
 
+    from pacp_codec.entropy import DEAD_CHANNEL_SHARE
     from pacp_codec.image import pad_to_multiple, to_tensor, to_uint8
     from pacp_codec.metrics import psnr
     from pacp_codec.models import STRIDE
@@ -46,17 +52,19 @@ def ceiling(codec, arrays: list[np.ndarray], lmbdas: list[float]) -> list[dict]:
     rows = []
     with torch.no_grad():
         for lmbda in lmbdas:
-            rounded, unquantised = [], []
+            rounded, unquantised, live = [], [], []
             for array in arrays:
                 h, w = array.shape[:2]
                 x, _ = pad_to_multiple(to_tensor(array), STRIDE)
                 y, gain = model.analysis(x.contiguous(memory_format=torch.channels_last), lmbda)
                 offsets = eb._symbol_offsets(gain[0])  # as the range coder rounds
+                bits = eb.channel_bits(y, gain)
+                live.append(int((bits >= DEAD_CHANNEL_SHARE * bits.sum()).sum()))
                 for latent, scores in ((torch.round(y - offsets) + offsets, rounded), (y, unquantised)):
                     x_hat = model.synthesis(latent, lmbda).clamp(0, 1)[..., :h, :w]
                     scores.append(psnr(array, to_uint8(x_hat)))
             rows.append({"lmbda": lmbda, "rounded_psnr": float(np.mean(rounded)),
-                         "unquantised_psnr": float(np.mean(unquantised))})
+                         "unquantised_psnr": float(np.mean(unquantised)), "live_channels": float(np.mean(live))})
     return rows
 
 
@@ -85,10 +93,11 @@ def main() -> int:
     lo, hi = codec.lmbda_range
     rows = ceiling(codec, [image.array for image in images], log_spaced(lo, hi, args.lmbdas))
     print(f"{len(images)} images of {args.data}, mean PSNR (dB):")
-    print(f"{'λ':>10} {'rounded':>9} {'unquantised':>12} {'rounding costs':>15}")
+    print(f"{'λ':>10} {'rounded':>9} {'unquantised':>12} {'rounding costs':>15} "
+          f"{'live channels (of ' + str(codec.model.config.M) + ')':>24}")
     for row in rows:
         print(f"{row['lmbda']:10.5g} {row['rounded_psnr']:9.2f} {row['unquantised_psnr']:12.2f} "
-              f"{row['unquantised_psnr'] - row['rounded_psnr']:15.2f}")
+              f"{row['unquantised_psnr'] - row['rounded_psnr']:15.2f} {row['live_channels']:24.1f}")
     return 0
 
 

@@ -136,6 +136,7 @@ def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, t
         # on the model (a decoder trained on rounded latents can prefer them; see the script's doc).
         assert abs(row["unquantised_psnr"] - row["rounded_psnr"]) > 1e-3, row
     assert rows[1]["rounded_psnr"] > rows[0]["rounded_psnr"]
+    assert all(1 <= row["live_channels"] <= codec.model.config.M for row in rows)
     bad = subprocess.run([sys.executable, str(script), "--data", str(tmp_path / "none")], capture_output=True, text=True)
     assert bad.returncode == 2 and "none" in bad.stderr and "Traceback" not in bad.stderr
 
