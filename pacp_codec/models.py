@@ -158,6 +158,48 @@ class ModulatedAutoencoder(CompressionModel):
         wide.precision = self.precision
         return wide.train(self.training)
 
+    @torch.no_grad()
+    def revive_latents(self, channels: Tensor, like: Tensor, gain: Tensor) -> ModulatedAutoencoder:
+        """A copy in which the latent channels ``channels`` carry information again, with x̂ unchanged.
+
+        A latent channel dies when its gain m3(λ) falls so low (the shipped
+        stage-17 model: 80 of 160 channels at about 4e-5 for every λ) that its
+        symbols round to a constant: it costs no bits and tells the decoder
+        nothing, and since m3 is an exponential, the gradient into its
+        log-gain (∝ y) vanishes with it. Here channel ``channels[k]`` gets the
+        λ-dependence of the live channel ``like[k]`` (its row of the
+        modulation network's output layer, whose E-layer gives m3), scaled by
+        ``gain[k]``; a fresh density in the entropy bottleneck (to be fitted,
+        ``scripts/revive_latents.py``); zero weights into the synthesis'
+        first deconvolution and a fresh row and column in the first IGDN's γ.
+        So the decoder does not see the revived channels yet (x̂ is the same
+        at every λ), while the gradients into those zero weights are not zero,
+        so training can start using them; the rate grows by what they cost.
+        """
+        channels, like = torch.as_tensor(channels).long(), torch.as_tensor(like).long()
+        gain = torch.as_tensor(gain, dtype=torch.float32)
+        if not (channels.shape == like.shape == gain.shape) or channels.ndim != 1:
+            raise ValueError("channels, like and gain must be 1-D and of one length")
+        if bool((gain <= 0).any()) or len(set(channels.tolist()) & set(like.tolist())):
+            raise ValueError("gains must be positive and no channel can be revived like a revived one")
+        revived = ModulatedAutoencoder(self.config)
+        revived.load_state_dict(self.state_dict())
+        fresh = ModulatedAutoencoder(self.config)
+        rows = sum(revived.modulation.channels[:2])  # m3's rows in the output layer
+        out = revived.modulation.out
+        out.weight[rows + channels] = out.weight[rows + like]
+        out.bias[rows + channels] = out.bias[rows + like] + torch.log(gain)
+        eb, fresh_eb = revived.entropy_bottleneck, fresh.entropy_bottleneck
+        for name, param in eb.named_parameters():
+            param[channels] = dict(fresh_eb.named_parameters())[name][channels]
+        revived.g_s[0].weight[channels] = 0  # ConvTranspose2d weight: (in, out, k, k)
+        igdn, fresh_igdn = revived.igdn[0], fresh.igdn[0]
+        igdn.beta[channels] = fresh_igdn.beta[channels]
+        igdn.gamma[channels] = fresh_igdn.gamma[channels]
+        igdn.gamma[:, channels] = fresh_igdn.gamma[:, channels]
+        revived.precision = self.precision
+        return revived.train(self.training)
+
     def set_precision(self, precision: str) -> None:
         """Runs the convolutions and GDNs of both transforms in ``"fp32"`` or ``"bf16"``.
 

@@ -445,3 +445,56 @@ def test_frames_then_fine_tune_from_weights(tmp_path):
     other = load_config(write_config(tmp_path, log={"out": str(tmp_path / "x")}, model={"N": 8}))
     with pytest.raises(Exception, match="differs from the config"):
         Trainer(other, init=str(tmp_path / "base.safetensors"))
+
+
+def test_revive_latents_script_gives_dead_channels_bits_without_changing_the_decoded_image(tmp_path):
+    """scripts/revive_latents.py: dead latent channels get bits again, x̂ stays; no dead channel or a
+    missing folder is a clean error."""
+    import importlib.util
+
+    from pacp_codec.checkpoint import load_model, save_model
+    from pacp_codec.models import MAEConfig, ModulatedAutoencoder
+
+    torch.manual_seed(0)
+    model = ModulatedAutoencoder(MAEConfig(N=16, M=24, hidden=8)).eval()
+    script = REPO / "scripts" / "revive_latents.py"
+    spec = importlib.util.spec_from_file_location("revive_latents", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    samples = str(REPO / "samples")
+    save_model(model, tmp_path / "alive.safetensors")
+    small = ["--data", samples, "--crops", "4", "--crop", "64", "--fit-steps", "5", "--threads", "1"]
+    none = subprocess.run([sys.executable, str(script), "--init", str(tmp_path / "alive.safetensors"),
+                           "--out", str(tmp_path / "x.safetensors"), *small], capture_output=True, text=True)
+    assert none.returncode == 2 and "no dead latent channel" in none.stderr and "Traceback" not in none.stderr
+    missing = subprocess.run([sys.executable, str(script), "--init", str(tmp_path / "alive.safetensors"),
+                              "--out", str(tmp_path / "x.safetensors"), *small, "--data", str(tmp_path / "no")],
+                             capture_output=True, text=True)
+    assert missing.returncode == 2 and "no" in missing.stderr and "Traceback" not in missing.stderr
+    assert not (tmp_path / "x.safetensors").exists()
+
+    dead = torch.arange(8)
+    with torch.no_grad():  # the E-layer's output for m3 of channels 0-7 at e^-12: they carry nothing
+        model.modulation.out.bias[2 * 16 + dead] = -12.0
+    save_model(model, tmp_path / "dead.safetensors")
+    assert module.main(["--init", str(tmp_path / "dead.safetensors"), "--out", str(tmp_path / "revived.safetensors"),
+                        *small]) == 0
+    revived, _ = load_model(tmp_path / "revived.safetensors")
+    revived.eval()
+    x = torch.rand(2, 3, 64, 64)
+    lo, hi = model.lmbda_range
+    with torch.no_grad():
+        for lmbda in (lo, hi):
+            before, after = model(x, lmbda), revived(x, lmbda)
+            torch.testing.assert_close(after["x_hat"], before["x_hat"], rtol=1e-4, atol=1e-4)
+            bits = -torch.log2(after["likelihoods"]["y"]).sum((0, 2, 3))
+            old_bits = -torch.log2(before["likelihoods"]["y"]).sum((0, 2, 3))
+            assert float(old_bits[dead].sum()) < 1e-2
+            torch.testing.assert_close(bits[8:], old_bits[8:])
+        assert float(bits[dead].sum()) > 1.0  # at the largest λ the revived channels are coded
+    revived.train()
+    loss = ((revived(x, hi, "mixed")["x_hat"] - x) ** 2).mean()
+    loss.backward()  # the zero weights out of the revived channels can learn
+    assert revived.g_s[0].weight.grad[dead].abs().sum() > 0
+    with pytest.raises(ValueError, match="revived like a revived one"):
+        model.revive_latents(dead, dead, torch.ones(8))

@@ -1,0 +1,122 @@
+#!/usr/bin/env python
+"""Finds the dead latent channels of a model and writes a copy in which they can learn again.
+
+    .venv/bin/python scripts/revive_latents.py --init MODEL --data DIR --out REVIVED
+        [--dead-share 1e-3] [--target-std 0.5] [--fit-steps 400] [--crops 256] [--seed 0] [--threads 2]
+
+A channel is dead when it carries less than ``--dead-share`` of the bits at
+the model's largest λ on ``--data`` (centre crops of its images). Each dead
+channel is revived like a live one (:meth:`ModulatedAutoencoder.revive_latents`,
+partners drawn at random) with a gain that gives its symbols a standard
+deviation of ``--target-std`` quantisation steps at the largest λ, so it costs
+bits where the rate is high and hardly any at low λ. The revived channels'
+densities in the entropy bottleneck are then fitted (Adam on their parameters
+only, the transforms fixed) to ``--crops`` random 128x128 crops at λ drawn
+log-uniformly, and their quantiles with CompressAI's auxiliary loss. Prints
+the rate at three λ before and after; the decoded image does not change.
+Train the result with ``pacp train --init REVIVED``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import torch
+
+
+def bits_per_channel(model, images: list[torch.Tensor], lmbda: float) -> torch.Tensor:
+    """Bits of each latent channel over ``images`` (rounded latent), at ``lmbda``."""
+    return sum(model.entropy_bottleneck.channel_bits(*model.analysis(x[None], lmbda)) for x in images)
+
+
+def fit_densities(model, crops: torch.Tensor, lmbdas: torch.Tensor, channels: torch.Tensor, steps: int) -> None:
+    """Fits the entropy bottleneck's densities and quantiles of ``channels`` to the latents of ``crops``."""
+    eb = model.entropy_bottleneck
+    with torch.no_grad():
+        latents = [model.analysis(x[None], float(lm)) for x, lm in zip(crops, lmbdas)]
+    y = torch.cat([lat[0] for lat in latents])
+    gain = torch.cat([lat[1] for lat in latents])
+    mask = torch.zeros(model.config.M, dtype=torch.bool)
+    mask[channels] = True
+    params = [p for name, p in eb.named_parameters() if name != "quantiles"]
+    density_opt = torch.optim.Adam(params, lr=1e-2)
+    aux_opt = torch.optim.Adam([eb.quantiles], lr=1e-2)
+    eb.train()
+    for _ in range(steps):
+        _, likelihoods = eb(y, gain)
+        rate = -torch.log2(likelihoods[:, mask]).sum() / y.shape[0]
+        for opt, loss in ((density_opt, rate), (aux_opt, eb.loss())):
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            for p in opt.param_groups[0]["params"]:
+                p.grad[~mask] = 0  # every per-channel parameter has the channel first
+            opt.step()
+    eb.eval()
+
+
+def main(argv: list[str] | None = None) -> int:
+    from pacp_codec.checkpoint import load_model, save_model
+    from pacp_codec.entropy import DEAD_CHANNEL_SHARE
+    from pacp_codec.errors import PacpError
+    from pacp_training.data import RandomCrops, load_folder
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--init", required=True, help="model file to revive")
+    parser.add_argument("--data", required=True, help="folder of training images")
+    parser.add_argument("--out", required=True, help="model file to write")
+    parser.add_argument("--dead-share", type=float, default=DEAD_CHANNEL_SHARE,
+                        help="a channel with a smaller share of the bits is dead (default %(default)g)")
+    parser.add_argument("--target-std", type=float, default=0.5)
+    parser.add_argument("--fit-steps", type=int, default=400)
+    parser.add_argument("--crops", type=int, default=256)
+    parser.add_argument("--crop", type=int, default=128)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+
+    model, _ = load_model(args.init)
+    model.eval()
+    generator = torch.Generator().manual_seed(args.seed)
+    images = load_folder(args.data, min_side=args.crop)
+    crops = RandomCrops(images, args.crop, generator).batch(args.crops)
+    probe = crops[: min(64, len(crops))]
+    lo, hi = model.lmbda_range
+
+    with torch.no_grad():
+        bits = bits_per_channel(model, probe, hi)
+    dead = torch.nonzero(bits < args.dead_share * bits.sum()).flatten()
+    live = torch.nonzero(bits >= args.dead_share * bits.sum()).flatten()
+    if len(dead) == 0:
+        raise PacpError(f"{args.init}: no dead latent channel (each carries at least {args.dead_share:g} "
+                        f"of the bits at λ {hi:g})")
+    like = live[torch.randint(len(live), (len(dead),), generator=generator)]
+    with torch.no_grad():
+        z = torch.cat([model.analysis(x[None], hi)[0] / model.latent_gain(hi) for x in probe])
+        z_std = z.transpose(0, 1).flatten(1).std(dim=1)
+        partner_gain = model.latent_gain(hi).flatten()[like]
+        gain = args.target_std / (z_std[dead] * partner_gain)
+    revived = model.revive_latents(dead, like, gain)
+    lmbdas = torch.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * torch.rand(len(crops), generator=generator))
+    fit_densities(revived, crops, lmbdas, dead, args.fit_steps)
+
+    print(f"{len(dead)} of {model.config.M} latent channels dead (under {args.dead_share:g} of the bits at λ {hi:g})")
+    pixels = len(probe) * args.crop**2
+    with torch.no_grad():
+        for lmbda in (lo, math.sqrt(lo * hi), hi):
+            before = float(bits_per_channel(model, probe, lmbda).sum()) / pixels
+            after = bits_per_channel(revived, probe, lmbda)
+            print(f"λ {lmbda:.5g}: {before:.4f} bpp before, {float(after.sum()) / pixels:.4f} after "
+                  f"({float(after[dead].sum()) / pixels:.4f} in the revived channels)")
+    save_model(revived, args.out, revived_from=str(Path(args.init)), revived_channels=dead.tolist())
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    from pacp_codec.cli import run_guarded
+
+    sys.exit(run_guarded(Path(__file__).name, main))
