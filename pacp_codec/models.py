@@ -162,8 +162,8 @@ class ModulatedAutoencoder(CompressionModel):
     def revive_latents(self, channels: Tensor, like: Tensor, gain: Tensor) -> ModulatedAutoencoder:
         """A copy in which the latent channels ``channels`` carry information again, with x̂ unchanged.
 
-        A latent channel dies when its gain m3(λ) falls so low (the shipped
-        stage-17 model: 80 of 160 channels at about 4e-5 for every λ) that its
+        A latent channel dies when its gain m3(λ) falls so low (the stage-17
+        model: 80 of 160 channels at most 7e-5 for every λ) that its
         symbols round to a constant: it costs no bits and tells the decoder
         nothing, and since m3 is an exponential, the gradient into its
         log-gain (∝ y) vanishes with it. Here channel ``channels[k]`` gets the
@@ -190,8 +190,9 @@ class ModulatedAutoencoder(CompressionModel):
         out.weight[rows + channels] = out.weight[rows + like]
         out.bias[rows + channels] = out.bias[rows + like] + torch.log(gain)
         eb, fresh_eb = revived.entropy_bottleneck, fresh.entropy_bottleneck
+        fresh_params = dict(fresh_eb.named_parameters())
         for name, param in eb.named_parameters():
-            param[channels] = dict(fresh_eb.named_parameters())[name][channels]
+            param[channels] = fresh_params[name][channels]
         revived.g_s[0].weight[channels] = 0  # ConvTranspose2d weight: (in, out, k, k)
         igdn, fresh_igdn = revived.igdn[0], fresh.igdn[0]
         igdn.beta[channels] = fresh_igdn.beta[channels]

@@ -5,7 +5,7 @@
         [--dead-share 1e-3] [--target-std 0.5] [--fit-steps 400] [--crops 256] [--seed 0] [--threads 2]
 
 A channel is dead when it carries less than ``--dead-share`` of the bits at
-the model's largest λ on ``--data`` (centre crops of its images). Each dead
+the model's largest λ on the first 64 of the random crops drawn from ``--data``. Each dead
 channel is revived like a live one (:meth:`ModulatedAutoencoder.revive_latents`,
 partners drawn at random) with a gain that gives its symbols a standard
 deviation of ``--target-std`` quantisation steps at the largest λ, so it costs
@@ -27,18 +27,16 @@ from pathlib import Path
 import torch
 
 
-def bits_per_channel(model, images: list[torch.Tensor], lmbda: float) -> torch.Tensor:
-    """Bits of each latent channel over ``images`` (rounded latent), at ``lmbda``."""
-    return sum(model.entropy_bottleneck.channel_bits(*model.analysis(x[None], lmbda)) for x in images)
+def bits_per_channel(model, images: torch.Tensor, lmbda: float) -> torch.Tensor:
+    """Bits of each latent channel over the batch ``images`` (rounded latent), at ``lmbda``."""
+    return model.entropy_bottleneck.channel_bits(*model.analysis(images, lmbda))
 
 
 def fit_densities(model, crops: torch.Tensor, lmbdas: torch.Tensor, channels: torch.Tensor, steps: int) -> None:
     """Fits the entropy bottleneck's densities and quantiles of ``channels`` to the latents of ``crops``."""
     eb = model.entropy_bottleneck
     with torch.no_grad():
-        latents = [model.analysis(x[None], float(lm)) for x, lm in zip(crops, lmbdas)]
-    y = torch.cat([lat[0] for lat in latents])
-    gain = torch.cat([lat[1] for lat in latents])
+        y, gain = model.analysis(crops, lmbdas)  # one λ per crop
     mask = torch.zeros(model.config.M, dtype=torch.bool)
     mask[channels] = True
     params = [p for name, p in eb.named_parameters() if name != "quantiles"]
@@ -87,18 +85,16 @@ def main(argv: list[str] | None = None) -> int:
     lo, hi = model.lmbda_range
 
     with torch.no_grad():
-        bits = bits_per_channel(model, probe, hi)
+        y, gain_hi = model.analysis(probe, hi)
+        bits = model.entropy_bottleneck.channel_bits(y, gain_hi)  # = bits_per_channel(model, probe, hi)
+        z_std = (y / gain_hi).transpose(0, 1).flatten(1).std(dim=1)
     dead = torch.nonzero(bits < args.dead_share * bits.sum()).flatten()
     live = torch.nonzero(bits >= args.dead_share * bits.sum()).flatten()
     if len(dead) == 0:
         raise PacpError(f"{args.init}: no dead latent channel (each carries at least {args.dead_share:g} "
                         f"of the bits at λ {hi:g})")
     like = live[torch.randint(len(live), (len(dead),), generator=generator)]
-    with torch.no_grad():
-        z = torch.cat([model.analysis(x[None], hi)[0] / model.latent_gain(hi) for x in probe])
-        z_std = z.transpose(0, 1).flatten(1).std(dim=1)
-        partner_gain = model.latent_gain(hi).flatten()[like]
-        gain = args.target_std / (z_std[dead] * partner_gain)
+    gain = args.target_std / (z_std[dead] * gain_hi[0].flatten()[like])
     revived = model.revive_latents(dead, like, gain)
     lmbdas = torch.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * torch.rand(len(crops), generator=generator))
     fit_densities(revived, crops, lmbdas, dead, args.fit_steps)

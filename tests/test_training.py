@@ -474,7 +474,7 @@ def test_revive_latents_script_gives_dead_channels_bits_without_changing_the_dec
     missing = subprocess.run([sys.executable, str(script), "--init", str(tmp_path / "alive.safetensors"),
                               "--out", str(tmp_path / "x.safetensors"), *small, "--data", str(tmp_path / "no")],
                              capture_output=True, text=True)
-    assert missing.returncode == 2 and "no" in missing.stderr and "Traceback" not in missing.stderr
+    assert missing.returncode == 2 and str(tmp_path / "no") in missing.stderr and "Traceback" not in missing.stderr
     assert not (tmp_path / "x.safetensors").exists()
 
     dead = torch.arange(8)
