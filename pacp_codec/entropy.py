@@ -276,6 +276,11 @@ class IsolatedEntropyCoder:
         _close_all(self._workers)
 
 
+def scale_gradient(t: Tensor, w: Tensor | float) -> Tensor:
+    """``t`` itself, whose gradient is multiplied by ``w`` (broadcast) on the way back."""
+    return t.detach() + w * (t - t.detach())
+
+
 class ScaledEntropyBottleneck(EntropyBottleneck):
     """CompressAI's ``EntropyBottleneck`` with a density that scales with the latent.
 
@@ -327,11 +332,16 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         """Medians of the latent ``y`` in its own (scaled) units, shaped like ``scale``."""
         return self.quantiles[:, 0, 1].detach().view(1, -1, 1, 1) * scale
 
-    def forward(self, y: Tensor, scale: Tensor, training: bool | None = None) -> tuple[Tensor, Tensor]:
+    def forward(self, y: Tensor, scale: Tensor, training: bool | None = None,
+                rate_grad: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """``y``: (B, C, H, W) latent; ``scale``: (B, C, 1, 1) its gain ``s``.
 
         Returns ``ỹ`` (``y`` plus uniform noise in training, rounded around
-        the medians otherwise) and its likelihoods ``P(ỹ)``.
+        the medians otherwise) and its likelihoods ``P(ỹ)``. ``rate_grad``
+        (C,), if given, scales per channel the gradient that the likelihoods
+        send back into ``y`` and ``s``, i.e. into the transforms, without
+        changing any value; the densities' own gradients and the gradient
+        through ``ỹ`` are untouched (:func:`scale_gradient`).
         """
         if training is None:
             training = self.training
@@ -340,13 +350,18 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         else:
             medians = self.medians(scale)
             y_tilde = torch.round(y - medians) + medians
+        y_rate = y_tilde
+        if rate_grad is not None:
+            w = rate_grad.view(1, -1, 1, 1)
+            y_rate = scale_gradient(y, w) + (y_tilde - y).detach()
+            scale = scale_gradient(scale, w)
         scale = scale.expand_as(y)
         shape = y.transpose(0, 1).shape
 
         def per_channel(t: Tensor) -> Tensor:
             return t.transpose(0, 1).reshape(self.channels, 1, -1)
 
-        likelihood, _, _ = self._bin_mass(per_channel(y_tilde / scale), per_channel(0.5 / scale))
+        likelihood, _, _ = self._bin_mass(per_channel(y_rate / scale), per_channel(0.5 / scale))
         if self.use_likelihood_bound:
             likelihood = self.likelihood_lower_bound(likelihood)
         return y_tilde, likelihood.reshape(shape).transpose(0, 1)

@@ -261,7 +261,8 @@ class ModulatedAutoencoder(CompressionModel):
                 y_hat = deconv_layer(y_hat * d.to(y_hat.dtype))
         return y_hat.float()
 
-    def forward(self, x: Tensor, lmbda: Tensor | float, quantization: str = "noise") -> dict:
+    def forward(self, x: Tensor, lmbda: Tensor | float, quantization: str = "noise",
+                rate_grad: Tensor | None = None) -> dict:
         """Training pass: returns x̂ and the latent likelihoods.
 
         The rate always comes from the entropy bottleneck's additive uniform
@@ -270,10 +271,13 @@ class ModulatedAutoencoder(CompressionModel):
         ``"noise"``, the same ỹ, as in the paper; or ``"mixed"``, the rounded
         ŷ = round(y - μ) + μ with a straight-through gradient, which is what it
         sees at test time (Minnen & Singh, 2020). In eval mode the latent is
-        always rounded.
+        always rounded. ``rate_grad`` (M,) scales, per latent channel, the
+        gradient of the rate into the transforms
+        (:meth:`~pacp_codec.entropy.ScaledEntropyBottleneck.forward`): the
+        trainer's ramp for revived channels (``optim.revived_rate_ramp``).
         """
         y, gain = self.analysis(x, lmbda)
-        y_tilde, y_likelihoods = self.entropy_bottleneck(y, gain)
+        y_tilde, y_likelihoods = self.entropy_bottleneck(y, gain, rate_grad=rate_grad)
         if quantization == "mixed" and self.training:
             medians = self.entropy_bottleneck.medians(gain)
             y_tilde = quantize_ste(y - medians) + medians

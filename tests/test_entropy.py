@@ -44,6 +44,31 @@ def test_unit_gain_is_compressai_entropy_bottleneck(bottlenecks):
     assert [streams for (streams,) in one_stream.compress(y, ones)] == plain.compress(y)
 
 
+def test_rate_grad_scales_the_rates_gradient_into_the_latent_per_channel_and_nothing_else(bottlenecks):
+    _, scaled = bottlenecks
+    scaled.train()
+    weights = torch.tensor([0.0, 1, 1, 0.5, 1, 1, 1, 1])
+
+    def run(rate_grad):
+        torch.manual_seed(1)  # the same noise
+        y = (4 * torch.randn(2, 8, 5, 7)).requires_grad_()
+        scale = torch.full((2, 8, 1, 1), 1.5, requires_grad=True)
+        scaled.zero_grad()
+        y_tilde, likelihoods = scaled(y, scale, rate_grad=rate_grad)
+        (-torch.log2(likelihoods).sum() + y_tilde.sum()).backward()
+        density = [p.grad.clone() for name, p in scaled.named_parameters() if name != "quantiles"]
+        return y_tilde, likelihoods, y.grad, scale.grad, torch.cat([g.flatten() for g in density])
+
+    full, ramped = run(None), run(weights)
+    for a, b in zip(full[:2], ramped[:2]):
+        torch.testing.assert_close(a, b)  # values unchanged
+    torch.testing.assert_close(ramped[4], full[4])  # the densities learn as before
+    through_y_tilde = torch.ones(2, 8, 5, 7)  # the gradient of y_tilde.sum(), not scaled
+    torch.testing.assert_close(ramped[2] - through_y_tilde,
+                               weights.view(1, -1, 1, 1) * (full[2] - through_y_tilde))
+    torch.testing.assert_close(ramped[3], weights.view(1, -1, 1, 1) * full[3])
+
+
 def test_streams_split_the_channels_and_decode_to_the_same_latent(bottlenecks):
     _, scaled = bottlenecks
     one_stream = ScaledEntropyBottleneck(8, streams=1)

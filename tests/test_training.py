@@ -11,7 +11,7 @@ import pytest
 import torch
 import yaml
 
-from pacp_codec.errors import ConfigError
+from pacp_codec.errors import CheckpointError, ConfigError
 from pacp_training.config import load_config
 from pacp_training.losses import rate_distortion_loss
 from pacp_training.train import CHECKPOINT_NAME, Trainer, TrainingDiverged, validate
@@ -49,6 +49,10 @@ def write_config(tmp_path, **sections) -> Path:
         ({"model": {"N": 0}}, "positive integer"),
         ({"optim": {"warmup_steps": -1}}, "optim.warmup_steps must be >= 0"),
         ({"optim": {"warmup_steps": 10**6}}, "less than max_steps"),
+        ({"optim": {"revived_rate_ramp": [5]}}, "optim.revived_rate_ramp must be"),
+        ({"optim": {"revived_rate_ramp": [5, 2]}}, "0 <= start < end"),
+        ({"optim": {"revived_rate_ramp": [0, 10**6]}}, "<= max_steps"),
+        ({"optim": {"revived_rate_ramp": [0.5, 2]}}, "two whole steps"),
         ({"extra": {"a": 1}}, "unknown section"),
     ],
 )
@@ -255,6 +259,37 @@ def test_learning_rate_warms_up_then_steps_down(tmp_path):
         trainer.step = step
         lrs[step] = trainer._lr()
     assert lrs == pytest.approx({0: 2.5e-4, 1: 5e-4, 3: 1e-3, 49: 1e-3, 50: 1e-4})
+
+
+def test_revived_rate_ramp_frees_the_revived_channels_then_ramps_them_in_and_survives_resume(tmp_path):
+    from pacp_codec.checkpoint import save_model
+    from pacp_codec.models import ModulatedAutoencoder
+
+    def config(out):
+        return load_config(write_config(tmp_path, log={"out": str(tmp_path / out), "ckpt_every": 4},
+                                        optim={"max_steps": 8, "revived_rate_ramp": [2, 6]}))
+
+    with pytest.raises(ConfigError, match="needs --init with a model written by scripts/revive_latents.py"):
+        Trainer(config("plain"))
+    cfg = config("a")
+    save_model(ModulatedAutoencoder(cfg.model), tmp_path / "revived.safetensors", revived_channels=[0, 3])
+    trainer = Trainer(cfg, init=str(tmp_path / "revived.safetensors"))
+    shares = {}
+    for step in (0, 2, 4, 5, 6):
+        trainer.step = step
+        shares[step] = trainer._rate_grad()
+    assert shares[6] is None
+    for step, share in ((0, 0.0), (2, 0.0), (4, 0.5), (5, 0.75)):
+        expected = torch.ones(cfg.model.M)
+        expected[[0, 3]] = share
+        torch.testing.assert_close(shares[step], expected)
+    trainer.step = 0
+    trainer.run()
+    resumed = Trainer(config("a"), resume=str(tmp_path / "a" / CHECKPOINT_NAME))
+    assert resumed.revived_channels == [0, 3]
+    save_model(ModulatedAutoencoder(cfg.model), tmp_path / "bad.safetensors", revived_channels=[0, 10**4])
+    with pytest.raises(CheckpointError, match="'revived_channels' is not a list of latent channels"):
+        Trainer(cfg, init=str(tmp_path / "bad.safetensors"))
 
 
 def test_auto_precision_trains_in_what_the_cpu_runs_natively(tmp_path):

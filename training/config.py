@@ -40,6 +40,9 @@ class OptimConfig:
     lr_milestones: list = field(default_factory=lambda: [0.8, 0.95])  # fractions of max_steps
     lr_gamma: float = 0.3
     warmup_steps: int = 0  # linear learning-rate ramp over a run's first steps (Trainer._lr)
+    # [start, end] steps: the rate's gradient into revived latent channels (--init from
+    # scripts/revive_latents.py) is off before start and ramps to full at end (Trainer._rate_grad)
+    revived_rate_ramp: list = field(default_factory=list)
     clip_grad: float = 1.0
     distortion: str = "mse"  # "mse": R + λ·255²·MSE; "ms-ssim": R + λ·(1 - MS-SSIM)
     lmbdas: list = field(default_factory=lambda: [0.0018, 0.0035, 0.0067, 0.013, 0.025, 0.0483])
@@ -162,6 +165,10 @@ def _validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"optim.warmup_steps must be >= 0 and less than max_steps ({o.max_steps}), got {o.warmup_steps}")
     if not all(0 < m <= 1 for m in o.lr_milestones):
         raise ConfigError(f"optim.lr_milestones are fractions of max_steps in (0, 1], got {o.lr_milestones}")
+    ramp = o.revived_rate_ramp
+    if ramp and not (len(ramp) == 2 and all(v == int(v) for v in ramp) and 0 <= ramp[0] < ramp[1] <= o.max_steps):
+        raise ConfigError(f"optim.revived_rate_ramp must be [] or two whole steps [start, end] with "
+                          f"0 <= start < end <= max_steps ({o.max_steps}), got {ramp}")
 
 
 def check_data_folder(path: str, what: str) -> None:

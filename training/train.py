@@ -22,7 +22,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from pacp_codec.checkpoint import MODEL_FORMAT, check_format, load_model, load_training_state, save_model, save_training_state
-from pacp_codec.errors import CheckpointError, PacpError
+from pacp_codec.errors import CheckpointError, ConfigError, PacpError
 from pacp_codec.image import pad_to_multiple, to_uint8
 from pacp_codec.metrics import MS_SSIM_MIN_SIDE, ms_ssim, mse, psnr_from_mse
 from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
@@ -123,12 +123,17 @@ class Trainer:
         self.loss_ema: float | None = None
         #: The lowest validation R-D cost (:func:`rd_cost`) so far and its step; that model is BEST_MODEL_NAME.
         self.best: dict | None = None
+        #: Latent channels that scripts/revive_latents.py revived in the --init model (its provenance).
+        self.revived_channels: list[int] = []
         if resume and init:
             raise CheckpointError("use either --resume (continue a run) or --init (start from weights), not both")
         if init:
             self._init_weights(init)
         if resume:
             self._load(resume)
+        if o.revived_rate_ramp and not self.revived_channels:
+            raise ConfigError("optim.revived_rate_ramp needs --init with a model written by "
+                              "scripts/revive_latents.py (or --resume of such a run): this run has no revived channels")
         self.snapshot = self._state()
 
         self.train_images = load_folder(cfg.data.train, min_side=cfg.data.crop)
@@ -178,6 +183,7 @@ class Trainer:
             "torch_rng": self._gather(torch.get_rng_state()),
             "python_rng": random.getstate(),
             "world_size": self.world,
+            "revived_channels": self.revived_channels,
         }
 
     def _restore(self, state: dict) -> None:
@@ -189,13 +195,18 @@ class Trainer:
         self.rollbacks = int(state["rollbacks"])
         self.loss_ema = state["loss_ema"]
         self.best = state.get("best")  # absent in checkpoints written before best.safetensors
+        self.revived_channels = list(state.get("revived_channels", []))
         self.generator.set_state(state["generator"][self.rank])
         torch.set_rng_state(state["torch_rng"][self.rank])
         random.setstate(state["python_rng"])
 
     def _init_weights(self, path: str) -> None:
         """Starts from a model file's weights; a different λ range is re-anchored, a smaller N widened."""
-        model, _ = load_model(path)
+        model, provenance = load_model(path)
+        revived = provenance.get("revived_channels", [])
+        if not (isinstance(revived, list) and all(isinstance(c, int) and 0 <= c < model.config.M for c in revived)):
+            raise CheckpointError(f"{path}: provenance 'revived_channels' is not a list of latent channels")
+        self.revived_channels = revived
         wanted = self.cfg.model
         if (model.config.lmbda_min, model.config.lmbda_max) != (wanted.lmbda_min, wanted.lmbda_max):
             if self.rank == 0:
@@ -251,6 +262,23 @@ class Trainer:
         ramp = min(1.0, (self.step + 1) / o.warmup_steps) if o.warmup_steps else 1.0
         return o.lr * ramp * (o.lr_gamma**passed) * self.lr_scale
 
+    def _rate_grad(self) -> torch.Tensor | None:
+        """Per latent channel, the share of the rate's gradient that reaches the transforms
+        (``optim.revived_rate_ramp`` = [start, end]): 0 for the revived channels before
+        ``start``, rising linearly to 1 at ``end``; 1 for every other channel. None once
+        it is 1 everywhere. A revived channel starts with zero weights into the decoder
+        (:meth:`~pacp_codec.models.ModulatedAutoencoder.revive_latents`), so at first it
+        only costs bits; with the full rate gradient, training took those bits away before
+        the decoder had learned to use it (stage 18 of the default model). The ramp lets
+        the distortion alone shape it first. The loss's value is the true rate throughout."""
+        ramp = self.cfg.optim.revived_rate_ramp
+        if not ramp or self.step >= ramp[1]:
+            return None
+        share = min(1.0, max(0.0, (self.step - ramp[0]) / (ramp[1] - ramp[0])))
+        weights = torch.ones(self.cfg.model.M, device=self.device)
+        weights[self.revived_channels] = share
+        return weights
+
     def _sample_lmbdas(self, n: int) -> torch.Tensor:
         o = self.cfg.optim
         if o.lmbda_sampling == "discrete":
@@ -270,7 +298,7 @@ class Trainer:
         o = self.cfg.optim
         for group in self.opt.param_groups:
             group["lr"] = self._lr()
-        out = self.model(x, lmbda, o.quantization)
+        out = self.model(x, lmbda, o.quantization, rate_grad=self._rate_grad())
         losses = rate_distortion_loss(out, x, lmbda, o.distortion)
         self.opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
