@@ -157,6 +157,10 @@ def test_stage_configs_keep_their_recorded_recipe():
     assert (stage18.model, stage18.data) == (stage17.model, stage17.data)
     assert (stage18.optim.seed, stage18.optim.lr, stage18.optim.warmup_steps, stage18.optim.max_steps,
             stage18.optim.lr_milestones, stage18.optim.precision) == (18, 1e-4, 500, 11000, [0.6, 0.85], "fp32")
+    stage19 = load_config(REPO / "configs" / "default_stage19.yaml", {"data.train": samples, "data.val": samples})
+    assert {k: v for k, v in stage19.to_dict().items() if k != "log"} == {
+        **{k: v for k, v in stage18.to_dict().items() if k != "log"},
+        "optim": {**stage18.to_dict()["optim"], "seed": 19, "max_steps": 10000, "revived_rate_ramp": [1500, 5000]}}
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
