@@ -397,9 +397,9 @@ def test_divergence_guard_rolls_back_then_stops(tmp_path, monkeypatch):
     original = trainer.model.forward
     calls = {"n": 0}
 
-    def poisoned(x, lmbda, quantization="noise"):
+    def poisoned(x, lmbda, quantization="noise", rate_grad=None):
         calls["n"] += 1
-        out = original(x, lmbda, quantization)
+        out = original(x, lmbda, quantization, rate_grad)
         if calls["n"] > 10:
             out["x_hat"] = out["x_hat"] * float("nan")
         return out
