@@ -14,7 +14,10 @@ densities in the entropy bottleneck are then fitted (Adam on their parameters
 only, the transforms fixed) to ``--crops`` random 128x128 crops at λ drawn
 log-uniformly, and their quantiles with CompressAI's auxiliary loss. Prints
 the rate at three λ before and after; the decoded image does not change.
-Train the result with ``pacp train --init REVIVED``.
+Train the result with ``pacp train --init REVIVED`` and a config with
+``optim.revived_rate_ramp`` (``configs/default_stage19.yaml``: 12 of 80 revived
+channels stayed alive); with the full rate gradient from the start, training
+killed them all again (``configs/default_stage18.yaml``).
 """
 
 from __future__ import annotations
