@@ -11,7 +11,7 @@ partners drawn at random) with a gain that gives its symbols a standard
 deviation of ``--target-std`` quantisation steps at the largest λ, so it costs
 bits where the rate is high and hardly any at low λ. The revived channels'
 densities in the entropy bottleneck are then fitted (Adam on their parameters
-only, the transforms fixed) to ``--crops`` random 128x128 crops at λ drawn
+only, the transforms fixed) to ``--crops`` random ``--crop``-sized crops at λ drawn
 log-uniformly, and their quantiles with CompressAI's auxiliary loss. Prints
 the rate at three λ before and after; the decoded image does not change.
 Train the result with ``pacp train --init REVIVED`` and a config with
@@ -70,12 +70,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", required=True, help="model file to write")
     parser.add_argument("--dead-share", type=float, default=DEAD_CHANNEL_SHARE,
                         help="a channel with a smaller share of the bits is dead (default %(default)g)")
-    parser.add_argument("--target-std", type=float, default=0.5)
-    parser.add_argument("--fit-steps", type=int, default=400)
-    parser.add_argument("--crops", type=int, default=256)
-    parser.add_argument("--crop", type=int, default=128)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--target-std", type=float, default=0.5,
+                        help="revived symbols' standard deviation at the largest λ, in quantisation steps "
+                             "(default %(default)g)")
+    parser.add_argument("--fit-steps", type=int, default=400,
+                        help="Adam steps fitting the revived channels' densities (default %(default)d)")
+    parser.add_argument("--crops", type=int, default=256,
+                        help="random training crops for the analysis and the fit (default %(default)d)")
+    parser.add_argument("--crop", type=int, default=128, help="crop size in pixels (default %(default)d)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the crops and partners (default %(default)d)")
+    parser.add_argument("--threads", type=int, default=2, help="CPU threads (default %(default)d)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
