@@ -166,6 +166,12 @@ def test_stage_configs_keep_their_recorded_recipe():
         **{k: v for k, v in stage19.to_dict().items() if k != "log"},
         "optim": {**stage19.to_dict()["optim"], "seed": 20, "max_steps": 8000, "revived_rate_ramp": [1500, 4500]}}
     assert stage20.log.out.endswith("runs/v2s20") and stage20.log.val_every == 4000
+    stage21 = load_config(REPO / "configs" / "default_stage21.yaml", {"data.train": samples, "data.val": samples})
+    assert {k: v for k, v in stage21.to_dict().items() if k != "log"} == {
+        **{k: v for k, v in stage20.to_dict().items() if k != "log"},
+        "optim": {**stage20.to_dict()["optim"], "seed": 21, "max_steps": 4500, "lr_milestones": [0.7, 0.9],
+                  "revived_rate_ramp": [1000, 3000]}}
+    assert stage21.log.out.endswith("runs/v2s21") and stage21.log.val_every == 2250
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
