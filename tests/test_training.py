@@ -138,6 +138,16 @@ def test_shipped_configs_load_and_print_as_complete_configs(path, tmp_path):
     assert load_config(printed).to_dict() == cfg.to_dict()
 
 
+def _extends_with_optim(parent, name: str, **optim):
+    """Loads configs/NAME and checks that, apart from its log section, it is PARENT with these optim values."""
+    samples = str(REPO / "samples")
+    child = load_config(REPO / "configs" / name, {"data.train": samples, "data.val": samples})
+    assert {k: v for k, v in child.to_dict().items() if k != "log"} == {
+        **{k: v for k, v in parent.to_dict().items() if k != "log"},
+        "optim": {**parent.to_dict()["optim"], **optim}}
+    return child
+
+
 def test_stage_configs_keep_their_recorded_recipe():
     """The stage chain (each extends the one before) still resolves to the recipe the README records."""
     samples = str(REPO / "samples")
@@ -157,20 +167,13 @@ def test_stage_configs_keep_their_recorded_recipe():
     assert (stage18.model, stage18.data) == (stage17.model, stage17.data)
     assert (stage18.optim.seed, stage18.optim.lr, stage18.optim.warmup_steps, stage18.optim.max_steps,
             stage18.optim.lr_milestones, stage18.optim.precision) == (18, 1e-4, 500, 11000, [0.6, 0.85], "fp32")
-    stage19 = load_config(REPO / "configs" / "default_stage19.yaml", {"data.train": samples, "data.val": samples})
-    assert {k: v for k, v in stage19.to_dict().items() if k != "log"} == {
-        **{k: v for k, v in stage18.to_dict().items() if k != "log"},
-        "optim": {**stage18.to_dict()["optim"], "seed": 19, "max_steps": 10000, "revived_rate_ramp": [1500, 5000]}}
-    stage20 = load_config(REPO / "configs" / "default_stage20.yaml", {"data.train": samples, "data.val": samples})
-    assert {k: v for k, v in stage20.to_dict().items() if k != "log"} == {
-        **{k: v for k, v in stage19.to_dict().items() if k != "log"},
-        "optim": {**stage19.to_dict()["optim"], "seed": 20, "max_steps": 8000, "revived_rate_ramp": [1500, 4500]}}
+    stage19 = _extends_with_optim(stage18, "default_stage19.yaml", seed=19, max_steps=10000,
+                                  revived_rate_ramp=[1500, 5000])
+    stage20 = _extends_with_optim(stage19, "default_stage20.yaml", seed=20, max_steps=8000,
+                                  revived_rate_ramp=[1500, 4500])
     assert stage20.log.out.endswith("runs/v2s20") and stage20.log.val_every == 4000
-    stage21 = load_config(REPO / "configs" / "default_stage21.yaml", {"data.train": samples, "data.val": samples})
-    assert {k: v for k, v in stage21.to_dict().items() if k != "log"} == {
-        **{k: v for k, v in stage20.to_dict().items() if k != "log"},
-        "optim": {**stage20.to_dict()["optim"], "seed": 21, "max_steps": 4500, "lr_milestones": [0.7, 0.9],
-                  "revived_rate_ramp": [1000, 3000]}}
+    stage21 = _extends_with_optim(stage20, "default_stage21.yaml", seed=21, max_steps=4500,
+                                  lr_milestones=[0.7, 0.9], revived_rate_ramp=[1000, 3000])
     assert stage21.log.out.endswith("runs/v2s21") and stage21.log.val_every == 2250
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
