@@ -16,7 +16,8 @@ log-uniformly, and their quantiles with CompressAI's auxiliary loss. Prints
 the rate at three λ before and after; the decoded image does not change.
 Train the result with ``pacp train --init REVIVED`` and a config with
 ``optim.revived_rate_ramp`` (``configs/default_stage19.yaml``: 12 of 80 revived
-channels stayed alive); with the full rate gradient from the start, training
+channels stayed alive; revived again, 2 of 68 in stage 20 and 3 of 66 in stage 21,
+``--target-std 1.0``); with the full rate gradient from the start, training
 killed them all again (``configs/default_stage18.yaml``).
 """
 
