@@ -2,7 +2,8 @@
 """Finds the dead latent channels of a model and writes a copy in which they can learn again.
 
     .venv/bin/python scripts/revive_latents.py --init MODEL --data DIR --out REVIVED
-        [--dead-share 1e-3] [--target-std 0.5] [--fit-steps 400] [--crops 256] [--seed 0] [--threads 2]
+        [--dead-share 1e-3] [--target-std 0.5] [--centre] [--fit-steps 400] [--crops 256] [--seed 0]
+        [--threads 2]
 
 A channel is dead when it carries less than ``--dead-share`` of the bits at
 the model's largest λ on the first 64 of the random crops drawn from ``--data``. Each dead
@@ -13,17 +14,24 @@ bits where the rate is high and hardly any at low λ. The revived channels'
 densities in the entropy bottleneck are then fitted (Adam on their parameters
 only, the transforms fixed) to ``--crops`` random ``--crop``-sized crops at λ drawn
 log-uniformly, and their quantiles with CompressAI's auxiliary loss. Prints
-the rate at three λ before and after; the decoded image does not change.
+the rate at three λ before and after; the decoded image does not change,
+except with ``--centre`` (:func:`centre_channels`, which also prints the PSNR
+of the probe crops before and after).
 Train the result with ``pacp train --init REVIVED`` and a config with
 ``optim.revived_rate_ramp`` (``configs/default_stage19.yaml``: 12 of 80 revived
 channels stayed alive; revived again, 2 of 68 in stage 20 and 3 of 66 in stage 21,
 ``--target-std 1.0``); with the full rate gradient from the start, training
-killed them all again (``configs/default_stage18.yaml``).
+killed them all again (``configs/default_stage18.yaml``). In the stage-21
+model the decoder's weights out of the 63 revived channels that died had
+norms of 0.03 to 0.27, against a median of 2.57 for the live channels; revived
+again, those channels' latents sat up to 77 quantisation steps from zero at
+the largest λ, which ``--centre`` takes away (``configs/default_stage22.yaml``).
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import math
 import sys
 from pathlib import Path
@@ -59,6 +67,32 @@ def fit_densities(model, crops: torch.Tensor, lmbdas: torch.Tensor, channels: to
     eb.eval()
 
 
+def centre_channels(model, crops: torch.Tensor, lmbdas: torch.Tensor, channels: torch.Tensor) -> None:
+    """Shifts the bias of the analysis' last convolution so that ``channels`` leave it with mean zero.
+
+    The mean is over ``crops``, each at its λ in ``lmbdas``. GDN is odd in its
+    own channel, so the latent of a centred channel is nearly centred too. A
+    dead channel's latent can sit far from zero: revived, the stage-21 model's
+    reached medians of 77 quantisation steps at the largest λ, so the decoder
+    would see a large constant, magnified by the inverse GDN, beside symbols
+    of about one step. Dead channels also enter the GDN denominators of the
+    live ones, so those change a little (0.9 % of their latent's norm there).
+    """
+    means = []
+    hook = model.g_a[-1].register_forward_hook(lambda _, __, out: means.append(out[:, channels].mean((0, 2, 3))))
+    with torch.no_grad():
+        model.analysis(crops, lmbdas)
+        hook.remove()
+        model.g_a[-1].bias[channels] -= means[0]
+
+
+def probe_psnr(model, images: torch.Tensor, lmbda: float) -> float:
+    """PSNR in dB of ``images`` (in [0, 1]) decoded from the rounded latent at ``lmbda``."""
+    with torch.no_grad():
+        x_hat = model(images, lmbda)["x_hat"].clamp(0, 1)
+    return float(-10 * torch.log10(((x_hat - images) ** 2).mean()))
+
+
 def main(argv: list[str] | None = None) -> int:
     from pacp_codec.checkpoint import load_model, save_model
     from pacp_codec.entropy import DEAD_CHANNEL_SHARE
@@ -74,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--target-std", type=float, default=0.5,
                         help="revived symbols' standard deviation at the largest λ, in quantisation steps "
                              "(default %(default)g)")
+    parser.add_argument("--centre", action="store_true",
+                        help="first give the dead channels mean zero before their GDN (centre_channels); "
+                             "changes x̂ a little")
     parser.add_argument("--fit-steps", type=int, default=400,
                         help="Adam steps fitting the revived channels' densities (default %(default)d)")
     parser.add_argument("--crops", type=int, default=256,
@@ -95,16 +132,22 @@ def main(argv: list[str] | None = None) -> int:
     with torch.no_grad():
         y, gain_hi = model.analysis(probe, hi)
         bits = model.entropy_bottleneck.channel_bits(y, gain_hi)  # = bits_per_channel(model, probe, hi)
-        z_std = (y / gain_hi).transpose(0, 1).flatten(1).std(dim=1)
     dead = torch.nonzero(bits < args.dead_share * bits.sum()).flatten()
     live = torch.nonzero(bits >= args.dead_share * bits.sum()).flatten()
     if len(dead) == 0:
         raise PacpError(f"{args.init}: no dead latent channel (each carries at least {args.dead_share:g} "
                         f"of the bits at λ {hi:g})")
     like = live[torch.randint(len(live), (len(dead),), generator=generator)]
-    gain = args.target_std / (z_std[dead] * gain_hi[0].flatten()[like])
-    revived = model.revive_latents(dead, like, gain)
     lmbdas = torch.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * torch.rand(len(crops), generator=generator))
+    source = model
+    if args.centre:
+        source = copy.deepcopy(model)
+        centre_channels(source, crops, lmbdas, dead)
+    with torch.no_grad():
+        y, gain_hi = source.analysis(probe, hi)
+        z_std = (y / gain_hi).transpose(0, 1).flatten(1).std(dim=1)
+    gain = args.target_std / (z_std[dead] * gain_hi[0].flatten()[like])
+    revived = source.revive_latents(dead, like, gain)
     fit_densities(revived, crops, lmbdas, dead, args.fit_steps)
 
     print(f"{len(dead)} of {model.config.M} latent channels dead (under {args.dead_share:g} of the bits at λ {hi:g})")
@@ -115,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
             after = bits_per_channel(revived, probe, lmbda)
             print(f"λ {lmbda:.5g}: {before:.4f} bpp before, {float(after.sum()) / pixels:.4f} after "
                   f"({float(after[dead].sum()) / pixels:.4f} in the revived channels)")
+            if args.centre:
+                print(f"λ {lmbda:.5g}: PSNR {probe_psnr(model, probe, lmbda):.3f} dB before, "
+                      f"{probe_psnr(revived, probe, lmbda):.3f} after")
     save_model(revived, args.out, revived_from=str(Path(args.init)), revived_channels=dead.tolist())
     print(f"wrote {args.out}")
     return 0

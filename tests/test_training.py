@@ -506,7 +506,7 @@ def test_frames_then_fine_tune_from_weights(tmp_path):
 
 def test_revive_latents_script_gives_dead_channels_bits_without_changing_the_decoded_image(tmp_path):
     """scripts/revive_latents.py: dead latent channels get bits again, x̂ stays; no dead channel or a
-    missing folder is a clean error."""
+    missing folder is a clean error; --centre moves only the dead channels' bias, to mean zero."""
     import importlib.util
 
     from pacp_codec.checkpoint import load_model, save_model
@@ -555,3 +555,28 @@ def test_revive_latents_script_gives_dead_channels_bits_without_changing_the_dec
     assert revived.g_s[0].weight.grad[dead].abs().sum() > 0
     with pytest.raises(ValueError, match="revived like a revived one"):
         model.revive_latents(dead, dead, torch.ones(8))
+
+    # --centre: the dead channels' activations before the last GDN get mean zero, nothing else moves
+    with torch.no_grad():
+        model.g_a[-1].bias[dead] += 5.0  # dead channels far from zero, as in the stage-21 model
+    crops, lmbdas = torch.rand(3, 3, 64, 64), torch.tensor([lo, hi, hi])
+    activations = []
+    hook = model.g_a[-1].register_forward_hook(lambda _, __, out: activations.append(out))
+    weights = {name: p.clone() for name, p in model.named_parameters()}
+    module.centre_channels(model, crops, lmbdas, dead)
+    with torch.no_grad():
+        model.analysis(crops, lmbdas)
+    hook.remove()
+    assert float(activations[0][:, dead].mean((0, 2, 3)).abs().max()) > 4.0
+    assert float(activations[-1][:, dead].mean((0, 2, 3)).abs().max()) < 1e-4
+    for name, p in model.named_parameters():
+        if name != "g_a.2.bias":
+            torch.testing.assert_close(p, weights[name], rtol=0, atol=0)
+    torch.testing.assert_close(model.g_a[-1].bias[8:], weights["g_a.2.bias"][8:], rtol=0, atol=0)
+    save_model(model, tmp_path / "far.safetensors")
+    centred = subprocess.run([sys.executable, str(script), "--init", str(tmp_path / "far.safetensors"), "--out",
+                              str(tmp_path / "centred.safetensors"), *small, "--centre"], capture_output=True, text=True)
+    assert centred.returncode == 0, centred.stderr
+    assert centred.stdout.count("dB before") == 3
+    recentred, _ = load_model(tmp_path / "centred.safetensors")
+    assert float((recentred.g_a[-1].bias.detach()[dead] - model.g_a[-1].bias.detach()[dead]).abs().min()) > 0
