@@ -175,6 +175,8 @@ def test_stage_configs_keep_their_recorded_recipe():
     stage21 = _extends_with_optim(stage20, "default_stage21.yaml", seed=21, max_steps=4500,
                                   lr_milestones=[0.7, 0.9], revived_rate_ramp=[1000, 3000])
     assert stage21.log.out.endswith("runs/v2s21") and stage21.log.val_every == 2250
+    stage22 = _extends_with_optim(stage21, "default_stage22.yaml", seed=22, max_steps=6000)
+    assert stage22.log.out.endswith("runs/v2s22") and stage22.log.val_every == 3000
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
