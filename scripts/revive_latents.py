@@ -25,7 +25,9 @@ killed them all again (``configs/default_stage18.yaml``). In the stage-21
 model the decoder's weights out of the 63 revived channels that died had
 norms of 0.03 to 0.27, against a median of 2.57 for the live channels; revived
 again, those channels' latents sat up to 77 quantisation steps from zero at
-the largest λ, which ``--centre`` takes away (``configs/default_stage22.yaml``).
+the largest λ, which ``--centre`` takes away (``configs/default_stage22.yaml``;
+2 of 63 held all the same: the decoder had not learnt to use them when the
+ramp brought their rate in, see docs/training_log.md).
 """
 
 from __future__ import annotations
