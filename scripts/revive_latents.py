@@ -145,9 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.centre:
         source = copy.deepcopy(model)
         centre_channels(source, crops, lmbdas, dead)
-    with torch.no_grad():
-        y, gain_hi = source.analysis(probe, hi)
-        z_std = (y / gain_hi).transpose(0, 1).flatten(1).std(dim=1)
+        with torch.no_grad():
+            y, gain_hi = source.analysis(probe, hi)  # the dead channels' spread changes with their mean
+    z_std = (y / gain_hi).transpose(0, 1).flatten(1).std(dim=1)
     gain = args.target_std / (z_std[dead] * gain_hi[0].flatten()[like])
     revived = source.revive_latents(dead, like, gain)
     fit_densities(revived, crops, lmbdas, dead, args.fit_steps)
