@@ -177,6 +177,11 @@ def test_stage_configs_keep_their_recorded_recipe():
     assert stage21.log.out.endswith("runs/v2s21") and stage21.log.val_every == 2250
     stage22 = _extends_with_optim(stage21, "default_stage22.yaml", seed=22, max_steps=6000)
     assert stage22.log.out.endswith("runs/v2s22") and stage22.log.val_every == 3000
+    stage23 = load_config(REPO / "configs" / "default_stage23.yaml", {"data.train": samples, "data.val": samples})
+    assert stage23.to_dict()["model"] == {**stage22.to_dict()["model"], "lmbda_max": 0.5}
+    assert stage23.data == stage22.data and stage23.log.out.endswith("runs/v2s23") and stage23.log.val_every == 3500
+    assert stage23.to_dict()["optim"] == {**stage22.to_dict()["optim"], "seed": 23, "max_steps": 7000,
+                                          "lmbdas": [0.00045, 0.5]}
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
