@@ -1,4 +1,4 @@
-# Stage 1 of the shipped default model (pacp_codec/pretrained/mae_default.safetensors); stages 2 to 22 are configs/default_stage2.yaml to configs/default_stage22.yaml, each extending the one before (stage 11 widens N to 128, stages 14 and 15 train on 256x256 crops, stages 16 and 17 at a third of the learning rate, stages 18 to 22 from models whose dead latent channels scripts/revive_latents.py revived, stages 19 to 22 with the rate gradient into them ramped in, stage 22 with them centred first).
+# Stage 1 of the shipped default model (pacp_codec/pretrained/mae_default.safetensors); stages 2 to 23 are configs/default_stage2.yaml to configs/default_stage23.yaml, each extending the one before (stage 11 widens N to 128, stages 14 and 15 train on 256x256 crops, stages 16 and 17 at a third of the learning rate, stages 18 to 23 from models whose dead latent channels scripts/revive_latents.py revived, stages 19 to 23 with the rate gradient into them ramped in, stages 22 and 23 with them centred first, stage 23 on λ up to 0.5 instead of 0.18).
 # Relative data paths are resolved against this file's folder; log.out against the working directory.
 model:
   N: 96
