@@ -89,10 +89,11 @@ def _one_line_error(capsys, argv) -> str:
     return err[0]
 
 
-def test_encode_cli_table_and_exact(lut_file, tmp_path, capsys):
+def test_encode_cli_table_and_exact(lut_file, table, tmp_path, capsys):
     out = tmp_path / "a.pacp"
-    with pytest.warns(RateTargetWarning, match="outside the model's range .* clamped to"):  # above this table's top
-        assert main(["encode", "samples/dashcam_180.png", str(out), "--bpp", "1.0", "--lut", str(lut_file)]) == 0
+    above_top = f"{1.5 * table.bpps[-1]:.4f}"
+    with pytest.warns(RateTargetWarning, match="outside the model's range .* clamped to"):
+        assert main(["encode", "samples/dashcam_180.png", str(out), "--bpp", above_top, "--lut", str(lut_file)]) == 0
     assert "table mode" in capsys.readouterr().out
     assert main(["decode", str(out), str(tmp_path / "a.png")]) == 0
     assert main(["encode", "samples/cid22_val_1.png", str(out), "--ratio", "0.045", "--exact", "--lut", str(lut_file)]) == 0
