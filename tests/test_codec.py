@@ -175,11 +175,13 @@ def test_files_do_not_depend_on_the_transforms_precision(sample_image):
         from_fp32, from_bf16 = fp32.compress(sample_image, lmbda), bf16.compress(sample_image, lmbda)
         for data in (from_fp32, from_bf16):
             a, b = fp32.decompress(data), bf16.decompress(data)
-            assert np.abs(a.astype(int) - b.astype(int)).max() <= 8
-            # bf16's error is about constant in size, so its PSNR cost grows with the codec's
-            # quality: up to 0.10 dB at the top λ on the sample frames (36-37.6 dB) for the
-            # stage-10 model, 0.01 dB or less at the lowest λ.
-            assert abs(psnr(sample_image, a) - psnr(sample_image, b)) < 0.15
+            error = a.astype(int) - b.astype(int)
+            assert np.abs(error).max() <= 8
+            # bf16's error is about constant in size (RMS 0.50-0.76 levels at both ends of λ on the
+            # six sample images for the stage-23 model), so its PSNR cost grows with the codec's
+            # quality: 0.03-0.05 dB at the lowest λ, up to 0.21 dB for fp32 files and 0.39 dB
+            # for bf16 ones at λ = 0.5 on the dash-camera frames (38-39 dB).
+            assert np.sqrt(np.mean(error.astype(float) ** 2)) < 1.0
         assert abs(len(from_bf16) - len(from_fp32)) < 0.02 * len(from_fp32)
 
 
