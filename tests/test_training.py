@@ -138,12 +138,13 @@ def test_shipped_configs_load_and_print_as_complete_configs(path, tmp_path):
     assert load_config(printed).to_dict() == cfg.to_dict()
 
 
-def _extends_with_optim(parent, name: str, **optim):
-    """Loads configs/NAME and checks that, apart from its log section, it is PARENT with these optim values."""
+def _extends_with_optim(parent, name: str, model: dict | None = None, **optim):
+    """Loads configs/NAME and checks that, apart from its log section, it is PARENT with these model and optim values."""
     samples = str(REPO / "samples")
     child = load_config(REPO / "configs" / name, {"data.train": samples, "data.val": samples})
     assert {k: v for k, v in child.to_dict().items() if k != "log"} == {
         **{k: v for k, v in parent.to_dict().items() if k != "log"},
+        "model": {**parent.to_dict()["model"], **(model or {})},
         "optim": {**parent.to_dict()["optim"], **optim}}
     return child
 
@@ -177,11 +178,9 @@ def test_stage_configs_keep_their_recorded_recipe():
     assert stage21.log.out.endswith("runs/v2s21") and stage21.log.val_every == 2250
     stage22 = _extends_with_optim(stage21, "default_stage22.yaml", seed=22, max_steps=6000)
     assert stage22.log.out.endswith("runs/v2s22") and stage22.log.val_every == 3000
-    stage23 = load_config(REPO / "configs" / "default_stage23.yaml", {"data.train": samples, "data.val": samples})
-    assert stage23.to_dict()["model"] == {**stage22.to_dict()["model"], "lmbda_max": 0.5}
-    assert stage23.data == stage22.data and stage23.log.out.endswith("runs/v2s23") and stage23.log.val_every == 3500
-    assert stage23.to_dict()["optim"] == {**stage22.to_dict()["optim"], "seed": 23, "max_steps": 7000,
-                                          "lmbdas": [0.00045, 0.5]}
+    stage23 = _extends_with_optim(stage22, "default_stage23.yaml", model={"lmbda_max": 0.5}, seed=23, max_steps=7000,
+                                  lmbdas=[0.00045, 0.5])
+    assert stage23.log.out.endswith("runs/v2s23") and stage23.log.val_every == 3500
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
