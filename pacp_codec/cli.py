@@ -47,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def one_line_warnings() -> None:
     """Warnings print as ``warning: message``, without the source line; PyTorch's own
-    deprecation notice for ``torch.jit.script`` (used by the TorchScript export) is hidden."""
+    deprecation notice for ``torch.jit.script`` (called at import by torch_geometric, which
+    CompressAI imports) is hidden."""
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
     warnings.formatwarning = lambda msg, cat, *a, **k: f"warning: {msg}\n"
 
