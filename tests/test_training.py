@@ -184,6 +184,9 @@ def test_stage_configs_keep_their_recorded_recipe():
     stage24 = _extends_with_optim(stage23, "default_stage24.yaml", seed=24, max_steps=9000,
                                   revived_rate_ramp=[1500, 6500])
     assert stage24.log.out.endswith("runs/v2s24") and stage24.log.val_every == 4500
+    stage25 = _extends_with_optim(stage24, "default_stage25.yaml", seed=25, max_steps=7000,
+                                  revived_rate_ramp=[1000, 7000])
+    assert stage25.log.out.endswith("runs/v2s25") and stage25.log.val_every == 3500
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
