@@ -20,14 +20,13 @@ import warnings
 from dataclasses import asdict, dataclass, fields, replace
 
 import torch
-from compressai.layers import GDN
 from compressai.models import CompressionModel
 from compressai.models.utils import conv, deconv
 from compressai.ops import quantize_ste
 from torch import Tensor, nn
 
 from .entropy import ScaledEntropyBottleneck
-from .layers import ModulationNetwork, SubpixelConvTranspose2d
+from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d
 from .precision import PRECISIONS, native_bf16
 
 #: The network's total down-sampling factor (4 · 2 · 2); inputs are padded to it.
@@ -87,12 +86,12 @@ class ModulatedAutoencoder(CompressionModel):
         gain_span = 0.5 * math.log(config.lmbda_max / config.lmbda_min)
 
         self.g_a = nn.ModuleList([conv(3, N, 9, 4), conv(N, N, 5, 2), conv(N, M, 5, 2)])
-        self.gdn = nn.ModuleList([GDN(N), GDN(N), GDN(M)])
+        self.gdn = nn.ModuleList([InPlaceGDN(N), InPlaceGDN(N), InPlaceGDN(M)])
         self.modulation = ModulationNetwork(
             [N, N, M], lmbda_range, config.hidden, gain_init=[0.0, 0.0, gain_span]
         )
 
-        self.igdn = nn.ModuleList([GDN(M, inverse=True), GDN(N, inverse=True), GDN(N, inverse=True)])
+        self.igdn = nn.ModuleList([InPlaceGDN(M, inverse=True), InPlaceGDN(N, inverse=True), InPlaceGDN(N, inverse=True)])
         self.g_s = nn.ModuleList([deconv(M, N, 5, 2), deconv(N, N, 5, 2), SubpixelConvTranspose2d(N, 3, 9, 4)])
         self.demodulation = ModulationNetwork(
             [M, N, N], lmbda_range, config.hidden, gain_init=[-gain_span, 0.0, 0.0]
@@ -135,7 +134,7 @@ class ModulatedAutoencoder(CompressionModel):
             raise ValueError(f"can only widen: model.N {N} is smaller than the model's {self.config.N}")
         wide = ModulatedAutoencoder(replace(self.config, N=N))
         for narrow_layer, wide_layer in zip(self.modules(), wide.modules()):
-            if isinstance(narrow_layer, (nn.Conv2d, nn.ConvTranspose2d, GDN)):
+            if isinstance(narrow_layer, (nn.Conv2d, nn.ConvTranspose2d, InPlaceGDN)):
                 for narrow_param, wide_param in zip(narrow_layer.parameters(), wide_layer.parameters()):
                     wide_param[tuple(slice(0, side) for side in narrow_param.shape)] = narrow_param
             # weights from new input channels into old output channels

@@ -1,12 +1,13 @@
-"""The decoder's sub-pixel transposed convolution equals PyTorch's; re-anchoring the modulation's λ range changes nothing it computes."""
+"""The decoder's sub-pixel transposed convolution equals PyTorch's; the in-place GDN equals CompressAI's; re-anchoring the modulation's λ range changes nothing it computes."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 import torch.nn.functional as F
+from compressai.layers import GDN
 
-from pacp_codec.layers import ModulationNetwork, SubpixelConvTranspose2d
+from pacp_codec.layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d
 
 
 @pytest.mark.parametrize(("k", "s", "shape"), [(9, 4, (2, 6, 5, 7)), (5, 2, (1, 4, 8, 3)), (3, 1, (1, 2, 4, 4))])
@@ -23,6 +24,27 @@ def test_subpixel_path_equals_transposed_convolution(k, s, shape):
     trained.sum().backward()
     torch.testing.assert_close(trained.detach(), expected, atol=1e-5, rtol=1e-5)
     assert x.grad is not None
+
+
+@pytest.mark.parametrize("inverse", [False, True])
+def test_in_place_gdn_equals_compressai_gdn(inverse):
+    torch.manual_seed(0)
+    reference = GDN(6, inverse=inverse)
+    for p in reference.parameters():
+        p.data.add_(0.05 * torch.rand_like(p))  # off the identity initialisation, still non-negative
+    layer = InPlaceGDN(6, inverse=inverse)
+    layer.load_state_dict(reference.state_dict())
+    x = torch.randn(2, 6, 5, 7).contiguous(memory_format=torch.channels_last)
+    kept = x.clone()
+    with torch.no_grad():
+        expected = reference(x)
+        fast = layer(x)
+    assert torch.equal(fast, expected)
+    assert torch.equal(x, kept)  # the input is not overwritten
+    trained = layer(x.requires_grad_())  # gradient mode: CompressAI's own pass
+    trained.square().sum().backward()
+    assert torch.equal(trained.detach(), expected)
+    assert x.grad is not None and bool(x.grad.abs().sum() > 0)
 
 
 def test_geometry_without_a_phase_split_is_refused():
