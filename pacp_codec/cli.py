@@ -6,6 +6,7 @@ with ``add_arguments``/``run``. Errors caused by the user's input
 status 2; nothing is left half-written, since every output is written atomically.
 A reader that closes standard output early (``pacp ... | head``) ends the command
 quietly with status 141, as the shell reports a command stopped by SIGPIPE.
+Every command runs with :func:`~pacp_codec.runtime.tune_malloc`'s settings.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import warnings
 from typing import Callable
 
 from .errors import PacpError
+from .runtime import tune_malloc
 
 #: sub-command -> (module with add_arguments/run, one-line help)
 COMMANDS = {
@@ -55,17 +57,21 @@ def one_line_warnings() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     one_line_warnings()  # before build_parser imports the sub-commands' modules
+    tune_malloc()
     args = build_parser().parse_args(argv)
     return _exit_status(f"pacp {args.command}", lambda: importlib.import_module(args.module).run(args))
 
 
-def run_guarded(name: str, run: Callable[[], int | None]) -> int:
+def run_guarded(name: str, run: Callable[[], int | None], malloc: bool = True) -> int:
     """Runs ``run()`` as ``pacp`` runs a sub-command; ``name`` prefixes messages.
 
     The scripts in ``scripts/`` end with ``sys.exit(run_guarded(...))``, so a user
-    error, a warning or ``| head`` behaves there as it does in ``pacp``.
+    error, a warning or ``| head`` behaves there as it does in ``pacp``, and
+    they run with its allocator settings unless ``malloc`` is False.
     """
     one_line_warnings()
+    if malloc:
+        tune_malloc()
     return _exit_status(name, run)
 
 

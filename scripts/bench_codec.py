@@ -7,10 +7,13 @@
   ../shared/data is present, else a sample upscaled to 768x512) for the MAE,
   Pillow JPEG (quality 75) and CompressAI's bmshj2018_factorized(quality=3)
   (untrained weights: the same cost as trained ones), median of several runs,
-  and the MAE decoder's stages timed one by one;
+  and the MAE decoder's stages timed one by one; all of it first with glibc's
+  malloc as it comes, then with the settings the ``pacp`` command runs with
+  (:func:`pacp_codec.runtime.tune_malloc`);
 * peak resident memory of a fresh process that encodes and decodes a
-  2048x1536 image (the limit set for the project is 3 GB), and of its range
-  decoder's child processes (the largest, and all processes together);
+  2048x1536 image with those settings (the limit set for the project is
+  3 GB), and of its range decoder's child processes (the largest, and all
+  processes together);
 * training steps per second at ``--train-config`` (default: configs/default.yaml,
   N = 96; the shipped model's later stages, configs/default_stage11.yaml on,
   have N = 128) and the share of step time
@@ -35,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from pacp_codec.precision import PRECISIONS
+from pacp_codec.runtime import tune_malloc
 
 REPO = Path(__file__).resolve().parents[1]
 KODIM01 = REPO.parent / "shared" / "data" / "kodak" / "kodim01.png"
@@ -149,6 +153,8 @@ MEMORY_CHILD = """
 import gc, json, resource, sys, warnings
 warnings.filterwarnings("ignore")
 import numpy as np
+from pacp_codec.runtime import tune_malloc
+tune_malloc()  # as the pacp command runs
 from pacp_codec.codec import Codec
 codec = Codec.from_checkpoint(sys.argv[1] if sys.argv[1] != "-" else None)
 rng = np.random.default_rng(0)
@@ -218,19 +224,27 @@ def main() -> None:
     args = p.parse_args()
 
     image = load_768x512(args.image)
-    speed = bench_speed(image, args.checkpoint, args.repeats, args.precisions)
-    print(f"encode/decode of one {speed['image']} image, {speed['threads']} threads, median of {args.repeats}:")
-    rows = [(f"mae {precision}", m["encode_s"], m["decode_s"]) for precision, m in speed["mae"].items()]
-    rows += [(name, speed[name + "_encode_s"], speed[name + "_decode_s"]) for name in ("jpeg", "compressai")]
-    for name, encode_s, decode_s in rows:
-        print(f"  {name:<11} encode {1000 * encode_s:8.1f} ms   decode {1000 * decode_s:8.1f} ms")
-    print(f"  (MAE at the middle λ: {next(iter(speed['mae'].values()))['bpp']:.3f} bpp; "
-          "compressai = bmshj2018_factorized(quality=3), untrained)")
-    for precision, m in speed["mae"].items():
-        stages = m["stages"]
-        print(f"  MAE {precision} decode stages, each alone (the slowest of the {stages['streams']} streams, which "
-              "decode in parallel; the check overlaps the synthesis in decode): "
-              + ", ".join(f"{k[:-2].replace('_', ' ')} {1000 * v:.1f} ms" for k, v in stages.items() if k != "streams"))
+    speed = {}
+    for allocator in ("glibc_defaults", "pacp_malloc"):
+        if allocator == "pacp_malloc" and not tune_malloc():
+            print("(not glibc: no allocator settings to time)")
+            break
+        speed[allocator] = run = bench_speed(image, args.checkpoint, args.repeats, args.precisions)
+        print(f"encode/decode of one {run['image']} image, {run['threads']} threads, median of {args.repeats}, "
+              + ("glibc's malloc as it comes:" if allocator == "glibc_defaults"
+                 else "malloc as the pacp command sets it (pacp_codec.runtime.tune_malloc):"))
+        rows = [(f"mae {precision}", m["encode_s"], m["decode_s"]) for precision, m in run["mae"].items()]
+        rows += [(name, run[name + "_encode_s"], run[name + "_decode_s"]) for name in ("jpeg", "compressai")]
+        for name, encode_s, decode_s in rows:
+            print(f"  {name:<11} encode {1000 * encode_s:8.1f} ms   decode {1000 * decode_s:8.1f} ms")
+        print(f"  (MAE at the middle λ: {next(iter(run['mae'].values()))['bpp']:.3f} bpp; "
+              "compressai = bmshj2018_factorized(quality=3), untrained)")
+        for precision, m in run["mae"].items():
+            stages = m["stages"]
+            print(f"  MAE {precision} decode stages, each alone (the slowest of the {stages['streams']} streams, "
+                  "which decode in parallel; the check overlaps the synthesis in decode): "
+                  + ", ".join(f"{k[:-2].replace('_', ' ')} {1000 * v:.1f} ms" for k, v in stages.items()
+                              if k != "streams"))
 
     mem_image = Path(args.image) if args.image else (KODIM01 if KODIM01.is_file() else REPO / "samples" / "dashcam_000.png")
     mem = bench_memory(args.checkpoint, mem_image)
@@ -257,4 +271,4 @@ def main() -> None:
 if __name__ == "__main__":
     from pacp_codec.cli import run_guarded
 
-    sys.exit(run_guarded(Path(__file__).name, main))
+    sys.exit(run_guarded(Path(__file__).name, main, malloc=False))  # main times both settings
