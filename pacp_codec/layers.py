@@ -118,8 +118,9 @@ class SubpixelConvTranspose2d(nn.ConvTranspose2d):
     training step it is not, so with gradients enabled the standard operator
     runs.
 
-    Supports the CompressAI ``deconv`` geometry: square kernel and stride,
-    ``padding`` a multiple of the stride, ``output_padding = stride - 1``.
+    Supports the CompressAI ``deconv`` geometry with an odd kernel: square
+    kernel and stride, ``padding`` a multiple of the stride, ``output_padding
+    = stride - 1``.
     """
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int) -> None:
@@ -127,6 +128,8 @@ class SubpixelConvTranspose2d(nn.ConvTranspose2d):
             in_channels, out_channels, kernel_size, stride=stride,
             padding=kernel_size // 2, output_padding=stride - 1,
         )
+        if kernel_size % 2 == 0:
+            raise ValueError(f"kernel size {kernel_size} is even: the sub-pixel form needs an odd one")
         if (kernel_size // 2) % stride:
             raise ValueError(f"padding {kernel_size // 2} is not a multiple of the stride {stride}")
 
@@ -145,12 +148,14 @@ class SubpixelConvTranspose2d(nn.ConvTranspose2d):
 
     def _subpixel_forward(self, x: Tensor) -> Tensor:
         s = self.stride[0]
-        taps = -(-self.kernel_size[0] // s)
-        before, after = taps - 1 - self.padding[0] // s, self.padding[0] // s
+        # Each phase needs taps - 1 - padding/s input pixels before and padding/s after; with an
+        # odd kernel k = 2·padding + 1 and padding = q·s, taps = 2q + 1, so both are q and the
+        # convolution pads x itself.
         out = F.conv2d(
-            F.pad(x, (before, after, before, after)),
+            x,
             self._subpixel_weight(),
             None if self.bias is None else self.bias.repeat_interleave(s * s),
+            padding=self.padding[0] // s,
         )
         return F.pixel_shuffle(out, s)
 

@@ -50,6 +50,8 @@ def test_in_place_gdn_equals_compressai_gdn(inverse):
 def test_geometry_without_a_phase_split_is_refused():
     with pytest.raises(ValueError, match="not a multiple of the stride"):
         SubpixelConvTranspose2d(4, 3, 5, 4)
+    with pytest.raises(ValueError, match="is even"):
+        SubpixelConvTranspose2d(4, 3, 4, 2)
 
 
 def test_re_anchoring_the_lmbda_range_keeps_every_scale():
