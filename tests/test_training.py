@@ -187,6 +187,9 @@ def test_stage_configs_keep_their_recorded_recipe():
     stage25 = _extends_with_optim(stage24, "default_stage25.yaml", seed=25, max_steps=7000,
                                   revived_rate_ramp=[1000, 7000])
     assert stage25.log.out.endswith("runs/v2s25") and stage25.log.val_every == 3500
+    stage26 = _extends_with_optim(stage25, "default_stage26.yaml", seed=26, max_steps=9000, lr=3e-5,
+                                  revived_rate_ramp=[])
+    assert stage26.log.out.endswith("runs/v2s26") and stage26.log.val_every == 4500
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
