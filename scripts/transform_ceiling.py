@@ -2,6 +2,7 @@
 """Is a model limited by its transforms or by the quantiser? Prints PSNR with and without rounding.
 
     .venv/bin/python scripts/transform_ceiling.py --data ../shared/data/kodak [--checkpoint CKPT] [--lmbdas 5]
+        [--fit-latent STEPS --crop 256 --limit 6]
 
 For λ values log-spaced over the model's trained range, the mean PSNR over
 the images of the folder (RGB, 8-bit) of three reconstructions:
@@ -12,6 +13,14 @@ the images of the folder (RGB, 8-bit) of three reconstructions:
   its PSNR is what the analysis and synthesis transforms can reach at that
   λ with no quantisation at all, the ceiling that more bits cannot pass;
 * the gap between the two, what rounding costs;
+* with ``--fit-latent STEPS``, ``fitted``: the decoder's input is a latent
+  fitted to the image itself, the encoder's y refined by Adam for STEPS steps
+  on the MSE of the synthesis' output (unquantised). It is what the
+  synthesis can reach with the best latent it can be given, so ``fitted``
+  minus ``unquantised`` is what the encoder's one-pass (amortised) inference
+  loses, and the fitted figure the synthesis' own ceiling. It costs a
+  forward and backward pass of the synthesis per step: ``--crop`` (a centre
+  crop of each image) and ``--limit`` keep it short;
 
 and how many of the latent's channels are live, carrying at least
 :data:`~pacp_codec.entropy.DEAD_CHANNEL_SHARE` of an image's bits (mean over
@@ -40,7 +49,27 @@ from pathlib import Path
 import numpy as np
 
 
-def ceiling(codec, arrays: list[np.ndarray], lmbdas: list[float]) -> list[dict]:
+#: Adam's step size for ``--fit-latent``, in latent units (a quantisation step is 1/m3(λ) of them).
+FIT_LR = 0.05
+
+
+def fitted_latent(model, x, y, lmbda: float, size: tuple[int, int], steps: int):
+    """y refined by Adam for ``steps`` steps on the MSE between the synthesis' output (cropped to ``size``) and x."""
+    import torch
+    import torch.nn.functional as F
+
+    h, w = size
+    z = y.detach().clone().requires_grad_(True)
+    optimiser = torch.optim.Adam([z], lr=FIT_LR)
+    with torch.enable_grad():
+        for _ in range(steps):
+            loss = F.mse_loss(model.synthesis(z, lmbda)[..., :h, :w], x[..., :h, :w])
+            (z.grad,) = torch.autograd.grad(loss, z)  # the model's own gradients are not needed
+            optimiser.step()
+    return z.detach()
+
+
+def ceiling(codec, arrays: list[np.ndarray], lmbdas: list[float], fit_steps: int = 0) -> list[dict]:
     import torch
 
     from pacp_codec.entropy import DEAD_CHANNEL_SHARE
@@ -52,7 +81,7 @@ def ceiling(codec, arrays: list[np.ndarray], lmbdas: list[float]) -> list[dict]:
     rows = []
     with torch.no_grad():
         for lmbda in lmbdas:
-            rounded, unquantised, live = [], [], []
+            rounded, unquantised, fitted, live = [], [], [], []
             for array in arrays:
                 h, w = array.shape[:2]
                 x, _ = pad_to_multiple(to_tensor(array), STRIDE)
@@ -60,12 +89,25 @@ def ceiling(codec, arrays: list[np.ndarray], lmbdas: list[float]) -> list[dict]:
                 offsets = eb._symbol_offsets(gain[0])  # as the range coder rounds
                 bits = eb.channel_bits(y, gain)
                 live.append(int((bits >= DEAD_CHANNEL_SHARE * bits.sum()).sum()))
-                for latent, scores in ((torch.round(y - offsets) + offsets, rounded), (y, unquantised)):
+                latents = [(torch.round(y - offsets) + offsets, rounded), (y, unquantised)]
+                if fit_steps:
+                    latents.append((fitted_latent(model, x, y, lmbda, (h, w), fit_steps), fitted))
+                for latent, scores in latents:
                     x_hat = model.synthesis(latent, lmbda).clamp(0, 1)[..., :h, :w]
                     scores.append(psnr(array, to_uint8(x_hat)))
             rows.append({"lmbda": lmbda, "rounded_psnr": float(np.mean(rounded)),
-                         "unquantised_psnr": float(np.mean(unquantised)), "live_channels": float(np.mean(live))})
+                         "unquantised_psnr": float(np.mean(unquantised)), "live_channels": float(np.mean(live)),
+                         **({"fitted_psnr": float(np.mean(fitted))} if fit_steps else {})})
     return rows
+
+
+def centre_crop(array: np.ndarray, size: int | None) -> np.ndarray:
+    """The central ``size`` x ``size`` pixels (fewer along a side that is shorter); the whole image for None."""
+    if size is None:
+        return array
+    h, w = array.shape[:2]
+    top, left = max(0, (h - size) // 2), max(0, (w - size) // 2)
+    return array[top : top + size, left : left + size]
 
 
 def main() -> int:
@@ -75,7 +117,12 @@ def main() -> int:
     p.add_argument("--lmbdas", type=int, default=5, help="how many λ, log-spaced over the trained range")
     p.add_argument("--limit", type=int, help="use only the first N images")
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--fit-latent", type=int, default=0, metavar="STEPS",
+                   help="also decode a latent fitted to each image by STEPS Adam steps (default 0: not)")
+    p.add_argument("--crop", type=int, help="use each image's central SIZE x SIZE pixels")
     args = p.parse_args()
+    if args.fit_latent < 0 or (args.crop is not None and args.crop < 1):
+        p.error("--fit-latent must be >= 0 and --crop positive")
     warnings.filterwarnings("ignore")
 
     import torch
@@ -91,13 +138,18 @@ def main() -> int:
     if not images:
         raise PacpError(f"no images in {args.data}")
     lo, hi = codec.lmbda_range
-    rows = ceiling(codec, [image.array for image in images], log_spaced(lo, hi, args.lmbdas))
-    print(f"{len(images)} images of {args.data}, mean PSNR (dB):")
+    arrays = [centre_crop(image.array, args.crop) for image in images]
+    rows = ceiling(codec, arrays, log_spaced(lo, hi, args.lmbdas), args.fit_latent)
+    crop = f", central {args.crop}x{args.crop} px" if args.crop else ""
+    print(f"{len(images)} images of {args.data}{crop}, mean PSNR (dB):")
+    fit_header = f" {'fitted (' + str(args.fit_latent) + ' steps)':>20} {'the encoder loses':>18}" if args.fit_latent else ""
     print(f"{'λ':>10} {'rounded':>9} {'unquantised':>12} {'rounding costs':>15} "
-          f"{'live channels (of ' + str(codec.model.config.M) + ')':>24}")
+          f"{'live channels (of ' + str(codec.model.config.M) + ')':>24}{fit_header}")
     for row in rows:
+        fit = (f" {row['fitted_psnr']:20.2f} {row['fitted_psnr'] - row['unquantised_psnr']:18.2f}"
+               if args.fit_latent else "")
         print(f"{row['lmbda']:10.5g} {row['rounded_psnr']:9.2f} {row['unquantised_psnr']:12.2f} "
-              f"{row['unquantised_psnr'] - row['rounded_psnr']:15.2f} {row['live_channels']:24.1f}")
+              f"{row['unquantised_psnr'] - row['rounded_psnr']:15.2f} {row['live_channels']:24.1f}{fit}")
     return 0
 
 

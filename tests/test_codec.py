@@ -137,8 +137,17 @@ def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, t
         assert abs(row["unquantised_psnr"] - row["rounded_psnr"]) > 1e-3, row
     assert rows[1]["rounded_psnr"] > rows[0]["rounded_psnr"]
     assert all(1 <= row["live_channels"] <= codec.model.config.M for row in rows)
+    # --fit-latent: a latent fitted to the image decodes better than the encoder's own
+    fitted = module.ceiling(codec, [image], [lo, hi], fit_steps=5)
+    for row, plain in zip(fitted, rows):
+        assert row["unquantised_psnr"] == plain["unquantised_psnr"]
+        assert row["fitted_psnr"] > row["unquantised_psnr"], row
+    assert module.centre_crop(sample_image, 50).shape == (50, 50, 3)
+    assert module.centre_crop(image, 80).shape == (64, 80, 3)
     bad = subprocess.run([sys.executable, str(script), "--data", str(tmp_path / "none")], capture_output=True, text=True)
     assert bad.returncode == 2 and "none" in bad.stderr and "Traceback" not in bad.stderr
+    bad = subprocess.run([sys.executable, str(script), "--data", "x", "--fit-latent", "-1"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--fit-latent" in bad.stderr and "Traceback" not in bad.stderr
 
 
 def test_klt_ceiling_script_rebuilds_blocks_from_their_first_coefficients(tmp_path):
