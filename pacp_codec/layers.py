@@ -166,8 +166,7 @@ class InPlaceGDN(GDN):
     ``y = x / sqrt(β + γ * x²)`` as CompressAI computes it, with the same
     parameters and the same result bit for bit, but the square root and the
     product overwrite the normalisation's own buffer instead of allocating two
-    more activations of the layer's size: 3-10 ms less per encode and per
-    decode of a 768x512 image on 2 cores. With gradients enabled (training)
+    more activations of the layer's size. With gradients enabled (training)
     CompressAI's pass runs unchanged, since autograd needs those buffers.
     """
 

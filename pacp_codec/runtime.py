@@ -5,8 +5,9 @@ back. glibc's ``malloc`` serves blocks above its mmap threshold with fresh
 ``mmap``s and returns free memory at the top of its heap to the system once it
 exceeds the trim threshold, so each layer's output (12.6 MB for the first
 layer of a 768x512 image) arrives as new pages that the kernel must fault in
-and zero: about 13,800 minor page faults and 50 ms of system time per encode of
-kodim01 on the project's 2-core AMD EPYC, as much per decode. Fixing both
+and zero: ``scripts/bench_codec.py`` counted 6,717 minor page faults and 22 ms of
+system time per encode of kodim01 on the project's 2-core AMD EPYC, 4,756 and
+11 ms per decode, and 7 and 332 with these settings. Fixing both
 thresholds keeps freed blocks in the heap for the next layer and the next
 image (``scripts/bench_codec.py`` times the codec with glibc's defaults and
 with these settings).

@@ -7,7 +7,8 @@
   ../shared/data is present, else a sample upscaled to 768x512) for the MAE,
   Pillow JPEG (quality 75) and CompressAI's bmshj2018_factorized(quality=3)
   (untrained weights: the same cost as trained ones), median of several runs,
-  and the MAE decoder's stages timed one by one; all of it first with glibc's
+  the MAE's minor page faults and system time per encode and decode, and
+  its decoder's stages timed one by one; all of it first with glibc's
   malloc as it comes, then with the settings the ``pacp`` command runs with
   (:func:`pacp_codec.runtime.tune_malloc`);
 * peak resident memory of a fresh process that encodes and decodes a
@@ -53,6 +54,19 @@ def median_time(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t)
     return statistics.median(times)
+
+
+def kernel_cost(fn, repeats: int) -> dict:
+    """Minor page faults and system CPU time per call of ``fn`` (this process only), after a warm-up call."""
+    import resource
+
+    fn()
+    before = resource.getrusage(resource.RUSAGE_SELF)
+    for _ in range(repeats):
+        fn()
+    after = resource.getrusage(resource.RUSAGE_SELF)
+    return {"minor_faults": (after.ru_minflt - before.ru_minflt) / repeats,
+            "system_s": (after.ru_stime - before.ru_stime) / repeats}
 
 
 def load_768x512(path: str | None) -> np.ndarray:
@@ -127,6 +141,8 @@ def bench_speed(image: np.ndarray, checkpoint: str | None, repeats: int, precisi
             "encode_s": median_time(lambda: codec.compress(image, lmbda), repeats),
             "decode_s": median_time(lambda: codec.decompress(data), repeats),
             "bpp": 8 * len(data) / (image.shape[0] * image.shape[1]),
+            "encode_kernel": kernel_cost(lambda: codec.compress(image, lmbda), repeats),
+            "decode_kernel": kernel_cost(lambda: codec.decompress(data), repeats),
             "stages": decode_stages(codec, data, repeats),
         }
 
@@ -240,6 +256,10 @@ def main() -> None:
         print(f"  (MAE at the middle λ: {next(iter(run['mae'].values()))['bpp']:.3f} bpp; "
               "compressai = bmshj2018_factorized(quality=3), untrained)")
         for precision, m in run["mae"].items():
+            print(f"  MAE {precision} per call, this process: "
+                  + ", ".join(f"{step} {m[step + '_kernel']['minor_faults']:.0f} minor page faults and "
+                              f"{1000 * m[step + '_kernel']['system_s']:.1f} ms of system time"
+                              for step in ("encode", "decode")))
             stages = m["stages"]
             print(f"  MAE {precision} decode stages, each alone (the slowest of the {stages['streams']} streams, "
                   "which decode in parallel; the check overlaps the synthesis in decode): "
