@@ -190,6 +190,8 @@ def test_stage_configs_keep_their_recorded_recipe():
     stage26 = _extends_with_optim(stage25, "default_stage26.yaml", seed=26, max_steps=9000, lr=3e-5,
                                   revived_rate_ramp=[])
     assert stage26.log.out.endswith("runs/v2s26") and stage26.log.val_every == 4500
+    stage27 = _extends_with_optim(stage26, "default_stage27.yaml", seed=27, max_steps=20000, lr=5e-5)
+    assert stage27.log.out.endswith("runs/v2s27") and stage27.log.val_every == 10000
     stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
     assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
 
