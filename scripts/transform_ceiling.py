@@ -31,7 +31,7 @@ A decoder trained on rounded latents (``quantization: mixed``) never saw an
 unrounded one, so how well it decodes y can change from one training stage
 to the next. Where rounding is fine (the upper λ) it can decode ŷ better
 than y, a negative cost (the README's Results give the shipped model's
-figures and earlier stages'). There the unquantised figure is no ceiling,
+figures, docs/training_log.md earlier stages'). There the unquantised figure is no ceiling,
 and the rounded one is what the transforms give.
 
 A ceiling that barely moves with λ and sits close to the rounded PSNR at the
