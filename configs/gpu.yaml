@@ -6,7 +6,7 @@
 # scripts/device_train.sh runs it on the device machine from the shipped weights
 # (--init pacp_codec/pretrained/mae_default.safetensors) and sets max_steps from a timing
 # probe (--max-steps overrides it): minutes of a GPU would train a new model to far below
-# the shipped one's 511.5k steps, but continue that one by tens of thousands.
+# the shipped one's 531.5k steps, but continue that one by tens of thousands.
 # Only what differs from default_stage15.yaml is given here.
 extends: default_stage15.yaml
 model:
