@@ -39,14 +39,8 @@ atomically after all links are done.
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
-from pacp_codec.commands import add_model_arguments
-
-from .cli import add_threads_argument
-
-DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "small.yaml"
 #: The sample frames a sender compresses (in name order; sender i takes number i mod their count).
 FRAME_GLOB = "dashcam_*.png"
 FORMAT = "pacp-pipeline/1"
@@ -63,17 +57,6 @@ UNITS = {
     "lmbda": "1 (the λ coded in the file)", "budget_bits": "bit (C · frame_interval)",
     "scaled_bits": "bit (r_achieved · d · frame_interval)", "frame_interval": "s", "width": "px", "height": "px",
 }
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default=str(DEFAULT_SCENARIO),
-                   help="scenario YAML (default: configs/scenarios/small.yaml of this checkout)")
-    p.add_argument("--out", default="out/pipeline", help="output folder (default out/pipeline)")
-    add_model_arguments(p)
-    p.add_argument("--lut", metavar="JSON", help="λ table of the model (default: the one beside the checkpoint)")
-    p.add_argument("--exact", action="store_true",
-                   help="search λ per frame to within 2%% of each link's byte budget instead of one encode at G(r)")
-    add_threads_argument(p)
 
 
 def _frames(samples: Path) -> list[Path]:
@@ -119,21 +102,10 @@ def _csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-def _print_table(rows: list[dict]) -> None:
-    from .demo import table_row
-
-    widths = [6, 15, 7, 7, 9, 9, 6, 6, 8, 7, 8, 4, 8]
-    print(table_row(["link", "frame", "r req", "r got", "req kbit", "got kbit", "bpp", "PSNR", "λ", "clamped",
-                "C·T kbit", "fits", "fits d·T"], widths))
-    for r in rows:
-        psnr = "n/a" if r["psnr"] is None else f"{r['psnr']:.2f}"
-        print(table_row([f"{r['tx']}→{r['rx']}", r["frame"], f"{r['r']:.4f}", f"{r['r_achieved']:.4f}",
-                    f"{r['requested_bits'] / 1e3:.1f}", f"{r['achieved_bits'] / 1e3:.1f}", f"{r['bpp']:.3f}", psnr,
-                    f"{r['lmbda']:.4g}", "yes" if r["clamped"] else "no", f"{r['budget_bits'] / 1e3:.0f}",
-                    "yes" if r["fits_frame"] else "NO", "yes" if r["fits_scaled"] else "NO"], widths))
-
-
-def run(args: argparse.Namespace) -> int:
+def run_pipeline(scenario, out: Path, *, checkpoint=None, precision: str = "auto", lut=None, exact: bool = False,
+                 threads: int = 1) -> dict:
+    """Runs the pipeline on ``scenario`` (a YAML path), writes ``out``/pipeline.json, pipeline.csv and the
+    links' files atomically once every link is done, and returns the pipeline.json record."""
     import warnings
 
     import numpy as np
@@ -143,33 +115,32 @@ def run(args: argparse.Namespace) -> int:
     from pacp_codec.image import load_image
     from pacp_codec.lut import RateTargetWarning, load_table_for
     from pacp_optimizer.algorithm import pacp
-    from pacp_optimizer.cli import output_folder
     from pacp_optimizer.output import json_number, json_bytes
     from pacp_optimizer.problem import build_problem
     from pacp_optimizer.scenario import load_scenario
     from pacp_optimizer.verify import verify
 
-    from .cli import torch_threads
-    from .demo import SAMPLES
+    from pacp_codec.runtime import torch_threads
 
-    out = output_folder(args.out)
+    from .samples import SAMPLES
+
     frames = _frames(SAMPLES)
-    scn = load_scenario(args.scenario)
-    codec = Codec.from_checkpoint(args.checkpoint, args.precision)
-    table = load_table_for(codec, args.lut, required=not args.exact)
+    scn = load_scenario(scenario)
+    codec = Codec.from_checkpoint(checkpoint, precision)
+    table = load_table_for(codec, lut, required=not exact)
     problem = build_problem(scn)
     alloc = pacp(problem)
     verify(problem, alloc)
     frame_interval = 1.0 / scn.compute.frames_per_s
     images = {}
     rows, files = [], {}
-    with torch_threads(args.threads):
+    with torch_threads(threads):
         for l in np.flatnonzero(alloc.s):
             frame = frames[int(problem.tx[l]) % len(frames)]
             image = images.setdefault(frame, load_image(frame))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RateTargetWarning)  # summarised below, one line for all links
-                result = codec.compress_to_rate(image, ratio=float(alloc.r[l]), exact=args.exact, lut=table)
+                result = codec.compress_to_rate(image, ratio=float(alloc.r[l]), exact=exact, lut=table)
             decoded = codec.decompress(result.data)
             row = _link_record(problem, alloc, int(l), frame, image, result, decoded, frame_interval)
             rows.append(row)
@@ -184,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         "format": FORMAT,
         "scenario": {"name": scn.name, "source": scn.source, "seed": scn.seed},
         "model": {"model_id": codec.model_id.hex(), "checkpoint": str(codec.checkpoint_path)},
-        "mode": "exact" if args.exact else "table",
+        "mode": "exact" if exact else "table",
         "lut": lut,
         "frame_interval": frame_interval,
         "scenario_data_per_frame_Mbit": scn.compute.local_data_Mbit_per_frame,
@@ -212,14 +183,4 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_bytes(out / "pipeline.json", json_bytes(doc))
     atomic_write_text(out / "pipeline.csv", _csv(rows))
 
-    source = f"table mode, λ table {table.info.get('path')}" if not args.exact else "exact mode"
-    print(f"{scn.name}: {len(rows)} of {problem.m} candidate links chosen (K = {problem.K}), U = {alloc.utility:.4f}; "
-          f"{source}; frame interval T = {frame_interval:g} s")
-    _print_table(rows)
-    if clamped:
-        reach = (f"the table spans r in [{table.ratio_range[0]:.5f}, {table.ratio_range[1]:.5f}]" if not args.exact
-                 else "no λ of the model's range reaches them")
-        warnings.warn(f"{clamped} of {len(rows)} links ask for a ratio the codec cannot produce ({reach}); "
-                      "coded at the nearest achievable rate, flagged 'clamped' in pipeline.json", RateTargetWarning, stacklevel=2)
-    print(f"wrote {out / 'pipeline.json'}, {out / 'pipeline.csv'} and {len(files)} files in {out / 'links'}")
-    return 0
+    return doc

@@ -53,6 +53,7 @@ import dataclasses
 import math
 import typing
 from dataclasses import dataclass, field
+from importlib.resources import files
 from pathlib import Path
 
 import yaml
@@ -63,6 +64,14 @@ from pacp_codec.errors import ConfigError
 class ScenarioError(ConfigError):
     """A scenario file is malformed, or its constraints cannot be met."""
 
+
+
+def scenario_path(name: str) -> Path:
+    """The shipped scenario ``name`` (``small``, ``paper_default``): package data ``pacp_configs/scenarios/NAME.yaml``."""
+    path = Path(str(files("pacp_configs"))) / "scenarios" / f"{name}.yaml"
+    if not path.is_file():
+        raise ConfigError(f"no shipped scenario {name!r} (expected {path})")
+    return path
 
 def _f(unit: str, lo: float | None = None, hi: float | None = None, *, open_lo: bool = False, doc: str = ""):
     """A dataclass field with its unit and admissible range (checked by the loader)."""

@@ -20,9 +20,12 @@ process-wide, so a library user opts in with :func:`tune_malloc`, as the
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import platform
+
+from .errors import ConfigError
 
 #: glibc's ``mallopt`` parameter numbers (malloc.h).
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
@@ -39,3 +42,18 @@ def tune_malloc() -> bool:
     libc = ctypes.CDLL(ctypes.util.find_library("c"))
     results = [libc.mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD), libc.mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD)]
     return all(results)  # both are set even if the first is refused
+
+
+@contextlib.contextmanager
+def torch_threads(threads: int):
+    """Runs the block with PyTorch's intra-op thread count (the model and MS-SSIM) at ``threads``, then restores it."""
+    import torch
+
+    if threads < 1:
+        raise ConfigError(f"--threads must be at least 1, got {threads}")
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)

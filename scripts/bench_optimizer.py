@@ -112,6 +112,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    from pacp_codec.cli import run_guarded
+    from pacp_cli.main import run_guarded
 
     sys.exit(run_guarded(Path(__file__).name, main))

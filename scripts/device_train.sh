@@ -15,11 +15,12 @@ if [ -z "${SKIP_WHEELS:-}" ]; then
 fi
 # The repository's folders under their installed names (pyproject's package-dir), without pip.
 links=$(mktemp -d)
-ln -s "$PWD/pacp_codec" "$links/pacp_codec"; ln -s "$PWD/training" "$links/pacp_training"
+ln -s "$PWD/pacp_codec" "$links/pacp_codec"; ln -s "$PWD/cli" "$links/pacp_cli"; ln -s "$PWD/training" "$links/pacp_training"
 ln -s "$PWD/eval" "$links/pacp_eval"; ln -s "$PWD/optimizer" "$links/pacp_optimizer"
+ln -s "$PWD/configs" "$links/pacp_configs"; ln -s "$PWD/samples" "$links/pacp_samples"
 export PYTHONPATH=$links:${PYTHONPATH:-} PYTHONUNBUFFERED=1
 $PY -c "import torch, compressai; print('torch', torch.__version__, 'cuda', torch.cuda.is_available(), 'compressai', compressai.__version__)"
-train() { $PY -m pacp_codec.cli train --config configs/gpu.yaml --init pacp_codec/pretrained/mae_default.safetensors "$@"; }
+train() { $PY -m pacp_cli train --config configs/gpu.yaml --init pacp_codec/pretrained/mae_default.safetensors "$@"; }
 probe_steps=${PROBE_STEPS:-300}
 t0=$(date +%s.%N)
 train --out /tmp/pacp_probe --max-steps "$probe_steps" > "$OUT/probe.log" 2>&1

@@ -19,7 +19,7 @@ warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", c
 def one_torch_thread():
     """One PyTorch thread for the whole session, as the CLI's eval/lut/demo default:
     on a 2-core machine shared with other work, two threads run several times slower."""
-    from pacp_eval.cli import torch_threads
+    from pacp_codec.runtime import torch_threads
 
     with torch_threads(1):
         yield

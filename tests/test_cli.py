@@ -16,7 +16,7 @@ SAMPLE = Path(__file__).resolve().parents[1] / "samples" / "dashcam_000.png"
 
 
 def pacp(*args, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pacp_codec.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "pacp_cli", *map(str, args)],
                           capture_output=True, text=True, cwd=cwd)
 
 
@@ -99,7 +99,7 @@ def test_closed_stdout_ends_quietly(tmp_path):
     read_end, write_end = os.pipe()
     os.close(read_end)  # every write to stdout now fails with EPIPE
     with os.fdopen(write_end, "wb") as stdout:
-        proc = subprocess.run([sys.executable, "-m", "pacp_codec.cli", "info", str(out)],
+        proc = subprocess.run([sys.executable, "-m", "pacp_cli", "info", str(out)],
                               stdout=stdout, stderr=subprocess.PIPE, text=True)
     assert proc.returncode == 141
     assert proc.stderr == ""

@@ -1,4 +1,4 @@
-"""BD-rate / BD-quality (pacp_eval.bd, scripts/compare_rd.py) and crossovers (scripts/crossovers.py) against hand-computed cases."""
+"""BD-rate / BD-quality (pacp_eval.bd, ``pacp compare``) and crossovers (``pacp crossovers``) against hand-computed cases."""
 
 import json
 import math
@@ -14,6 +14,9 @@ from pacp_eval.bd import bd_delta
 # PSNR rises 3 dB per doubling of rate: q = 28 + 3·log2(r / 0.2)
 RATES = [0.2, 0.4, 0.8, 1.6, 3.2]
 PSNR = [28.0, 31.0, 34.0, 37.0, 40.0]
+
+#: the `pacp` command of this interpreter
+PACP = [sys.executable, "-m", "pacp_cli"]
 
 
 def test_curve_against_itself_is_zero():
@@ -48,8 +51,8 @@ def test_too_few_points_or_no_overlap_is_nan_with_a_note():
     assert math.isnan(d["bd_rate"]) and "do not overlap" in d["note"]
 
 
-def test_compare_rd_script_reports_the_bd_rate_between_two_eval_runs(tmp_path):
-    """scripts/compare_rd.py: the same curve at 2^(-1/3) of the rate (+1 dB at 3 dB/doubling) is BD-rate -20.6 %."""
+def test_compare_reports_the_bd_rate_between_two_eval_runs(tmp_path):
+    """pacp compare: the same curve at 2^(-1/3) of the rate (+1 dB at 3 dB/doubling) is BD-rate -20.6 %."""
 
     def write(name, scale):
         mean = [{"bpp": r * scale, "psnr": q, "ms_ssim_db": q - 15} for r, q in zip(RATES, PSNR)]
@@ -57,17 +60,16 @@ def test_compare_rd_script_reports_the_bd_rate_between_two_eval_runs(tmp_path):
         path.write_text(json.dumps({"codecs": {"mae": {"mean": mean}}}))
         return str(path)
 
-    script = Path(__file__).resolve().parents[1] / "scripts" / "compare_rd.py"
-    out = subprocess.run([sys.executable, str(script), write("old.json", 1.0), write("new.json", 2 ** (-1 / 3))],
+    out = subprocess.run([*PACP, "compare", write("old.json", 1.0), write("new.json", 2 ** (-1 / 3))],
                          capture_output=True, text=True, check=True).stdout
     assert out.count("BD-rate -20.6 %, BD-quality +1.00 dB") == 2
-    bad = subprocess.run([sys.executable, str(script), str(tmp_path / "none.json"), write("new.json", 1.0)],
+    bad = subprocess.run([*PACP, "compare", str(tmp_path / "none.json"), write("new.json", 1.0)],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and "none.json" in bad.stderr and "Traceback" not in bad.stderr
 
 
-def test_crossovers_script_finds_where_two_codecs_curves_cross(tmp_path):
-    """scripts/crossovers.py: 3 dB per doubling against 6 dB per doubling through (0.8 bpp, 34 dB) cross at 0.8."""
+def test_crossovers_finds_where_two_codecs_curves_cross(tmp_path):
+    """pacp crossovers: 3 dB per doubling against 6 dB per doubling through (0.8 bpp, 34 dB) cross at 0.8."""
     anchor = [34.0 + 6 * math.log2(r / 0.8) for r in RATES]
     record = {"codecs": {
         "mae": {"mean": [{"bpp": r, "psnr": q, "ms_ssim_db": q - 15} for r, q in zip(RATES, PSNR)]},
@@ -75,19 +77,18 @@ def test_crossovers_script_finds_where_two_codecs_curves_cross(tmp_path):
     }}
     path = tmp_path / "rd.json"
     path.write_text(json.dumps(record))
-    script = Path(__file__).resolve().parents[1] / "scripts" / "crossovers.py"
-    out = subprocess.run([sys.executable, str(script), str(path), "--at", "0.4", "5"],
+    out = subprocess.run([*PACP, "crossovers", str(path), "--at", "0.4", "5"],
                          capture_output=True, text=True, check=True).stdout
     assert out.count("mae crosses jpeg at 0.800 bpp; ahead from the low end: mae then jpeg") == 2, out
     assert out.count("0.400 bpp: mae 31.00, jpeg 28.00 (+3.00)") == 1, out
     assert out.count("3.200 bpp: mae 40.00, jpeg 46.00 (-6.00)") == 1, out
     assert out.count("5.000 bpp: outside the range both cover") == 2, out
     read_end, write_end = os.pipe()
-    os.close(read_end)  # `crossovers.py ... | head -0`: scripts end as quietly as `pacp` does
+    os.close(read_end)  # `pacp crossovers ... | head -0` ends quietly
     with os.fdopen(write_end, "wb") as stdout:
-        gone = subprocess.run([sys.executable, str(script), str(path)], stdout=stdout, stderr=subprocess.PIPE, text=True)
+        gone = subprocess.run([*PACP, "crossovers", str(path)], stdout=stdout, stderr=subprocess.PIPE, text=True)
     assert (gone.returncode, gone.stderr) == (141, "")
     record["codecs"]["jpeg"] = record["codecs"]["mae"]
     path.write_text(json.dumps(record))
-    same = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True, check=True).stdout
+    same = subprocess.run([*PACP, "crossovers", str(path)], capture_output=True, text=True, check=True).stdout
     assert same.count("mae does not cross jpeg; ahead from the low end: neither") == 2, same

@@ -9,7 +9,7 @@ import re
 import pytest
 from PIL import Image
 
-from pacp_codec.cli import main
+from pacp_cli.main import main
 from pacp_eval.codecs import QUALITIES
 from pacp_codec.image import load_image
 

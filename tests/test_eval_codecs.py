@@ -10,7 +10,7 @@ from pacp_codec.errors import ConfigError, ImageError
 from pacp_codec.image import load_image
 from pacp_codec.metrics import psnr
 from pacp_eval import codecs as codecs_mod
-from pacp_eval.cli import CODEC_NAMES
+from pacp_eval.folder import CODEC_NAMES
 from pacp_eval.codecs import CODECS, select
 from pacp_eval.data import load_folder
 

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from PIL import Image
 
-from pacp_codec.cli import main
+from pacp_cli.main import main
 from pacp_codec.image import load_image
 from pacp_codec.lut import (
     LambdaTable, LutError, RateTargetWarning, bpp_from_ratio, build_table, default_table_path, load_table_for,

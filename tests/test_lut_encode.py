@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pacp_codec.cli import main
+from pacp_cli.main import main
 from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec, bits_per_pixel
 from pacp_codec.image import load_image
 from pacp_codec.lut import (

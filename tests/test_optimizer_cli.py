@@ -17,7 +17,7 @@ SMALL = ROOT / "configs" / "scenarios" / "small.yaml"
 
 
 def pacp(*args, cwd=ROOT):
-    return subprocess.run([sys.executable, "-m", "pacp_codec.cli", "optimize", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+    return subprocess.run([sys.executable, "-m", "pacp_cli", "optimize", *map(str, args)], capture_output=True, text=True, cwd=cwd)
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +126,7 @@ def pacp_without_torch(*args):
     """``pacp optimize ARGS`` in a fresh interpreter that fails if anything imported torch."""
     code = (
         "import sys\n"
-        "from pacp_codec.cli import main\n"
+        "from pacp_cli.main import main\n"
         "rc = main(sys.argv[1:])\n"
         "assert 'torch' not in sys.modules, 'pacp optimize imported torch'\n"
         "sys.exit(rc)\n"

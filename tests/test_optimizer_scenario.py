@@ -101,7 +101,7 @@ def test_replace_is_checked_like_a_file():
 def test_package_never_imports_torch_and_cli_imports_nothing_heavy():
     code = (
         "import sys\n"
-        "import pacp_optimizer.cli\n"
+        "import pacp_cli.commands.optimize\n"
         "heavy = [m for m in ('cv2', 'cvxpy', 'matplotlib', 'numpy', 'torch') if m in sys.modules]\n"
         "assert heavy == [], heavy\n"
         "import pacp_optimizer.algorithm, pacp_optimizer.baselines, pacp_optimizer.sweep, pacp_optimizer.output\n"

@@ -20,7 +20,7 @@ import pytest
 import yaml
 
 from pacp_codec.bitstream import bits_per_pixel
-from pacp_codec.cli import main
+from pacp_cli.main import main
 from pacp_codec.codec import DEFAULT_CHECKPOINT
 from pacp_codec.image import load_image
 from pacp_codec.lut import RateTargetWarning

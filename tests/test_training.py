@@ -82,7 +82,7 @@ def test_empty_data_folder_is_an_error(tmp_path):
 def test_cli_reports_config_error_without_traceback(tmp_path):
     bad = write_config(tmp_path, optim={"max_stepz": 3})
     proc = subprocess.run(
-        [sys.executable, "-m", "pacp_codec.cli", "train", "--config", str(bad)],
+        [sys.executable, "-m", "pacp_cli", "train", "--config", str(bad)],
         capture_output=True, text=True,
     )
     assert proc.returncode == 2
@@ -211,7 +211,7 @@ def test_configs_that_continue_the_shipped_model_match_it(name):
 
 def test_print_config_shows_the_resolved_chain(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "pacp_codec.cli", "train", "--config", str(REPO / "configs" / "default_stage15.yaml"),
+        [sys.executable, "-m", "pacp_cli", "train", "--config", str(REPO / "configs" / "default_stage15.yaml"),
          "--train-data", str(REPO / "samples"), "--val-data", str(REPO / "samples"),
          "--out", str(tmp_path / "run"), "--precision", "fp32", "--print-config"],
         capture_output=True, text=True,
@@ -304,7 +304,7 @@ def test_revived_rate_ramp_frees_the_revived_channels_then_ramps_them_in_and_sur
         return load_config(write_config(tmp_path, log={"out": str(tmp_path / out), "ckpt_every": 4},
                                         optim={"max_steps": 8, "revived_rate_ramp": [2, 6]}))
 
-    with pytest.raises(ConfigError, match="needs --init with a model written by scripts/revive_latents.py"):
+    with pytest.raises(ConfigError, match="needs --init with a model written by `pacp revive`"):
         Trainer(config("plain"))
     cfg = config("a")
     save_model(ModulatedAutoencoder(cfg.model), tmp_path / "revived.safetensors", revived_channels=[0, 3])
@@ -411,7 +411,7 @@ def test_best_model_is_the_lowest_validation_cost_and_resume_keeps_it(tmp_path, 
 
 
 def test_train_cli_names_the_last_and_the_best_model(tmp_path, capsys):
-    from pacp_codec.cli import main
+    from pacp_cli.main import main
 
     cfg = write_config(tmp_path, log={"val_every": 2}, optim={"max_steps": 2})
     assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--threads", "1"]) == 0
@@ -450,7 +450,7 @@ def test_torchrun_two_processes(tmp_path):
                        data={"val": ""})
     proc = subprocess.run(
         [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
-         "-m", "pacp_codec.cli", "train", "--config", str(cfg), "--threads", "1"],
+         "-m", "pacp_cli", "train", "--config", str(cfg), "--threads", "1"],
         capture_output=True, text=True, timeout=300,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -464,7 +464,7 @@ def test_frames_then_fine_tune_from_weights(tmp_path):
     import numpy as np
 
     from pacp_codec.checkpoint import load_model, save_model
-    from pacp_codec.cli import main
+    from pacp_cli.main import main
 
     video = tmp_path / "cam.avi"
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (96, 80))
@@ -521,27 +521,25 @@ def test_frames_then_fine_tune_from_weights(tmp_path):
         Trainer(other, init=str(tmp_path / "base.safetensors"))
 
 
-def test_revive_latents_script_gives_dead_channels_bits_without_changing_the_decoded_image(tmp_path):
-    """scripts/revive_latents.py: dead latent channels get bits again, x̂ stays; no dead channel or a
+def test_revive_gives_dead_channels_bits_without_changing_the_decoded_image(tmp_path):
+    """pacp revive: dead latent channels get bits again, x̂ stays; no dead channel or a
     missing folder is a clean error; --centre moves only the dead channels' bias, to mean zero."""
-    import importlib.util
-
     from pacp_codec.checkpoint import load_model, save_model
     from pacp_codec.models import MAEConfig, ModulatedAutoencoder
 
     torch.manual_seed(0)
     model = ModulatedAutoencoder(MAEConfig(N=16, M=24, hidden=8)).eval()
-    script = REPO / "scripts" / "revive_latents.py"
-    spec = importlib.util.spec_from_file_location("revive_latents", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    from pacp_cli.main import main
+    from pacp_training.revive import centre_channels
+
+    script = "pacp_cli"
     samples = str(REPO / "samples")
     save_model(model, tmp_path / "alive.safetensors")
     small = ["--data", samples, "--crops", "4", "--crop", "64", "--fit-steps", "5", "--threads", "1"]
-    none = subprocess.run([sys.executable, str(script), "--init", str(tmp_path / "alive.safetensors"),
+    none = subprocess.run([sys.executable, "-m", script, "revive", "--init", str(tmp_path / "alive.safetensors"),
                            "--out", str(tmp_path / "x.safetensors"), *small], capture_output=True, text=True)
     assert none.returncode == 2 and "no dead latent channel" in none.stderr and "Traceback" not in none.stderr
-    missing = subprocess.run([sys.executable, str(script), "--init", str(tmp_path / "alive.safetensors"),
+    missing = subprocess.run([sys.executable, "-m", script, "revive", "--init", str(tmp_path / "alive.safetensors"),
                               "--out", str(tmp_path / "x.safetensors"), *small, "--data", str(tmp_path / "no")],
                              capture_output=True, text=True)
     assert missing.returncode == 2 and str(tmp_path / "no") in missing.stderr and "Traceback" not in missing.stderr
@@ -551,7 +549,7 @@ def test_revive_latents_script_gives_dead_channels_bits_without_changing_the_dec
     with torch.no_grad():  # the E-layer's output for m3 of channels 0-7 at e^-12: they carry nothing
         model.modulation.out.bias[2 * 16 + dead] = -12.0
     save_model(model, tmp_path / "dead.safetensors")
-    assert module.main(["--init", str(tmp_path / "dead.safetensors"), "--out", str(tmp_path / "revived.safetensors"),
+    assert main(["revive", "--init", str(tmp_path / "dead.safetensors"), "--out", str(tmp_path / "revived.safetensors"),
                         *small]) == 0
     revived, _ = load_model(tmp_path / "revived.safetensors")
     revived.eval()
@@ -580,7 +578,7 @@ def test_revive_latents_script_gives_dead_channels_bits_without_changing_the_dec
     activations = []
     hook = model.g_a[-1].register_forward_hook(lambda _, __, out: activations.append(out))
     weights = {name: p.clone() for name, p in model.named_parameters()}
-    module.centre_channels(model, crops, lmbdas, dead)
+    centre_channels(model, crops, lmbdas, dead)
     with torch.no_grad():
         model.analysis(crops, lmbdas)
     hook.remove()
@@ -591,7 +589,7 @@ def test_revive_latents_script_gives_dead_channels_bits_without_changing_the_dec
             torch.testing.assert_close(p, weights[name], rtol=0, atol=0)
     torch.testing.assert_close(model.g_a[-1].bias[8:], weights["g_a.2.bias"][8:], rtol=0, atol=0)
     save_model(model, tmp_path / "far.safetensors")
-    centred = subprocess.run([sys.executable, str(script), "--init", str(tmp_path / "far.safetensors"), "--out",
+    centred = subprocess.run([sys.executable, "-m", script, "revive", "--init", str(tmp_path / "far.safetensors"), "--out",
                               str(tmp_path / "centred.safetensors"), *small, "--centre"], capture_output=True, text=True)
     assert centred.returncode == 0, centred.stderr
     assert centred.stdout.count("dB before") == 3

@@ -41,7 +41,7 @@ class OptimConfig:
     lr_gamma: float = 0.3
     warmup_steps: int = 0  # linear learning-rate ramp over a run's first steps (Trainer._lr)
     # [start, end] steps: the rate's gradient into revived latent channels (--init from
-    # scripts/revive_latents.py) is off before start and ramps to full at end (Trainer._rate_grad)
+    # `pacp revive`) is off before start and ramps to full at end (Trainer._rate_grad)
     revived_rate_ramp: list = field(default_factory=list)
     clip_grad: float = 1.0
     distortion: str = "mse"  # "mse": R + λ·255²·MSE; "ms-ssim": R + λ·(1 - MS-SSIM)

@@ -123,7 +123,7 @@ class Trainer:
         self.loss_ema: float | None = None
         #: The lowest validation R-D cost (:func:`rd_cost`) so far and its step; that model is BEST_MODEL_NAME.
         self.best: dict | None = None
-        #: Latent channels that scripts/revive_latents.py revived in the --init model (its provenance).
+        #: Latent channels that `pacp revive` revived in the --init model (its provenance).
         self.revived_channels: list[int] = []
         if resume and init:
             raise CheckpointError("use either --resume (continue a run) or --init (start from weights), not both")
@@ -133,7 +133,7 @@ class Trainer:
             self._load(resume)
         if o.revived_rate_ramp and not self.revived_channels:
             raise ConfigError("optim.revived_rate_ramp needs --init with a model written by "
-                              "scripts/revive_latents.py (or --resume of such a run): this run has no revived channels")
+                              "`pacp revive` (or --resume of such a run): this run has no revived channels")
         self.snapshot = self._state()
 
         self.train_images = load_folder(cfg.data.train, min_side=cfg.data.crop)

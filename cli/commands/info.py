@@ -11,10 +11,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bitstream import bits_per_pixel, unpack
-    from ..errors import BitstreamError
-    from ..lut import ratio_from_bpp
-    from ..models import STRIDE
+    from pacp_codec.bitstream import bits_per_pixel, unpack
+    from pacp_codec.errors import BitstreamError
+    from pacp_codec.lut import ratio_from_bpp
+    from pacp_codec.models import STRIDE
 
     path = Path(args.input)
     if not path.is_file():

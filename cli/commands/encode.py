@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from . import add_model_arguments
+from ..arguments import add_model_arguments
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,11 +29,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..codec import Codec, bits_per_pixel
-    from ..errors import ConfigError
-    from ..fileio import atomic_write_bytes
-    from ..image import load_image
-    from ..lut import ratio_from_bpp
+    from pacp_codec.codec import Codec, bits_per_pixel
+    from pacp_codec.errors import ConfigError
+    from pacp_codec.fileio import atomic_write_bytes
+    from pacp_codec.image import load_image
+    from pacp_codec.lut import ratio_from_bpp
 
     if args.lmbda is not None and (args.exact or args.lut):
         raise ConfigError("--exact and --lut go with --ratio or --bpp, not with --lmbda")

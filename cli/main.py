@@ -1,7 +1,8 @@
 """The ``pacp`` command line.
 
-Every sub-command lives next to the code it drives and registers itself here
-with ``add_arguments``/``run``. Errors caused by the user's input
+Every sub-command is a module of :mod:`pacp_cli.commands` with
+``add_arguments``/``run``; building the parser imports only those modules,
+which import the packages they drive when they run. Errors caused by the user's input
 (:class:`~pacp_codec.errors.PacpError`) are printed as one line and exit with
 status 2; nothing is left half-written, since every output is written atomically.
 A reader that closes standard output early (``pacp ... | head``) ends the command
@@ -19,29 +20,33 @@ import sys
 import warnings
 from typing import Callable
 
-from .errors import PacpError
-from .runtime import tune_malloc
+from pacp_codec.errors import PacpError
+from pacp_codec.runtime import tune_malloc
 
-#: sub-command -> (module with add_arguments/run, one-line help)
+#: sub-command (the module pacp_cli.commands.NAME) -> one-line help
 COMMANDS = {
-    "encode": ("pacp_codec.commands.encode", "compress an image into a .pacp file"),
-    "decode": ("pacp_codec.commands.decode", "decode a .pacp file into an image"),
-    "info": ("pacp_codec.commands.info", "show the header of a .pacp file"),
-    "lut": ("pacp_eval.calibrate", "measure the λ table G(r) of a model on a calibration folder"),
-    "eval": ("pacp_eval.cli", "R-D evaluation against JPEG, WebP, AVIF, JPEG 2000: rd.json, plots, report.html"),
-    "demo": ("pacp_eval.demo", "compress the bundled sample images and report quality beside JPEG"),
-    "train": ("pacp_training.cli", "train the modulated autoencoder from a YAML config"),
-    "frames": ("pacp_training.frames", "cut frames of a video into PNGs (RSU fine-tuning data)"),
-    "optimize": ("pacp_optimizer.cli", "priority-aware link/rate allocation (Algorithm 2) for a scenario, or the paper's sweeps"),
-    "pipeline": ("pacp_eval.pipeline", "scenario → allocation → codec at each link's ratio → decode, on the sample frames: bits, PSNR, fit"),
+    "encode": "compress images into .pacp files",
+    "decode": "decode .pacp files into images",
+    "info": "show the header of a .pacp file",
+    "lut": "measure the λ table G(r) of a model on a calibration folder",
+    "eval": "R-D evaluation against JPEG, WebP, AVIF, JPEG 2000: rd.json, plots, report.html",
+    "compare": "compare two R-D evaluations (rd.json): BD-rate and BD-quality of B against A",
+    "crossovers": "where the MAE's mean R-D curve crosses JPEG's, and the gaps at given rates",
+    "demo": "compress the bundled sample images and report quality beside JPEG",
+    "train": "train the modulated autoencoder from a YAML config",
+    "revive": "revive a model's dead latent channels (a step of the default recipe)",
+    "frames": "cut frames of a video into PNGs (RSU fine-tuning data)",
+    "optimize": "priority-aware link/rate allocation (Algorithm 2) for a scenario, or the paper's sweeps",
+    "pipeline": "scenario → allocation → codec at each link's ratio → decode, on the sample frames: bits, PSNR, fit",
 }
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pacp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, (module, help_text) in COMMANDS.items():
+    for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
+        module = f"pacp_cli.commands.{name}"
         p.set_defaults(module=module)
         importlib.import_module(module).add_arguments(p)
     return parser

@@ -1,9 +1,4 @@
-#!/usr/bin/env python
-"""Finds the dead latent channels of a model and writes a copy in which they can learn again.
-
-    .venv/bin/python scripts/revive_latents.py --init MODEL --data DIR --out REVIVED
-        [--dead-share 1e-3] [--target-std 0.5] [--centre] [--fit-steps 400] [--crops 256] [--seed 0]
-        [--threads 2]
+"""Finds the dead latent channels of a model and makes a copy in which they can learn again (``pacp revive``).
 
 A channel is dead when it carries less than ``--dead-share`` of the bits at
 the model's largest λ on the first 64 of the random crops drawn from ``--data``. Each dead
@@ -32,11 +27,9 @@ ramp brought their rate in, see docs/training_log.md).
 
 from __future__ import annotations
 
-import argparse
 import copy
 import math
-import sys
-from pathlib import Path
+from dataclasses import dataclass
 
 import torch
 
@@ -95,80 +88,58 @@ def probe_psnr(model, images: torch.Tensor, lmbda: float) -> float:
     return float(-10 * torch.log10(((x_hat - images) ** 2).mean()))
 
 
-def main(argv: list[str] | None = None) -> int:
-    from pacp_codec.checkpoint import load_model, save_model
-    from pacp_codec.entropy import DEAD_CHANNEL_SHARE
+@dataclass
+class Revival:
+    """The outcome of :func:`revive`: the new model, which channels were dead, and the rates before and after."""
+
+    model: object
+    dead: torch.Tensor
+    #: (λ, bpp before, bpp after, bpp of the revived channels after, PSNR before, PSNR after) at three λ;
+    #: the PSNRs only with ``centre`` (else None)
+    probes: list[tuple]
+
+
+def revive(model, images: list, *, dead_share: float, target_std: float = 0.5, centre: bool = False,
+           fit_steps: int = 400, crops: int = 256, crop: int = 128, seed: int = 0) -> Revival:
+    """Revives the dead latent channels of ``model`` (see the module's docstring) on random crops of ``images``.
+
+    Raises :class:`~pacp_codec.errors.PacpError` when no channel is dead.
+    """
     from pacp_codec.errors import PacpError
-    from pacp_training.data import RandomCrops, load_folder
 
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--init", required=True, help="model file to revive")
-    parser.add_argument("--data", required=True, help="folder of training images")
-    parser.add_argument("--out", required=True, help="model file to write")
-    parser.add_argument("--dead-share", type=float, default=DEAD_CHANNEL_SHARE,
-                        help="a channel with a smaller share of the bits is dead (default %(default)g)")
-    parser.add_argument("--target-std", type=float, default=0.5,
-                        help="revived symbols' standard deviation at the largest λ, in quantisation steps "
-                             "(default %(default)g)")
-    parser.add_argument("--centre", action="store_true",
-                        help="first give the dead channels mean zero before their GDN (centre_channels); "
-                             "changes x̂ a little")
-    parser.add_argument("--fit-steps", type=int, default=400,
-                        help="Adam steps fitting the revived channels' densities (default %(default)d)")
-    parser.add_argument("--crops", type=int, default=256,
-                        help="random training crops for the analysis and the fit (default %(default)d)")
-    parser.add_argument("--crop", type=int, default=128, help="crop size in pixels (default %(default)d)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the crops and partners (default %(default)d)")
-    parser.add_argument("--threads", type=int, default=2, help="CPU threads (default %(default)d)")
-    args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    from .data import RandomCrops
 
-    model, _ = load_model(args.init)
     model.eval()
-    generator = torch.Generator().manual_seed(args.seed)
-    images = load_folder(args.data, min_side=args.crop)
-    crops = RandomCrops(images, args.crop, generator).batch(args.crops)
-    probe = crops[: min(64, len(crops))]
+    generator = torch.Generator().manual_seed(seed)
+    batch = RandomCrops(images, crop, generator).batch(crops)
+    probe = batch[: min(64, len(batch))]
     lo, hi = model.lmbda_range
-
     with torch.no_grad():
         y, gain_hi = model.analysis(probe, hi)
         bits = model.entropy_bottleneck.channel_bits(y, gain_hi)  # = bits_per_channel(model, probe, hi)
-    dead = torch.nonzero(bits < args.dead_share * bits.sum()).flatten()
-    live = torch.nonzero(bits >= args.dead_share * bits.sum()).flatten()
+    dead = torch.nonzero(bits < dead_share * bits.sum()).flatten()
+    live = torch.nonzero(bits >= dead_share * bits.sum()).flatten()
     if len(dead) == 0:
-        raise PacpError(f"{args.init}: no dead latent channel (each carries at least {args.dead_share:g} "
-                        f"of the bits at λ {hi:g})")
+        raise PacpError(f"no dead latent channel (each carries at least {dead_share:g} of the bits at λ {hi:g})")
     like = live[torch.randint(len(live), (len(dead),), generator=generator)]
-    lmbdas = torch.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * torch.rand(len(crops), generator=generator))
+    lmbdas = torch.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * torch.rand(len(batch), generator=generator))
     source = model
-    if args.centre:
+    if centre:
         source = copy.deepcopy(model)
-        centre_channels(source, crops, lmbdas, dead)
+        centre_channels(source, batch, lmbdas, dead)
         with torch.no_grad():
             y, gain_hi = source.analysis(probe, hi)  # the dead channels' spread changes with their mean
     z_std = (y / gain_hi).transpose(0, 1).flatten(1).std(dim=1)
-    gain = args.target_std / (z_std[dead] * gain_hi[0].flatten()[like])
+    gain = target_std / (z_std[dead] * gain_hi[0].flatten()[like])
     revived = source.revive_latents(dead, like, gain)
-    fit_densities(revived, crops, lmbdas, dead, args.fit_steps)
+    fit_densities(revived, batch, lmbdas, dead, fit_steps)
 
-    print(f"{len(dead)} of {model.config.M} latent channels dead (under {args.dead_share:g} of the bits at λ {hi:g})")
-    pixels = len(probe) * args.crop**2
+    pixels = len(probe) * crop**2
+    probes = []
     with torch.no_grad():
         for lmbda in (lo, math.sqrt(lo * hi), hi):
             before = float(bits_per_channel(model, probe, lmbda).sum()) / pixels
             after = bits_per_channel(revived, probe, lmbda)
-            print(f"λ {lmbda:.5g}: {before:.4f} bpp before, {float(after.sum()) / pixels:.4f} after "
-                  f"({float(after[dead].sum()) / pixels:.4f} in the revived channels)")
-            if args.centre:
-                print(f"λ {lmbda:.5g}: PSNR {probe_psnr(model, probe, lmbda):.3f} dB before, "
-                      f"{probe_psnr(revived, probe, lmbda):.3f} after")
-    save_model(revived, args.out, revived_from=str(Path(args.init)), revived_channels=dead.tolist())
-    print(f"wrote {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    from pacp_codec.cli import run_guarded
-
-    sys.exit(run_guarded(Path(__file__).name, main))
+            psnrs = (probe_psnr(model, probe, lmbda), probe_psnr(revived, probe, lmbda)) if centre else (None, None)
+            probes.append((lmbda, before, float(after.sum()) / pixels, float(after[dead].sum()) / pixels, *psnrs))
+    return Revival(revived, dead, probes)

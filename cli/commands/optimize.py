@@ -19,8 +19,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..arguments import output_folder
+
 _SWEEP_KINDS = ("power", "bandwidth", "vehicles", "range", "energy", "noise")
-DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "paper_default.yaml"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -35,27 +36,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/optimize", help="output folder (default out/optimize)")
 
 
-def output_folder(path: str) -> Path:
-    """Checks an --out argument; the folder itself is created only once results are ready."""
-    from pacp_codec.errors import ConfigError
-
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a folder")
-    return out
-
-
 def _optimise(args, scn, out: Path) -> None:
     import warnings
 
     from pacp_codec.fileio import atomic_write_bytes
     from pacp_codec.lut import LambdaTable, RateTargetWarning
 
-    from .algorithm import pacp
-    from .baselines import BASELINES
-    from .output import allocation_record, json_bytes, render_scenario
-    from .problem import build_problem
-    from .verify import verify
+    from pacp_optimizer.algorithm import pacp
+    from pacp_optimizer.baselines import BASELINES
+    from pacp_optimizer.output import allocation_record, json_bytes, render_scenario
+    from pacp_optimizer.problem import build_problem
+    from pacp_optimizer.verify import verify
 
     table = LambdaTable.load(args.lut) if args.lut is not None else None
     problem = build_problem(scn)
@@ -94,9 +85,8 @@ def _optimise(args, scn, out: Path) -> None:
 
 def _sweep(args, base, out: Path) -> None:
     from pacp_codec.errors import ConfigError
-
     from pacp_codec.fileio import atomic_write_bytes
-    from .sweep import gains_csv, gains_rows, render_sweep, run_sweep, summary_csv
+    from pacp_optimizer.sweep import gains_csv, gains_rows, render_sweep, run_sweep, summary_csv
 
     if args.seeds < 1:
         raise ConfigError(f"--seeds must be ≥ 1, got {args.seeds}")
@@ -124,16 +114,11 @@ def _sweep(args, base, out: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from pacp_codec.errors import ConfigError
 
-    from .scenario import ScenarioError, load_scenario
+    from pacp_optimizer.scenario import load_scenario, scenario_path
 
     if args.scenario is None and args.sweep is None:
         raise ConfigError("give --scenario FILE (optimise one scenario) or --sweep KIND (reproduce a figure)")
-    path = args.scenario
-    if path is None:
-        if not DEFAULT_SCENARIO.is_file():
-            raise ScenarioError(f"no default scenario at {DEFAULT_SCENARIO}; pass --scenario")
-        path = DEFAULT_SCENARIO
-    scn = load_scenario(path)
+    scn = load_scenario(args.scenario or scenario_path("paper_default"))
     if args.seed is not None:
         if args.seed < 0:
             raise ConfigError(f"--seed must be ≥ 0, got {args.seed}")

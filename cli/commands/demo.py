@@ -14,14 +14,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pacp_codec.commands import add_model_arguments
-
-from .cli import add_threads_argument
+from ..arguments import add_model_arguments, add_threads_argument
+from ..table import table_row
 
 #: λ values of the demo (log-spaced over the model's range; 4 is the fewest a BD fit takes here).
 DEMO_LMBDAS = 4
 DEMO_CODECS = ("mae", "jpeg")
-SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,19 +28,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_threads_argument(p)
 
 
-def table_row(cells: list[str], widths: list[int]) -> str:
-    return "  ".join(c.rjust(w) for c, w in zip(cells, widths))
-
-
 def run(args: argparse.Namespace) -> int:
-    from pacp_codec.errors import ConfigError
     from pacp_codec.image import save_image
 
-    from .cli import evaluate_folder, torch_threads
-    from .evaluate import MAE
+    from pacp_codec.runtime import torch_threads
+    from pacp_eval.evaluate import MAE
+    from pacp_eval.folder import evaluate_folder
+    from pacp_eval.samples import SAMPLES
 
-    if not SAMPLES.is_dir():
-        raise ConfigError(f"{SAMPLES}: sample folder not found (the demo runs from a checkout of the repository)")
     out = Path(args.out)
     with torch_threads(args.threads):
         ev, record = evaluate_folder(SAMPLES, out, checkpoint=args.checkpoint, precision=args.precision, codecs=list(DEMO_CODECS),

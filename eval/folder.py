@@ -1,57 +1,16 @@
-"""``pacp eval --data DIR --out OUT/``: R-D evaluation of the MAE against classical codecs.
+"""Evaluating a folder of images end to end: every codec at every setting, then the report files.
 
-Writes rd.json, rd.csv, rd_psnr.png, rd_msssim.png and report.html into OUT
-(see :mod:`pacp_eval.report` and docs/evaluation.md).
+Imports nothing heavy until :func:`evaluate_folder` runs, so the command line
+can offer :data:`CODEC_NAMES` without loading PyTorch.
 """
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import sys
 from pathlib import Path
 
-from pacp_codec.commands import add_model_arguments
-
-#: Names ``--codecs`` accepts (kept literal here: building the parser must not import torch).
+#: Names of the codecs an evaluation can run: the MAE, then the classical ones of :data:`pacp_eval.codecs.CODECS`.
 CODEC_NAMES = ("mae", "jpeg", "jpeg-cv", "webp", "avif", "jpeg2000")
-
-
-def add_threads_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--threads", type=int, metavar="N",
-                   default=1, help="CPU threads for PyTorch (default 1: on a shared CPU more threads contend and run several times slower)")
-
-
-@contextlib.contextmanager
-def torch_threads(threads: int):
-    """Runs the block with PyTorch's intra-op thread count (the model and MS-SSIM) at ``threads``, then restores it."""
-    import torch
-
-    from pacp_codec.errors import ConfigError
-
-    if threads < 1:
-        raise ConfigError(f"--threads must be at least 1, got {threads}")
-    previous = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(previous)
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", required=True, help="folder of images (PNG, JPEG, ...; any sizes, greyscale allowed)")
-    p.add_argument("--out", required=True, help="output folder (created if missing)")
-    add_model_arguments(p)
-    p.add_argument("--limit", type=int, help="evaluate only the first N images (in name order)")
-    p.add_argument("--codecs", nargs="+", metavar="NAME",
-                   help=f"codecs to run (default: all available): {', '.join(CODEC_NAMES)}")
-    p.add_argument("--lmbdas", nargs="+", type=float, metavar="L",
-                   help="λ values for the MAE (default: 8 spanning the model's trained range, log-spaced)")
-    p.add_argument("--reference", metavar="JSON",
-                   help="published R-D curves to draw dashed for comparison, e.g. ../shared/reference/kodak_published_rd.json")
-    p.add_argument("--crops", type=int, default=3, metavar="N", help="images with crop comparisons in report.html (default 3)")
-    add_threads_argument(p)
 
 
 def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None, lmbdas=None, n_lmbdas: int = 8, limit=None,
@@ -110,19 +69,3 @@ def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None
     }
     record = write_outputs(out, ev, curves, bd_table(curves), settings, skipped, codec, ref)
     return ev, record
-
-
-def run(args: argparse.Namespace) -> int:
-    with torch_threads(args.threads):
-        ev, record = evaluate_folder(args.data, args.out, checkpoint=args.checkpoint, precision=args.precision, codecs=args.codecs,
-                                     lmbdas=args.lmbdas, limit=args.limit, reference=args.reference, crops=args.crops)
-    out = Path(args.out)
-    print(f"{len(ev.images)} images, {len(ev.points)} R-D points; wrote "
-          + ", ".join(str(out / f) for f in ("rd.json", "rd.csv", "rd_psnr.png", "rd_msssim.png", "report.html")))
-    for row in record["bd"]:
-        if row["anchor"] == "jpeg":
-            rate = "n/a" if row["bd_rate"] is None else f"{row['bd_rate']:+.1f} %"
-            quality = "n/a" if row["bd_quality"] is None else f"{row['bd_quality']:+.2f} dB"
-            print(f"  {row['metric']:<10} {row['test']:<9} vs jpeg: BD-rate {rate}, BD-quality {quality}"
-                  + (f"  ({row['note']})" if row["note"] else ""))
-    return 0

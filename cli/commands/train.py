@@ -26,8 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from .config import load_config
-    from .train import BEST_MODEL_NAME, Trainer
+    from pacp_training.config import load_config
+    from pacp_training.train import BEST_MODEL_NAME, Trainer
 
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from . import add_model_arguments
+from ..arguments import add_model_arguments
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -15,9 +15,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..codec import Codec
-    from ..errors import BitstreamError
-    from ..image import save_image
+    from pacp_codec.codec import Codec
+    from pacp_codec.errors import BitstreamError
+    from pacp_codec.image import save_image
 
     path = Path(args.input)
     if not path.is_file():

@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from pacp_codec.commands import add_model_arguments
-
-from .cli import add_threads_argument, torch_threads
+from ..arguments import add_model_arguments, add_threads_argument
 
 #: λ grid size of a table when --points is not given.
 DEFAULT_POINTS = 16
@@ -36,9 +34,9 @@ def run(args: argparse.Namespace) -> int:
     from pacp_codec.codec import Codec
     from pacp_codec.errors import ConfigError
     from pacp_codec.lut import build_table
-
-    from .data import load_folder
-    from .evaluate import default_lmbdas
+    from pacp_codec.runtime import torch_threads
+    from pacp_eval.data import load_folder
+    from pacp_eval.evaluate import default_lmbdas
 
     if args.points < 2:
         raise ConfigError(f"--points must be at least 2, got {args.points}")

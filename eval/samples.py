@@ -1,0 +1,13 @@
+"""The sample images shipped with pacp (package data ``pacp_samples``, the repository's ``samples/``).
+
+Dash-camera frames (480x270, Udacity, MIT) and CID22 crops (320x320,
+Cloudinary, CC BY-SA 4.0); their licences lie beside them.
+"""
+
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+
+#: The folder of sample images, in a checkout and in an installed pacp alike.
+SAMPLES = Path(str(files("pacp_samples")))
