@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from pacp_codec.errors import ConfigError
-from pacp_codec.lut import ratio_from_bpp
+from pacp_codec.lambda_table import ratio_from_bpp
 
 QUALITIES = (5, 10, 20, 30, 40, 50, 60, 75, 90, 95)
 JPEG2000_BPPS = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0)

@@ -8,7 +8,7 @@
 2. The sender i of each chosen link i→j compresses the bundled dash-camera
    frame ``samples/dashcam_*.png`` number ``i mod (number of frames)`` (in name
    order) at the link's compression ratio r_ij, with
-   :meth:`pacp_codec.codec.Codec.compress_to_rate`: table mode (λ = G(r) from the
+   :func:`pacp_codec.rate_control.compress_to_rate`: table mode (λ = G(r) from the
    model's λ table, one encode; default) or exact mode (``--exact``: λ searched
    per frame to 2 % of the byte budget). The optimiser's r (compressed / raw
    size of the sender's data) and the codec's r (bpp / 24 of an 8-bit RGB image)
@@ -113,7 +113,8 @@ def run_pipeline(scenario, out: Path, *, checkpoint=None, precision: str = "auto
     from pacp_codec.codec import Codec
     from pacp_codec.fileio import atomic_write_bytes, atomic_write_text
     from pacp_codec.image import load_image
-    from pacp_codec.lut import RateTargetWarning, load_table_for
+    from pacp_codec.lambda_table import RateTargetWarning
+    from pacp_codec.rate_control import compress_to_rate, load_table_for
     from pacp_optimizer.algorithm import pacp
     from pacp_optimizer.output import json_number, json_bytes
     from pacp_optimizer.problem import build_problem
@@ -140,7 +141,7 @@ def run_pipeline(scenario, out: Path, *, checkpoint=None, precision: str = "auto
             image = images.setdefault(frame, load_image(frame))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RateTargetWarning)  # summarised below, one line for all links
-                result = codec.compress_to_rate(image, ratio=float(alloc.r[l]), exact=exact, lut=table)
+                result = compress_to_rate(codec, image, ratio=float(alloc.r[l]), exact=exact, lut=table)
             decoded = codec.decompress(result.data)
             row = _link_record(problem, alloc, int(l), frame, image, result, decoded, frame_interval)
             rows.append(row)

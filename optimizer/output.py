@@ -9,7 +9,7 @@ constraint's slack, and the baselines' allocations on the same instance.
 With a λ table (``pacp optimize --lut``, :func:`codec_rates`) every link also
 carries the codec's λ for its ratio, the ratio the codec will aim at and
 whether that had to be clamped; the table is read by the torch-free
-:mod:`pacp_codec.lut`, so this package still never imports torch.
+:mod:`pacp_codec.lambda_table`, so this package still never imports torch.
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pacp_codec.lut import RateTargetWarning, bpp_from_ratio, ratio_from_bpp
+from pacp_codec.lambda_table import RateTargetWarning, bpp_from_ratio, ratio_from_bpp
 
 from .problem import Allocation, Problem
 
 if TYPE_CHECKING:
-    from pacp_codec.lut import LambdaTable
+    from pacp_codec.lambda_table import LambdaTable
 
 FORMAT = "pacp-allocation/1"
 
@@ -92,7 +92,7 @@ def codec_rates(table: LambdaTable, r: np.ndarray) -> list[dict]:
     The optimiser's r (compressed / raw size of the sender's data) and the
     codec's (bpp / 24 of an 8-bit RGB image) are the same quantity. A ratio
     outside the table's range is clamped to its nearest end exactly as
-    :func:`pacp_codec.lut.compress_to_rate` clamps it in table mode (the
+    :func:`pacp_codec.rate_control.compress_to_rate` clamps it in table mode (the
     per-link warnings are held back: the caller summarises them in one line).
     Links without a ratio (s = 0, r NaN) get ``None`` in every field.
     """

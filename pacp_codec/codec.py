@@ -3,6 +3,8 @@
 >>> codec = Codec.from_checkpoint()           # the shipped default model
 >>> data = codec.compress(image, lmbda=0.01)  # (H, W, 3) uint8 -> bytes
 >>> image2 = codec.decompress(data)           # bytes -> (H, W, 3) uint8
+
+Coding at a target rate instead of a λ is :mod:`pacp_codec.rate_control`.
 """
 
 from __future__ import annotations
@@ -74,7 +76,8 @@ class Codec:
         return coded
 
     @staticmethod
-    def _as_array(image) -> np.ndarray:
+    def as_array(image) -> np.ndarray:
+        """``image`` (an (H, W, 3) uint8 array or an image file's path) as the array the codec codes; :class:`ImageError` otherwise."""
         if isinstance(image, (str, os.PathLike)):
             return load_image(image)
         array = np.asarray(image)
@@ -90,30 +93,13 @@ class Codec:
 
     def compress(self, image, lmbda: float) -> bytes:
         """Encodes an (H, W, 3) uint8 array (or an image file path) into a complete ``.pacp`` file."""
-        array = self._as_array(image)
+        array = self.as_array(image)
         lmbda = self.check_lmbda(lmbda)
         h, w = array.shape[:2]
         x, (pad_b, pad_r) = pad_to_multiple(to_tensor(array), STRIDE)
         out = self.model.compress(x.contiguous(memory_format=torch.channels_last), lmbda)
         header = bitstream.Header(self.model_id, lmbda, h, w, pad_b, pad_r)
         return bitstream.pack(header, out["strings"][0][0])
-
-    def compress_to_rate(self, image, *, bpp: float | None = None, ratio: float | None = None,
-                         exact: bool = False, lut=None, tolerance: float | None = None):
-        """Encodes ``image`` to a target rate: ``bpp``, or compression ratio ``ratio`` = bpp / 24.
-
-        Table mode (default) takes λ = G(r) from the λ table (paper, eq.
-        "optimized multi R-D") and encodes once; ``exact=True`` bisects λ per
-        image to within 2 % of the byte budget, or returns the closest
-        achievable size. ``lut`` is a :class:`~pacp_codec.lut.LambdaTable` or
-        its path; ``None`` uses the table beside the checkpoint. Returns a
-        :class:`~pacp_codec.lut.RateResult` (``.data`` is the ``.pacp`` file).
-        See :func:`pacp_codec.lut.compress_to_rate`.
-        """
-        from . import lut as _lut
-
-        tol = _lut.EXACT_TOLERANCE if tolerance is None else tolerance
-        return _lut.compress_to_rate(self, image, bpp=bpp, ratio=ratio, exact=exact, lut=lut, tolerance=tol)
 
     def read_header(self, data: bytes) -> bitstream.Header:
         """Validates a file against this model and returns its header."""

@@ -40,7 +40,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from pacp_codec.codec import Codec
     from pacp_codec.fileio import atomic_write_text
-    from pacp_codec.lut import EXACT_TOLERANCE, RateTargetWarning, load_table_for, ratio_from_bpp
+    from pacp_codec.lambda_table import RateTargetWarning, ratio_from_bpp
+    from pacp_codec.rate_control import EXACT_TOLERANCE, compress_to_rate, load_table_for
     from pacp_eval.data import load_folder
 
     torch.set_num_threads(args.threads)
@@ -54,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             for exact in (False, True):
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RateTargetWarning)  # counted below instead
-                    r = codec.compress_to_rate(image.array, bpp=target, exact=exact, lut=table)
+                    r = compress_to_rate(codec, image.array, bpp=target, exact=exact, lut=table)
                 rows.append({"target_bpp": target, "image": image.name, "mode": r.mode, "bpp": r.bpp,
                              "lmbda": r.lmbda, "error": abs(r.relative_error), "encodes": r.encodes,
                              "seconds": r.seconds, "met": r.within_tolerance})

@@ -60,7 +60,7 @@ def other_model_file(tmp_path_factory) -> Path:
 def small_table():
     """``small_table(codec, paths, points)``: a λ table measured on 96x96 crops (a fraction of a second)."""
     from pacp_codec.image import load_image
-    from pacp_codec.lut import build_table
+    from pacp_codec.rate_control import build_table
 
     def build(codec, paths, points: int):
         images = [load_image(p)[:96, :96].copy() for p in paths]

@@ -1,4 +1,4 @@
-"""The λ lookup table G(r) (pacp_codec.lut.LambdaTable, ``pacp lut``)."""
+"""The λ lookup table G(r) (pacp_codec.lambda_table.LambdaTable, ``pacp lut``)."""
 
 import json
 import math
@@ -12,10 +12,10 @@ from PIL import Image
 
 from pacp_cli.main import main
 from pacp_codec.image import load_image
-from pacp_codec.lut import (
-    LambdaTable, LutError, RateTargetWarning, bpp_from_ratio, build_table, default_table_path, load_table_for,
-    ratio_from_bpp,
+from pacp_codec.lambda_table import (
+    LambdaTable, LutError, RateTargetWarning, bpp_from_ratio, default_table_path, ratio_from_bpp,
 )
+from pacp_codec.rate_control import build_table, load_table_for
 
 SYNTHETIC = LambdaTable("0123456789abcdef", (0.002, 0.008, 0.03, 0.09), (0.15, 0.35, 0.8, 1.6))
 

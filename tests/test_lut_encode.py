@@ -9,9 +9,8 @@ import pytest
 from pacp_cli.main import main
 from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec, bits_per_pixel
 from pacp_codec.image import load_image
-from pacp_codec.lut import (
-    EXACT_TOLERANCE, LambdaTable, LutError, RateTargetWarning, default_table_path, ratio_from_bpp,
-)
+from pacp_codec.lambda_table import LambdaTable, LutError, RateTargetWarning, default_table_path, ratio_from_bpp
+from pacp_codec.rate_control import EXACT_TOLERANCE, compress_to_rate
 
 SAMPLE_DIR = Path(__file__).resolve().parents[1] / "samples"
 SAMPLES = ["cid22_val_0.png", "cid22_val_1.png", "dashcam_000.png", "dashcam_060.png", "dashcam_120.png", "dashcam_180.png"]
@@ -29,7 +28,7 @@ def test_exact_mode_meets_the_byte_budget_on_the_samples(codec, name):
     # a budget between the smallest and the largest file the model makes of this image
     lo, hi = (len(codec.compress(image, l)) for l in codec.lmbda_range)
     target = 8 * np.sqrt(lo * hi) / (h * w)
-    result = codec.compress_to_rate(image, bpp=target, exact=True)
+    result = compress_to_rate(codec, image, bpp=target, exact=True)
     budget = target * h * w / 8
     assert result.within_tolerance and not result.clamped
     assert abs(len(result.data) - budget) <= EXACT_TOLERANCE * budget
@@ -42,7 +41,7 @@ def test_exact_mode_reports_the_closest_achievable_size(codec):
     image = load_image("samples/dashcam_000.png")[:128, :128].copy()
     smallest = len(codec.compress(image, codec.lmbda_range[0]))
     with pytest.warns(RateTargetWarning, match="closest achievable"):
-        result = codec.compress_to_rate(image, bpp=0.01, exact=True)
+        result = compress_to_rate(codec, image, bpp=0.01, exact=True)
     assert not result.within_tolerance and result.clamped
     assert len(result.data) == smallest and "closest achievable" in result.describe()
 
@@ -50,7 +49,7 @@ def test_exact_mode_reports_the_closest_achievable_size(codec):
 def test_table_mode_is_one_encode_at_g_of_r(codec, table):
     image = load_image("samples/dashcam_120.png")
     target = float(np.sqrt(table.bpp_range[0] * table.bpp_range[1]))
-    result = codec.compress_to_rate(image, ratio=ratio_from_bpp(target), lut=table)
+    result = compress_to_rate(codec, image, ratio=ratio_from_bpp(target), lut=table)
     assert result.mode == "table" and result.encodes == 1 and not result.clamped
     assert result.lmbda == pytest.approx(table.lmbda_for_bpp(target), rel=1e-6)
     assert result.data == codec.compress(image, result.lmbda)
@@ -59,7 +58,7 @@ def test_table_mode_is_one_encode_at_g_of_r(codec, table):
 def test_table_mode_clamps_out_of_range_targets_with_a_warning(codec, table):
     image = load_image("samples/dashcam_120.png")[:64, :64].copy()
     with pytest.warns(RateTargetWarning, match="outside the model's range"):
-        result = codec.compress_to_rate(image, bpp=50.0, lut=table)
+        result = compress_to_rate(codec, image, bpp=50.0, lut=table)
     assert result.clamped and result.lmbda == pytest.approx(table.lmbda_range[1], rel=1e-6)
 
 
@@ -69,17 +68,17 @@ def test_table_beside_the_checkpoint_is_found_and_a_missing_one_is_an_error(tabl
     codec = Codec.from_checkpoint(model)
     image = load_image("samples/cid22_val_0.png")[:64, :64].copy()
     with pytest.raises(LutError, match="no λ table beside the checkpoint"):
-        codec.compress_to_rate(image, bpp=1.0)
+        compress_to_rate(codec, image, bpp=1.0)
     table.save(default_table_path(model))
-    assert codec.compress_to_rate(image, bpp=table.bpp_range[0]).mode == "table"
+    assert compress_to_rate(codec, image, bpp=table.bpp_range[0]).mode == "table"
 
 
 def test_exactly_one_target(codec):
     image = np.zeros((32, 32, 3), np.uint8)
     with pytest.raises(ValueError, match="exactly one"):
-        codec.compress_to_rate(image, bpp=1.0, ratio=0.04)
+        compress_to_rate(codec, image, bpp=1.0, ratio=0.04)
     with pytest.raises(ValueError, match="positive"):
-        codec.compress_to_rate(image, ratio=-0.1, exact=True)
+        compress_to_rate(codec, image, ratio=-0.1, exact=True)
 
 
 def _one_line_error(capsys, argv) -> str:

@@ -136,7 +136,7 @@ def pacp_without_torch(*args):
 
 def _table(path, r_lo, r_hi):
     """A hand-made λ table (no model needed: the optimiser does not check the model) spanning r in [r_lo, r_hi]."""
-    from pacp_codec.lut import LambdaTable, bpp_from_ratio
+    from pacp_codec.lambda_table import LambdaTable, bpp_from_ratio
 
     table = LambdaTable("0123456789abcdef", (1e-3, 1e-2, 1e-1), tuple(bpp_from_ratio(r) for r in (r_lo, (r_lo * r_hi) ** 0.5, r_hi)))
     table.save(path)

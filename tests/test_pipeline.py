@@ -23,7 +23,7 @@ from pacp_codec.bitstream import bits_per_pixel
 from pacp_cli.main import main
 from pacp_codec.codec import DEFAULT_CHECKPOINT
 from pacp_codec.image import load_image
-from pacp_codec.lut import RateTargetWarning
+from pacp_codec.lambda_table import RateTargetWarning
 from pacp_codec.metrics import psnr
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,7 +5,7 @@ rate (compression ratio r = bpp / 24): by default λ comes from the model's λ
 table G(r) (paper, eq. "optimized multi R-D"; the table beside the checkpoint,
 or ``--lut``) and the image is encoded once; ``--exact`` searches λ for this
 image until the file is within 2 % of the byte budget, or reports the closest
-achievable size. See :mod:`pacp_codec.lut`.
+achievable size. See :mod:`pacp_codec.rate_control`.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ def run(args: argparse.Namespace) -> int:
     from pacp_codec.errors import ConfigError
     from pacp_codec.fileio import atomic_write_bytes
     from pacp_codec.image import load_image
-    from pacp_codec.lut import ratio_from_bpp
+    from pacp_codec.lambda_table import ratio_from_bpp
+    from pacp_codec.rate_control import compress_to_rate
 
     if args.lmbda is not None and (args.exact or args.lut):
         raise ConfigError("--exact and --lut go with --ratio or --bpp, not with --lmbda")
@@ -45,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
             lmbda = codec.check_lmbda(args.lmbda)
             data = codec.compress(image, lmbda)
         else:
-            result = codec.compress_to_rate(image, bpp=args.bpp, ratio=args.ratio, exact=args.exact, lut=args.lut)
+            result = compress_to_rate(codec, image, bpp=args.bpp, ratio=args.ratio, exact=args.exact, lut=args.lut)
             data, lmbda, note = result.data, result.lmbda, f"; {result.describe()}"
     except ValueError as exc:
         raise ConfigError(str(exc)) from None

@@ -2,7 +2,7 @@
 
 Encodes every calibration image at each λ of a log-spaced grid over the
 model's trained range (real files, bpp = 8 · bytes / pixels), averages the
-rate per λ and writes the monotone table of :class:`pacp_codec.lut.LambdaTable`,
+rate per λ and writes the monotone table of :class:`pacp_codec.lambda_table.LambdaTable`,
 stamped with the model's id. Calibrate on held-out training-like data (the
 shipped table: CID22 val), never on the benchmark set.
 """
@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pacp_codec.codec import Codec
     from pacp_codec.errors import ConfigError
-    from pacp_codec.lut import build_table
+    from pacp_codec.rate_control import build_table
     from pacp_codec.runtime import torch_threads
     from pacp_eval.data import load_folder
     from pacp_eval.evaluate import default_lmbdas

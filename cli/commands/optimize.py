@@ -40,7 +40,7 @@ def _optimise(args, scn, out: Path) -> None:
     import warnings
 
     from pacp_codec.fileio import atomic_write_bytes
-    from pacp_codec.lut import LambdaTable, RateTargetWarning
+    from pacp_codec.lambda_table import LambdaTable, RateTargetWarning
 
     from pacp_optimizer.algorithm import pacp
     from pacp_optimizer.baselines import BASELINES

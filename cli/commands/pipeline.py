@@ -37,7 +37,7 @@ def _print_table(rows: list[dict]) -> None:
 def run(args: argparse.Namespace) -> int:
     import warnings
 
-    from pacp_codec.lut import RateTargetWarning
+    from pacp_codec.lambda_table import RateTargetWarning
     from pacp_eval.pipeline import run_pipeline
     from pacp_optimizer.scenario import scenario_path
 

@@ -1,237 +1,48 @@
-"""The λ lookup table G(r) and rate targeting: a compression ratio or bpp in, a file of that size out.
+"""Rate targeting: a compression ratio or bpp in, a ``.pacp`` file of that size out, and the measurement of λ tables.
 
-The paper's eq. "optimized multi R-D" trains one model for every trade-off and
-picks the trade-off of a link from its compression ratio ``r`` through an R-D
-mapping ``λ = G(r)`` "which utilizes a lookup table" and has no closed form.
-:class:`LambdaTable` is that table, measured on a calibration set
-(``pacp lut``) for one model.
+Uses the codec's public API (:class:`pacp_codec.codec.Codec`) and the λ table
+of :mod:`pacp_codec.lambda_table`.
 
-Definitions, the same everywhere in the project:
-
-* bpp = 8 · len(whole .pacp file) / (H · W)  (:func:`pacp_codec.bitstream.bits_per_pixel`);
-* compression ratio r = compressed bits / raw bits of the 8-bit RGB image
-  = bpp / 24 (:func:`ratio_from_bpp`, :func:`bpp_from_ratio`).
-
-The table stores, for a grid of λ over the model's trained range, the mean bpp
-over the calibration images. It is kept strictly increasing (a measured point
-that does not raise the rate is dropped, with a warning, when the table is
-built) and is interpolated piecewise linearly in (log λ, log bpp), so both
-directions - λ → bpp and bpp (or r) → λ - are exact inverses of each other.
-
-Rate targeting (:func:`compress_to_rate`, also :meth:`Codec.compress_to_rate`):
-
-* **table mode**: λ = G(r) from the table, one encode; the size lands near the
-  target on average over images like the calibration set.
-* **exact mode**: a per-image bisection on the continuous λ, in log λ, that
-  stops as soon as the file is within ``tolerance`` (2 %) of the byte budget
-  ``bpp · H · W / 8``; when no λ of the model's range gets there it returns the
-  closest size it found and says so.
+* **table mode** (:func:`compress_to_rate`, ``exact=False``): λ = G(r) from
+  the table, one encode; the size lands near the target on average over
+  images like the calibration set.
+* **exact mode** (``exact=True``): a per-image bisection on the continuous λ,
+  in log λ, that stops as soon as the file is within ``tolerance`` (2 %) of
+  the byte budget ``bpp · H · W / 8``; when no λ of the model's range gets
+  there it returns the closest size it found and says so.
 
 A target outside the range (of the table in table mode, of what the model can
 produce for the image in exact mode) is clamped to the nearest achievable point
-and reported by a :class:`RateTargetWarning`, never silently.
+and reported by a :class:`~pacp_codec.lambda_table.RateTargetWarning`, never
+silently. :func:`build_table` measures a model's table (``pacp lut``).
 """
 
 from __future__ import annotations
 
-import bisect
-import json
 import math
 import os
 import time
 import warnings
-from dataclasses import dataclass, field
-from pathlib import Path
-
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 from .bitstream import bits_per_pixel
-from .errors import ConfigError
-from .fileio import atomic_write_text
+from .codec import Codec
+from .lambda_table import (
+    LambdaTable,
+    LutError,
+    RateTargetWarning,
+    bpp_from_ratio,
+    default_table_path,
+    positive,
+    ratio_from_bpp,
+)
 
-if TYPE_CHECKING:  # the table itself needs no torch: pacp_optimizer reads it
-    from .codec import Codec
-
-#: Raw bits per pixel of an 8-bit RGB image: the denominator of the compression ratio.
-RAW_BITS_PER_PIXEL = 24
 #: Exact mode's default tolerance on the byte budget (relative).
 EXACT_TOLERANCE = 0.02
 #: Exact mode stops after this many encodes and returns the closest size found.
 EXACT_MAX_ENCODES = 16
 #: Exact mode's first step from the table's guess, in log λ (×1.28 in λ), doubled until the budget is bracketed.
 EXACT_FIRST_STEP = 0.25
-LUT_FORMAT = "pacp-lut"
-LUT_VERSION = 1
-
-
-class LutError(ConfigError):
-    """A λ table is missing, unreadable, or was measured with another model."""
-
-
-class RateTargetWarning(UserWarning):
-    """A rate target could not be met as asked: it was clamped to what is achievable."""
-
-
-def ratio_from_bpp(bpp: float) -> float:
-    """Compression ratio r = bpp / 24 (compressed bits over raw 8-bit RGB bits)."""
-    return bpp / RAW_BITS_PER_PIXEL
-
-
-def bpp_from_ratio(ratio: float) -> float:
-    """Inverse of :func:`ratio_from_bpp`: bpp = 24 · r."""
-    return ratio * RAW_BITS_PER_PIXEL
-
-
-def default_table_path(checkpoint: str | os.PathLike) -> Path:
-    """Where the table of a model file lives: ``NAME_lut.json`` beside ``NAME.safetensors``."""
-    checkpoint = Path(checkpoint)
-    return checkpoint.with_name(f"{checkpoint.stem}_lut.json")
-
-
-def _positive(value: float, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{what} must be a positive number, got {value!r}")
-    return float(value)
-
-
-def _inside(x: float, lo: float, hi: float) -> bool:
-    """``lo <= x <= hi`` up to a relative 1e-9: float round trips (exp of a log, r·24/24)
-    land a hair outside the ends of a table, which is no reason to warn."""
-    return lo * (1 - 1e-9) <= x <= hi * (1 + 1e-9)
-
-
-def _interp(x: float, xs: list[float], ys: list[float]) -> float:
-    """Piecewise linear interpolation of increasing ``xs``; ``x`` must lie in [xs[0], xs[-1]]."""
-    i = min(max(bisect.bisect_right(xs, x) - 1, 0), len(xs) - 2)
-    t = (x - xs[i]) / (xs[i + 1] - xs[i])
-    return ys[i] + t * (ys[i + 1] - ys[i])
-
-
-@dataclass(frozen=True)
-class LambdaTable:
-    """G(r): a strictly increasing table of (λ, mean bpp) for one model, interpolated in log-log.
-
-    ``model_id`` is the hex identity of the model it was measured with
-    (:func:`pacp_codec.checkpoint.model_id`); ``info`` records how it was measured.
-    """
-
-    model_id: str
-    lmbdas: tuple[float, ...]
-    bpps: tuple[float, ...]
-    info: dict = field(default_factory=dict, compare=False)
-
-    def __post_init__(self) -> None:
-        if len(self.lmbdas) != len(self.bpps) or len(self.lmbdas) < 2:
-            raise LutError(f"a λ table needs at least 2 (λ, bpp) points, got {len(self.lmbdas)} λ and {len(self.bpps)} bpp")
-        for name, values in (("λ", self.lmbdas), ("bpp", self.bpps)):
-            if not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in values):
-                raise LutError(f"λ table: every {name} must be a positive number")
-            if any(b <= a for a, b in zip(values, values[1:])):
-                raise LutError(f"λ table: {name} values must be strictly increasing")
-        object.__setattr__(self, "_log_l", [math.log(v) for v in self.lmbdas])
-        object.__setattr__(self, "_log_b", [math.log(v) for v in self.bpps])
-
-    @property
-    def lmbda_range(self) -> tuple[float, float]:
-        return self.lmbdas[0], self.lmbdas[-1]
-
-    @property
-    def bpp_range(self) -> tuple[float, float]:
-        return self.bpps[0], self.bpps[-1]
-
-    @property
-    def ratio_range(self) -> tuple[float, float]:
-        return ratio_from_bpp(self.bpps[0]), ratio_from_bpp(self.bpps[-1])
-
-    def bpp_for_lmbda(self, lmbda: float) -> float:
-        """Mean rate (bpp) the table predicts at ``lmbda``; λ outside the table is clamped with a warning."""
-        lmbda = _positive(lmbda, "λ")
-        lo, hi = self.lmbda_range
-        clamped = min(max(lmbda, lo), hi)
-        if not _inside(lmbda, lo, hi):
-            warnings.warn(f"λ={lmbda:g} is outside the table's range [{lo:g}, {hi:g}]; clamped to λ={clamped:g}",
-                          RateTargetWarning, stacklevel=2)
-        lmbda = clamped
-        return math.exp(_interp(math.log(lmbda), self._log_l, self._log_b))
-
-    def ratio_for_lmbda(self, lmbda: float) -> float:
-        """Compression ratio r = bpp / 24 the table predicts at ``lmbda``."""
-        return ratio_from_bpp(self.bpp_for_lmbda(lmbda))
-
-    def clamp_bpp(self, bpp: float) -> tuple[float, bool]:
-        """``bpp`` clamped to the table's range, and whether it had to be (with a warning that says so)."""
-        bpp = _positive(bpp, "target bpp")
-        lo, hi = self.bpp_range
-        clamped = min(max(bpp, lo), hi)
-        if _inside(bpp, lo, hi):
-            return clamped, False
-        warnings.warn(
-            f"target {bpp:.4g} bpp (r={ratio_from_bpp(bpp):.4g}) is outside the model's range "
-            f"[{lo:.4g}, {hi:.4g}] bpp (r in [{ratio_from_bpp(lo):.4g}, {ratio_from_bpp(hi):.4g}]); "
-            f"clamped to {clamped:.4g} bpp",
-            RateTargetWarning, stacklevel=3,
-        )
-        return clamped, True
-
-    def lmbda_for_bpp(self, bpp: float) -> float:
-        """λ whose mean rate is ``bpp``; a target outside the table is clamped with a :class:`RateTargetWarning`."""
-        bpp, _ = self.clamp_bpp(bpp)
-        return math.exp(_interp(math.log(bpp), self._log_b, self._log_l))
-
-    def lmbda_for_ratio(self, ratio: float) -> float:
-        """G(r) of eq. "optimized multi R-D": λ for compression ratio r = bpp / 24."""
-        return self.lmbda_for_bpp(bpp_from_ratio(_positive(ratio, "compression ratio")))
-
-    def check_model(self, model_id_hex: str) -> None:
-        """Raises :class:`LutError` unless the table was measured with the model ``model_id_hex``."""
-        if self.model_id != model_id_hex:
-            source = self.info.get("path", "the λ table")
-            raise LutError(
-                f"{source} was measured with model {self.model_id}, this model is {model_id_hex}: "
-                "build a table for this model with `pacp lut`"
-            )
-
-    def to_dict(self) -> dict:
-        info = {k: v for k, v in self.info.items() if k != "path"}
-        return {
-            "format": LUT_FORMAT,
-            "version": LUT_VERSION,
-            "model_id": self.model_id,
-            "definition": "bpp = 8 * bytes of the whole .pacp file / (H * W); compression ratio r = bpp / 24; "
-                          "bpp is the mean over the calibration images; interpolation is linear in (log λ, log bpp)",
-            "points": [{"lmbda": l, "bpp": b, "ratio": ratio_from_bpp(b)} for l, b in zip(self.lmbdas, self.bpps)],
-            **info,
-        }
-
-    def save(self, path: str | os.PathLike) -> None:
-        """Writes the table as JSON, atomically."""
-        atomic_write_text(path, json.dumps(self.to_dict(), indent=1) + "\n")
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> LambdaTable:
-        """Reads a table written by :meth:`save`; raises :class:`LutError` on anything else."""
-        path = Path(path)
-        if not path.is_file():
-            raise LutError(f"{path}: no such λ table")
-        try:
-            return cls._from_dict(json.loads(path.read_text(encoding="utf-8")), path)
-        except LutError as exc:
-            raise LutError(f"{path}: {exc}") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise LutError(f"{path}: unreadable λ table ({exc})") from None
-
-    @classmethod
-    def _from_dict(cls, data: dict, path: Path) -> LambdaTable:
-        if data.get("format") != LUT_FORMAT or data.get("version") != LUT_VERSION:
-            raise LutError(f"not a pacp λ table (format {data.get('format')!r}, version {data.get('version')!r})")
-        points = data["points"]
-        skip = ("format", "version", "model_id", "points", "definition")
-        return cls(
-            model_id=str(data["model_id"]),
-            lmbdas=tuple(float(p["lmbda"]) for p in points),
-            bpps=tuple(float(p["bpp"]) for p in points),
-            info={k: v for k, v in data.items() if k not in skip} | {"path": str(path)},
-        )
 
 
 def build_table(codec: Codec, images, lmbdas: list[float], progress=None, **info) -> LambdaTable:
@@ -417,10 +228,10 @@ def compress_to_rate(
     """
     if (bpp is None) == (ratio is None):
         raise ValueError("give exactly one of bpp= and ratio=")
-    target = _positive(bpp, "target bpp") if bpp is not None else bpp_from_ratio(_positive(ratio, "compression ratio"))
+    target = positive(bpp, "target bpp") if bpp is not None else bpp_from_ratio(positive(ratio, "compression ratio"))
     if not 0 < tolerance < 1:
         raise ValueError(f"tolerance must be in (0, 1), got {tolerance!r}")
-    array = codec._as_array(image)
+    array = codec.as_array(image)
     h, w = array.shape[:2]
     table = load_table_for(codec, lut, required=not exact)
     start = time.perf_counter()
