@@ -66,12 +66,22 @@ class ScenarioError(ConfigError):
 
 
 
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped as package data (``pacp_configs/scenarios/NAME.yaml``)."""
+    return sorted(p.stem for p in (Path(str(files("pacp_configs"))) / "scenarios").glob("*.yaml"))
+
+
 def scenario_path(name: str) -> Path:
-    """The shipped scenario ``name`` (``small``, ``paper_default``): package data ``pacp_configs/scenarios/NAME.yaml``."""
-    path = Path(str(files("pacp_configs"))) / "scenarios" / f"{name}.yaml"
-    if not path.is_file():
-        raise ConfigError(f"no shipped scenario {name!r} (expected {path})")
-    return path
+    """A scenario file: ``name`` itself when it names a file or ends in .yaml/.yml, else the shipped scenario
+    ``name`` (``small``, ``paper_default``, ...: package data ``pacp_configs/scenarios/NAME.yaml``)."""
+    path = Path(name)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        return path
+    shipped = Path(str(files("pacp_configs"))) / "scenarios" / f"{name}.yaml"
+    if not shipped.is_file():
+        raise ConfigError(f"no scenario file {name!r} and no shipped scenario of that name "
+                          f"(shipped: {', '.join(shipped_scenarios())})")
+    return shipped
 
 def _f(unit: str, lo: float | None = None, hi: float | None = None, *, open_lo: bool = False, doc: str = ""):
     """A dataclass field with its unit and admissible range (checked by the loader)."""

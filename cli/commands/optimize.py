@@ -25,7 +25,8 @@ _SWEEP_KINDS = ("power", "bandwidth", "vehicles", "range", "energy", "noise")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", help="scenario YAML to optimise (with --sweep: the base scenario; default: the paper's)")
+    p.add_argument("--scenario", help="scenario YAML, or the name of a shipped one (small, paper_default), to optimise "
+                                     "(with --sweep: the base scenario; default: paper_default)")
     p.add_argument("--sweep", choices=(*_SWEEP_KINDS, "all"), help="reproduce a sweep of the paper's figures instead")
     p.add_argument("--seeds", type=int, default=50, help="scenarios per sweep point (default 50)")
     p.add_argument("--seed", type=int, help="override the scenario's seed")
@@ -118,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.scenario is None and args.sweep is None:
         raise ConfigError("give --scenario FILE (optimise one scenario) or --sweep KIND (reproduce a figure)")
-    scn = load_scenario(args.scenario or scenario_path("paper_default"))
+    scn = load_scenario(scenario_path(args.scenario or "paper_default"))
     if args.seed is not None:
         if args.seed < 0:
             raise ConfigError(f"--seed must be ≥ 0, got {args.seed}")

@@ -13,7 +13,7 @@ from ..table import table_row
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", help="scenario YAML (default: the shipped configs/scenarios/small.yaml)")
+    p.add_argument("--scenario", help="scenario YAML, or the name of a shipped one (default: small)")
     p.add_argument("--out", default="out/pipeline", help="output folder (default out/pipeline)")
     add_model_arguments(p)
     p.add_argument("--lut", metavar="JSON", help="λ table of the model (default: the one beside the checkpoint)")
@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from pacp_optimizer.scenario import scenario_path
 
     out = output_folder(args.out)
-    doc = run_pipeline(args.scenario or scenario_path("small"), out, checkpoint=args.checkpoint, precision=args.precision,
+    doc = run_pipeline(scenario_path(args.scenario or "small"), out, checkpoint=args.checkpoint, precision=args.precision,
                        lut=args.lut, exact=args.exact, threads=args.threads)
     rows, lut, clamped = doc["links"], doc["lut"], doc["summary"]["clamped"]
     alloc = doc["allocation"]
