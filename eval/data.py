@@ -1,6 +1,6 @@
 """Reading a folder of evaluation or calibration images.
 
-The image files of the folder are those :func:`pacp_training.data.list_images`
+The image files of the folder are those :func:`pacp_codec.image.list_images`
 finds (by extension, in name order; none at all is an error). Each is read with
 :func:`pacp_codec.image.load_image`: greyscale, RGBA and 16-bit images become
 8-bit RGB (the loader's warnings are shown and recorded per image), and images
@@ -19,8 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from pacp_codec.errors import ImageError
-from pacp_codec.image import load_image
-from pacp_training.data import IMAGE_SUFFIXES, list_images
+from pacp_codec.image import IMAGE_SUFFIXES, list_images, load_image
 
 
 @dataclass
@@ -38,8 +37,8 @@ class EvalImage:
         return self.array.shape[1]
 
 
-def load_folder(folder: str | os.PathLike, limit: int | None = None,
-                report_non_images: bool = True) -> tuple[list[EvalImage], list[dict]]:
+def load_eval_images(folder: str | os.PathLike, limit: int | None = None,
+                     report_non_images: bool = True) -> tuple[list[EvalImage], list[dict]]:
     """Returns the readable images of ``folder`` (the first ``limit``) and the skipped files with reasons.
 
     ``report_non_images=False`` passes over files without an image extension

@@ -20,14 +20,14 @@ def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None
     Without ``lmbdas`` the MAE is run at ``n_lmbdas`` log-spaced λ over its range.
     ``keep_mae`` keeps every decoded MAE image in the returned evaluation (the
     demo writes them out); otherwise only those the crops need are kept.
-    ``report_non_images`` is passed to :func:`pacp_eval.data.load_folder`;
+    ``report_non_images`` is passed to :func:`pacp_eval.data.load_eval_images`;
     ``precision`` to :meth:`pacp_codec.codec.Codec.from_checkpoint`.
     """
     from pacp_codec.codec import Codec
     from pacp_codec.errors import ConfigError
 
     from .codecs import select
-    from .data import load_folder
+    from .data import load_eval_images
     from .evaluate import MAE, bd_table, default_lmbdas, evaluate, mean_curves
     from .report import CROP_JPEG, load_reference, write_outputs
 
@@ -38,7 +38,7 @@ def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None
     if crops < 0:
         raise ConfigError(f"--crops must be 0 or more, got {crops}")
     ref = load_reference(reference) if reference else None
-    images, skipped = load_folder(data, limit, report_non_images)
+    images, skipped = load_eval_images(data, limit, report_non_images)
     codec = Codec.from_checkpoint(checkpoint, precision) if MAE in names else None
     if codec is not None:
         try:

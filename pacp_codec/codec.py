@@ -21,7 +21,7 @@ from . import bitstream
 from .bitstream import bits_per_pixel  # noqa: F401  (re-exported: the one bpp definition)
 from .checkpoint import load_model, model_id
 from .errors import BitstreamError, ImageError
-from .image import load_image, pad_to_multiple, to_tensor, to_uint8
+from .image import check_size, load_image, pad_to_multiple, to_tensor, to_uint8
 from .models import STRIDE, ModulatedAutoencoder
 from .precision import resolve_precision
 
@@ -87,8 +87,7 @@ class Codec:
                 "(use pacp_codec.image.load_image to convert files of other modes)"
             )
         h, w = array.shape[:2]
-        if not (0 < h <= bitstream.MAX_SIDE and 0 < w <= bitstream.MAX_SIDE):
-            raise ImageError(f"image size {w}x{h} out of bounds (1 to {bitstream.MAX_SIDE} px a side)")
+        check_size(w, h, "image")
         return array
 
     def compress(self, image, lmbda: float) -> bytes:

@@ -5,11 +5,18 @@ conversion is lossless in meaning, with a warning where information is dropped:
 greyscale is replicated to three channels, an alpha channel is dropped, and
 16-bit samples are reduced to 8 bits (the codec, JPEG and every metric of this
 project work on 8-bit RGB).
+
+An image's size is checked from its file header before any pixel is decoded
+(:func:`check_size`: the bounds of :mod:`pacp_codec.bitstream`), so a small file
+that declares a huge image costs no memory; every failure of the image library
+(unreadable, truncated or corrupt files, decompression bombs) becomes an
+:class:`ImageError` naming the file.
 """
 
 from __future__ import annotations
 
 import os
+import struct
 import warnings
 from pathlib import Path
 
@@ -18,11 +25,35 @@ import torch
 import torch.nn.functional as F
 from PIL import Image, UnidentifiedImageError
 
-from .errors import ImageError
+from .bitstream import MAX_PIXELS, MAX_SIDE
+from .errors import ConfigError, ImageError
 from .fileio import atomic_write
 
-#: Largest image side the codec accepts; bounds memory before any allocation.
-MAX_SIDE = 16384
+#: File extensions that :func:`list_images` takes for images.
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
+
+#: What Pillow raises for a file it cannot identify or decode (a truncated, corrupt or foreign file).
+_DECODE_ERRORS = (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError, struct.error)
+
+
+def list_images(folder: str | os.PathLike) -> list[Path]:
+    """Image files (by :data:`IMAGE_SUFFIXES`) directly inside ``folder``, sorted by name; other files are ignored.
+
+    Raises :class:`ConfigError` for a missing folder or one without image files.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ConfigError(f"{folder}: not a folder")
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise ConfigError(f"{folder}: contains no image files ({', '.join(sorted(IMAGE_SUFFIXES))})")
+    return files
+
+
+def check_size(width: int, height: int, name: str) -> None:
+    """Raises :class:`ImageError` unless a ``width`` x ``height`` image fits the bitstream's bounds."""
+    if not (0 < width <= MAX_SIDE and 0 < height <= MAX_SIDE) or width * height > MAX_PIXELS:
+        raise ImageError(f"{name}: {width}x{height} is out of bounds (1 to {MAX_SIDE} px a side)")
 
 
 def _to_rgb8(img: Image.Image, name: str) -> np.ndarray:
@@ -41,22 +72,27 @@ def _to_rgb8(img: Image.Image, name: str) -> np.ndarray:
 
 
 def load_image(path: str | os.PathLike) -> np.ndarray:
-    """Reads an image file as an (H, W, 3) uint8 RGB array, or raises :class:`ImageError`."""
+    """Reads an image file as an (H, W, 3) uint8 RGB array, or raises :class:`ImageError`.
+
+    The size is checked (:func:`check_size`) from the header, before the pixels are decoded.
+    """
     path = Path(path)
     if not path.is_file():
         raise ImageError(f"{path}: no such image file")
     try:
-        with Image.open(path) as img:
-            w, h = img.size
-            if max(w, h) > MAX_SIDE:
-                raise ImageError(f"{path}: {w}x{h} is larger than the {MAX_SIDE} px limit")
+        with warnings.catch_warnings():
+            # an image large enough for Pillow's warning fails check_size below (MAX_PIXELS is smaller)
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            img = Image.open(path)  # reads the header only
+        with img:
+            check_size(*img.size, str(path))
             if getattr(img, "n_frames", 1) > 1:
                 warnings.warn(f"{path}: only the first frame is used", stacklevel=2)
             img.load()
             return _to_rgb8(img, str(path))
-    except ImageError:
-        raise
-    except (UnidentifiedImageError, OSError, ValueError) as exc:
+    except Image.DecompressionBombError as exc:  # raised by Image.open, from the header
+        raise ImageError(f"{path}: out of bounds (1 to {MAX_SIDE} px a side), refused before decoding ({exc})") from None
+    except _DECODE_ERRORS as exc:
         raise ImageError(f"{path}: not a readable image ({exc})") from None
 
 

@@ -42,10 +42,10 @@ def main(argv: list[str] | None = None) -> int:
     from pacp_codec.fileio import atomic_write_text
     from pacp_codec.lambda_table import RateTargetWarning, ratio_from_bpp
     from pacp_codec.rate_control import EXACT_TOLERANCE, compress_to_rate, load_table_for
-    from pacp_eval.data import load_folder
+    from pacp_eval.data import load_eval_images
 
     torch.set_num_threads(args.threads)
-    images, _ = load_folder(args.data, args.limit)
+    images, _ = load_eval_images(args.data, args.limit)
     codec = Codec.from_checkpoint(args.checkpoint)
     table = load_table_for(codec, args.lut)
     targets = [float(t) for t in np.geomspace(*table.bpp_range, args.targets)]

@@ -72,12 +72,12 @@ def main() -> None:
                    help="coefficients kept of 768 (the MAE's latent width M is the comparable figure)")
     args = p.parse_args()
 
-    from pacp_eval.data import load_folder
+    from pacp_eval.data import load_eval_images
 
     if not all(0 < k <= BLOCK * BLOCK * 3 for k in args.keep):
         raise PacpError(f"--keep values must be between 1 and {BLOCK * BLOCK * 3}, got {args.keep}")
-    train, _ = load_folder(args.train, None)
-    data, _ = load_folder(args.data, None)
+    train, _ = load_eval_images(args.train, None)
+    data, _ = load_eval_images(args.data, None)
     if not train or not data:
         raise PacpError(f"no images in {args.train if not train else args.data}")
     mean, vectors = learn_klt([image.array for image in train])

@@ -130,11 +130,11 @@ def main() -> int:
     from pacp_codec.codec import Codec
     from pacp_codec.errors import PacpError
     from pacp_training.train import log_spaced
-    from pacp_eval.data import load_folder
+    from pacp_eval.data import load_eval_images
 
     torch.set_num_threads(args.threads)
     codec = Codec.from_checkpoint(args.checkpoint)
-    images, _ = load_folder(args.data, args.limit)
+    images, _ = load_eval_images(args.data, args.limit)
     if not images:
         raise PacpError(f"no images in {args.data}")
     lo, hi = codec.lmbda_range

@@ -12,7 +12,7 @@ from pacp_codec.metrics import psnr
 from pacp_eval import codecs as codecs_mod
 from pacp_eval.folder import CODEC_NAMES
 from pacp_eval.codecs import CODECS, select
-from pacp_eval.data import load_folder
+from pacp_eval.data import load_eval_images
 
 SAMPLE = "samples/cid22_val_0.png"
 
@@ -57,21 +57,21 @@ def test_folder_with_mixed_sizes_greyscale_and_non_images(tmp_path, image):
     (tmp_path / "broken.png").write_bytes(b"\x89PNG not really")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        images, skipped = load_folder(tmp_path)
+        images, skipped = load_eval_images(tmp_path)
     assert [im.name for im in images] == ["a.png", "b.png", "c_grey.png"]
     assert (images[1].height, images[1].width) == (50, 70)
     assert any("greyscale" in n for n in images[2].notes)
     assert sorted(s["file"] for s in skipped) == ["broken.png", "notes.txt"]
     assert sum("skipped" in str(w.message) for w in caught) == 2
     with pytest.warns(UserWarning, match="skipped"):
-        assert [im.name for im in load_folder(tmp_path, limit=1)[0]] == ["a.png"]
+        assert [im.name for im in load_eval_images(tmp_path, limit=1)[0]] == ["a.png"]
 
 
 def test_empty_or_missing_folder_is_an_error(tmp_path):
     with pytest.raises(ConfigError, match="no image files"):
-        load_folder(tmp_path)
+        load_eval_images(tmp_path)
     with pytest.raises(ConfigError, match="not a folder"):
-        load_folder(tmp_path / "missing")
+        load_eval_images(tmp_path / "missing")
     (tmp_path / "x.png").write_bytes(b"junk")
     with pytest.warns(UserWarning), pytest.raises(ImageError, match="none of its image files"):
-        load_folder(tmp_path)
+        load_eval_images(tmp_path)

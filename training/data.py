@@ -14,25 +14,11 @@ from pathlib import Path
 import torch
 
 from pacp_codec.errors import ConfigError, ImageError
-from pacp_codec.image import load_image
+from pacp_codec.image import list_images, load_image
 
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
-
-
-def list_images(folder: str | Path) -> list[Path]:
-    """Image files directly inside ``folder``, sorted; non-image files are ignored."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise ConfigError(f"{folder}: not a folder")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
-    if not files:
-        raise ConfigError(f"{folder}: contains no image files ({', '.join(sorted(IMAGE_SUFFIXES))})")
-    return files
-
-
-def load_folder(folder: str | Path, min_side: int = 0, limit: int = 0,
-                why: str = "the crop") -> list[torch.Tensor]:
-    """Decodes the images of ``folder`` into (3, H, W) uint8 tensors.
+def load_image_tensors(folder: str | Path, min_side: int = 0, limit: int = 0,
+                       why: str = "the crop") -> list[torch.Tensor]:
+    """Decodes the images of ``folder`` (:func:`pacp_codec.image.list_images`) into (3, H, W) uint8 tensors.
 
     Images with a side below ``min_side`` (what needs it: ``why``, for the
     messages) and unreadable files are skipped with a warning; a folder left

@@ -11,12 +11,15 @@ from pathlib import Path
 import numpy as np
 
 from pacp_codec.errors import ConfigError, ImageError
+from pacp_codec.image import check_size
 
 
 def read_frames(video: str | Path, start: int = 0, step: int = 1, count: int = 8) -> dict[int, np.ndarray]:
     """Frames ``start``, ``start + step``, ... (``count`` of them) of ``video`` as (H, W, 3) uint8 RGB arrays by index.
 
-    Raises :class:`ImageError` for a missing or unreadable video and for one with too few frames.
+    The frame size the container declares is checked (:func:`pacp_codec.image.check_size`)
+    before any frame is decoded. Raises :class:`ImageError` for a missing or unreadable
+    video, one of a size out of bounds, and one with too few frames.
     """
     import cv2
 
@@ -25,21 +28,26 @@ def read_frames(video: str | Path, start: int = 0, step: int = 1, count: int = 8
         raise ImageError(f"{video}: no such video file")
     if start < 0 or step < 1 or count < 1:
         raise ConfigError("--start must be >= 0, --step and --count >= 1")
-    cap = cv2.VideoCapture(str(video))
     try:
-        if not cap.isOpened():
-            raise ImageError(f"{video}: not a video OpenCV can read")
-        wanted = {start + i * step for i in range(count)}
-        frames, index = {}, 0
-        while len(frames) < len(wanted):
-            ok, frame = cap.read()
-            if not ok:
-                break
-            if index in wanted:
-                frames[index] = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
-            index += 1
-    finally:
-        cap.release()
+        cap = cv2.VideoCapture(str(video))
+        try:
+            width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+            if not cap.isOpened() or width <= 0 or height <= 0:
+                raise ImageError(f"{video}: not a video OpenCV can read")
+            check_size(width, height, str(video))
+            wanted = {start + i * step for i in range(count)}
+            frames, index = {}, 0
+            while len(frames) < len(wanted):
+                ok, frame = cap.read()
+                if not ok:
+                    break
+                if index in wanted:
+                    frames[index] = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+                index += 1
+        finally:
+            cap.release()
+    except cv2.error as exc:
+        raise ImageError(f"{video}: not a video OpenCV can read ({' '.join(str(exc).split())})") from None
     if len(frames) < len(wanted):
         raise ImageError(f"{video}: has {index} frames, fewer than needed for --start {start} --step {step} --count {count}")
     return frames

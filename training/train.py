@@ -29,7 +29,7 @@ from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
 from pacp_codec.precision import resolve_precision
 
 from .config import TrainConfig
-from .data import RandomCrops, load_folder
+from .data import RandomCrops, load_image_tensors
 from .losses import bits_per_pixel, rate_distortion_loss
 
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -136,7 +136,7 @@ class Trainer:
                               "`pacp revive` (or --resume of such a run): this run has no revived channels")
         self.snapshot = self._state()
 
-        self.train_images = load_folder(cfg.data.train, min_side=cfg.data.crop)
+        self.train_images = load_image_tensors(cfg.data.train, min_side=cfg.data.crop)
         self.crops = RandomCrops(self.train_images, cfg.data.crop, self.generator)
         self.val_images = []
         if cfg.data.val:
@@ -144,7 +144,7 @@ class Trainer:
             # validation cost NaN, so no model would ever become BEST_MODEL_NAME.
             size = ({"min_side": MS_SSIM_MIN_SIDE, "why": "the 5 scales of the MS-SSIM distortion"}
                     if cfg.optim.distortion == "ms-ssim" else {})
-            self.val_images = load_folder(cfg.data.val, limit=cfg.data.val_max_images, **size)
+            self.val_images = load_image_tensors(cfg.data.val, limit=cfg.data.val_max_images, **size)
             if cfg.data.val_crop:
                 self.val_images = [self._centre_crop(i, cfg.data.val_crop) for i in self.val_images]
         self.val_lmbdas = log_spaced(cfg.model.lmbda_min, cfg.model.lmbda_max, cfg.log.val_lmbdas)

@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from pacp_codec.errors import ConfigError
     from pacp_codec.rate_control import build_table
     from pacp_codec.runtime import torch_threads
-    from pacp_eval.data import load_folder
+    from pacp_eval.data import load_eval_images
     from pacp_eval.evaluate import default_lmbdas
 
     if args.points < 2:
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not out.parent.is_dir():
         raise ConfigError(f"{out}: folder {out.parent} does not exist")
-    images, skipped = load_folder(args.data, args.limit)
+    images, skipped = load_eval_images(args.data, args.limit)
     codec = Codec.from_checkpoint(args.checkpoint, args.precision)
     lmbdas = default_lmbdas(codec, args.points)
     with torch_threads(args.threads), tqdm(total=len(images) * len(lmbdas), desc="lut", unit="encode") as bar:
