@@ -42,7 +42,8 @@ def load_eval_images(folder: str | os.PathLike, limit: int | None = None,
     """Returns the readable images of ``folder`` (the first ``limit``) and the skipped files with reasons.
 
     ``report_non_images=False`` passes over files without an image extension
-    silently (the bundled samples sit beside their licence files).
+    silently (the bundled samples sit beside their licence files). Reasons and
+    notes name no folder (they are recorded in rd.json; the file is in ``name``/``file``).
     """
     if limit is not None and limit < 1:
         raise ImageError(f"--limit must be at least 1, got {limit}")
@@ -61,11 +62,11 @@ def load_eval_images(folder: str | os.PathLike, limit: int | None = None,
             try:
                 array = load_image(path)
             except ImageError as exc:
-                skipped.append({"file": path.name, "reason": str(exc)})
+                skipped.append({"file": path.name, "reason": str(exc).removeprefix(f"{path}: ")})
                 continue
-        notes = [str(w.message) for w in caught]
-        for note in notes:
-            warnings.warn(note, stacklevel=2)
+        for w in caught:
+            warnings.warn(str(w.message), stacklevel=2)
+        notes = [str(w.message).removeprefix(f"{path}: ") for w in caught]
         if np.array_equal(array[..., 0], array[..., 1]) and np.array_equal(array[..., 1], array[..., 2]):
             notes.append("greyscale: evaluated as RGB with three equal channels")
         images.append(EvalImage(path.name, array, notes))

@@ -25,6 +25,7 @@ def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None
     """
     from pacp_codec.codec import Codec
     from pacp_codec.errors import ConfigError
+    from pacp_codec.fileio import recorded_path, recorded_paths
 
     from .codecs import select
     from .data import load_eval_images
@@ -57,7 +58,7 @@ def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None
     ev = evaluate(images, classical, codec, lmbdas or [], keep)
     curves = mean_curves(ev.points)
     settings = {
-        "data": str(Path(data).resolve()), "limit": limit, "codecs": list(ev.labels),
+        "data": recorded_path(data), "limit": limit, "codecs": list(ev.labels),
         "lmbdas": lmbdas if codec is not None else None,
         "sweeps": {c.name: c.settings() for c in classical},
         "bd": {"method": "pchip (piecewise cubic Hermite, overlapping range)", "package": "bjontegaard",
@@ -65,7 +66,7 @@ def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None
         "metrics": {"bpp": "8 * bytes of the whole file / (H * W)", "psnr": "RGB, 8-bit, peak 255",
                     "ms_ssim": "pytorch-msssim, 5 scales, data_range 255; NaN under 161 px a side",
                     "ms_ssim_db": "-10 log10(1 - MS-SSIM); mean curve: dB of the mean MS-SSIM"},
-        "command": sys.argv,
+        "command": recorded_paths(sys.argv),
     }
     record = write_outputs(out, ev, curves, bd_table(curves), settings, skipped, codec, ref)
     return ev, record

@@ -111,7 +111,7 @@ def run_pipeline(scenario, out: Path, *, checkpoint=None, precision: str = "auto
     import numpy as np
 
     from pacp_codec.codec import Codec
-    from pacp_codec.fileio import atomic_write_bytes, atomic_write_text
+    from pacp_codec.fileio import atomic_write_bytes, atomic_write_text, recorded_path, recorded_paths
     from pacp_codec.image import load_image
     from pacp_codec.lambda_table import RateTargetWarning
     from pacp_codec.rate_control import compress_to_rate, load_table_for
@@ -148,14 +148,14 @@ def run_pipeline(scenario, out: Path, *, checkpoint=None, precision: str = "auto
             files[row["file"]] = result.data
 
     lut = None if table is None else {
-        "path": table.info.get("path"), "model_id": table.model_id,
+        "path": recorded_paths(table.info.get("path")), "model_id": table.model_id,
         "ratio_range": [json_number(v) for v in table.ratio_range], "lmbda_range": [json_number(v, 12) for v in table.lmbda_range],
     }
     clamped = sum(r["clamped"] for r in rows)
     doc = {
         "format": FORMAT,
-        "scenario": {"name": scn.name, "source": scn.source, "seed": scn.seed},
-        "model": {"model_id": codec.model_id.hex(), "checkpoint": str(codec.checkpoint_path)},
+        "scenario": {"name": scn.name, "source": recorded_paths(scn.source), "seed": scn.seed},
+        "model": {"model_id": codec.model_id.hex(), "checkpoint": recorded_path(codec.checkpoint_path)},
         "mode": "exact" if exact else "table",
         "lut": lut,
         "frame_interval": frame_interval,

@@ -25,7 +25,7 @@ import numpy as np
 
 from pacp_codec.codec import Codec
 from pacp_codec.errors import ConfigError
-from pacp_codec.fileio import atomic_write_bytes, atomic_write_text
+from pacp_codec.fileio import atomic_write_bytes, atomic_write_text, recorded_path
 from pacp_codec.metrics import ms_ssim_db
 
 from .evaluate import MAE, QUALITY_METRICS, Evaluation
@@ -60,7 +60,7 @@ def checkpoint_info(codec: Codec) -> dict:
     """Which model made the MAE points: file, SHA-256 of the file, model id, provenance, λ range, precision."""
     path = codec.checkpoint_path
     digest = hashlib.sha256(path.read_bytes()).hexdigest() if path is not None and path.is_file() else None
-    return {"path": str(path) if path else None, "sha256": digest, "model_id": codec.model_id.hex(),
+    return {"path": recorded_path(path) if path else None, "sha256": digest, "model_id": codec.model_id.hex(),
             "provenance": codec.provenance, "lmbda_range": list(codec.lmbda_range), "precision": codec.precision}
 
 
@@ -77,7 +77,7 @@ def load_reference(path: str | Path) -> dict:
             curves[str(name)] = {"bpp": bpp, "psnr_rgb": psnr_rgb, "ms_ssim": ssim}
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(f"{path}: not a reference R-D file ({exc})") from None
-    return {"path": str(path), "source": str(data.get("source", "")), "curves": curves}
+    return {"path": recorded_path(path), "source": str(data.get("source", "")), "curves": curves}
 
 
 def _finite(value):

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pacp_codec.fileio import recorded_paths
 from pacp_codec.lambda_table import RateTargetWarning, bpp_from_ratio, ratio_from_bpp
 
 from .problem import Allocation, Problem
@@ -112,7 +113,7 @@ def lut_summary(table: LambdaTable, links: list[dict]) -> dict:
     """The ``lut`` section of ``allocation.json``: which table, its ranges, how many of PACP's chosen ``links`` were clamped."""
     flags = [link["clamped"] for link in links if link["s"]]
     return {
-        "path": table.info.get("path"), "model_id": table.model_id,
+        "path": recorded_paths(table.info.get("path")), "model_id": table.model_id,
         "ratio_range": [json_number(v) for v in table.ratio_range], "bpp_range": [json_number(v) for v in table.bpp_range],
         "lmbda_range": [json_number(v, 12) for v in table.lmbda_range],
         "selected_links": len(flags), "clamped_links": sum(flags),
@@ -161,7 +162,7 @@ def allocation_record(problem: Problem, alloc: Allocation, slack: dict, baseline
         extra["lut"] = lut_summary(table, links)
     return {
         "format": FORMAT,
-        "scenario": {"name": scn.name, "source": scn.source, "seed": scn.seed},
+        "scenario": {"name": scn.name, "source": recorded_paths(scn.source), "seed": scn.seed},
         "units": UNITS if table is None else UNITS | LUT_UNITS,
         "params": {
             "K": ch.subchannels, "r_min": cm.r_min, "r_max": cm.r_max, "eta": cm.eta,

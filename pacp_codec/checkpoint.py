@@ -27,7 +27,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, safe_open, save_file
 
 from .errors import CheckpointError
-from .fileio import atomic_write
+from .fileio import atomic_write, recorded_paths
 from .models import MAEConfig, ModulatedAutoencoder
 
 #: Version 2: the entropy bottleneck's density scales with the latent gain (ScaledEntropyBottleneck).
@@ -56,13 +56,16 @@ def check_format(fmt: object, path: Path) -> None:
 
 
 def save_model(model: ModulatedAutoencoder, path: str | os.PathLike, **provenance: Any) -> None:
-    """Writes the weights of ``model`` to a safetensors model file."""
+    """Writes the weights of ``model`` to a safetensors model file, with ``provenance`` in its metadata.
+
+    Absolute paths in ``provenance`` are recorded relative to the repository (:func:`~pacp_codec.fileio.recorded_paths`).
+    """
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     metadata = {
         "format": MODEL_FORMAT,
         "config": json.dumps(model.config.to_dict()),
-        "provenance": json.dumps(provenance, default=str),
+        "provenance": json.dumps(recorded_paths(provenance), default=str),
     }
     atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata=metadata))
 

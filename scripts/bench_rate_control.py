@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from pacp_codec.codec import Codec
-    from pacp_codec.fileio import atomic_write_text
+    from pacp_codec.fileio import atomic_write_text, recorded_path
     from pacp_codec.lambda_table import RateTargetWarning, ratio_from_bpp
     from pacp_codec.rate_control import EXACT_TOLERANCE, compress_to_rate, load_table_for
     from pacp_eval.data import load_eval_images
@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"exact mode costs {e_s - t_s:.2f} s more per image than table mode ({e_s / t_s:.1f}x the time); "
           f"tolerance {EXACT_TOLERANCE:.0%}")
     if args.json:
-        atomic_write_text(args.json, json.dumps({"data": str(Path(args.data).resolve()), "model_id": codec.model_id.hex(),
+        atomic_write_text(args.json, json.dumps({"data": recorded_path(args.data), "model_id": codec.model_id.hex(),
                                                  "targets": targets, "rows": rows}, indent=1) + "\n")
     return 0
 

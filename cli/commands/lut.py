@@ -33,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pacp_codec.codec import Codec
     from pacp_codec.errors import ConfigError
+    from pacp_codec.fileio import recorded_path
     from pacp_codec.rate_control import build_table
     from pacp_codec.runtime import torch_threads
     from pacp_eval.data import load_eval_images
@@ -49,9 +50,9 @@ def run(args: argparse.Namespace) -> int:
     with torch_threads(args.threads), tqdm(total=len(images) * len(lmbdas), desc="lut", unit="encode") as bar:
         table = build_table(
             codec, [im.array for im in images], lmbdas, progress=bar.update,
-            calibration={"data": str(Path(args.data).resolve()), "images": [im.name for im in images],
+            calibration={"data": recorded_path(args.data), "images": [im.name for im in images],
                          "skipped": skipped},
-            checkpoint=str(codec.checkpoint_path),
+            checkpoint=recorded_path(codec.checkpoint_path),
         )
     table.save(out)
     lo, hi = table.bpp_range
