@@ -531,6 +531,7 @@ def test_revive_gives_dead_channels_bits_without_changing_the_decoded_image(tmp_
     model = ModulatedAutoencoder(MAEConfig(N=16, M=24, hidden=8)).eval()
     from pacp_cli.main import main
     from pacp_training.revive import centre_channels
+    from pacp_training.surgery import revive_latents
 
     script = "pacp_cli"
     samples = str(REPO / "samples")
@@ -569,7 +570,7 @@ def test_revive_gives_dead_channels_bits_without_changing_the_decoded_image(tmp_
     loss.backward()  # the zero weights out of the revived channels can learn
     assert revived.g_s[0].weight.grad[dead].abs().sum() > 0
     with pytest.raises(ValueError, match="revived like a revived one"):
-        model.revive_latents(dead, dead, torch.ones(8))
+        revive_latents(model, dead, dead, torch.ones(8))
 
     # --centre: the dead channels' activations before the last GDN get mean zero, nothing else moves
     with torch.no_grad():

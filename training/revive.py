@@ -2,7 +2,7 @@
 
 A channel is dead when it carries less than ``--dead-share`` of the bits at
 the model's largest λ on the first 64 of the random crops drawn from ``--data``. Each dead
-channel is revived like a live one (:meth:`ModulatedAutoencoder.revive_latents`,
+channel is revived like a live one (:func:`~pacp_training.surgery.revive_latents`,
 partners drawn at random) with a gain that gives its symbols a standard
 deviation of ``--target-std`` quantisation steps at the largest λ, so it costs
 bits where the rate is high and hardly any at low λ. The revived channels'
@@ -32,6 +32,8 @@ import math
 from dataclasses import dataclass
 
 import torch
+
+from .surgery import revive_latents
 
 
 def bits_per_channel(model, images: torch.Tensor, lmbda: float) -> torch.Tensor:
@@ -131,7 +133,7 @@ def revive(model, images: list, *, dead_share: float, target_std: float = 0.5, c
             y, gain_hi = source.analysis(probe, hi)  # the dead channels' spread changes with their mean
     z_std = (y / gain_hi).transpose(0, 1).flatten(1).std(dim=1)
     gain = target_std / (z_std[dead] * gain_hi[0].flatten()[like])
-    revived = source.revive_latents(dead, like, gain)
+    revived = revive_latents(source, dead, like, gain)
     fit_densities(revived, batch, lmbdas, dead, fit_steps)
 
     pixels = len(probe) * crop**2

@@ -31,6 +31,7 @@ from pacp_codec.precision import resolve_precision
 from .config import TrainConfig
 from .data import RandomCrops, load_image_tensors
 from .losses import bits_per_pixel, rate_distortion_loss
+from .surgery import widen
 
 CHECKPOINT_NAME = "checkpoint.pt"
 MODEL_NAME = "model.safetensors"
@@ -218,7 +219,7 @@ class Trainer:
         if model.config.N < wanted.N:
             if self.rank == 0:
                 tqdm.write(f"--init: {path} has N = {model.config.N}; widened to {wanted.N} (same x̂ and rate)")
-            model = model.widen(wanted.N)
+            model = widen(model, wanted.N)
         if model.config != wanted:
             raise CheckpointError(
                 f"{path}: model {model.config.to_dict()} differs from the config's {self.cfg.model.to_dict()}"
@@ -267,7 +268,7 @@ class Trainer:
         (``optim.revived_rate_ramp`` = [start, end]): 0 for the revived channels before
         ``start``, rising linearly to 1 at ``end``; 1 for every other channel. None once
         it is 1 everywhere. A revived channel starts with zero weights into the decoder
-        (:meth:`~pacp_codec.models.ModulatedAutoencoder.revive_latents`), so at first it
+        (:func:`~pacp_training.surgery.revive_latents`), so at first it
         only costs bits; with the full rate gradient, training took those bits away before
         the decoder had learned to use it (stage 18 of the default model). The ramp lets
         the distortion alone shape it first. The loss's value is the true rate throughout."""
