@@ -138,92 +138,239 @@ def test_shipped_configs_load_and_print_as_complete_configs(path, tmp_path):
     assert load_config(printed).to_dict() == cfg.to_dict()
 
 
-def _extends_with_optim(parent, name: str, model: dict | None = None, **optim):
-    """Loads configs/NAME and checks that, apart from its log section, it is PARENT with these model and optim values."""
-    samples = str(REPO / "samples")
-    child = load_config(REPO / "configs" / name, {"data.train": samples, "data.val": samples})
-    assert {k: v for k, v in child.to_dict().items() if k != "log"} == {
-        **{k: v for k, v in parent.to_dict().items() if k != "log"},
-        "model": {**parent.to_dict()["model"], **(model or {})},
-        "optim": {**parent.to_dict()["optim"], **optim}}
-    return child
+def write_recipe(tmp_path, phases, name="recipe.yaml", **sections) -> Path:
+    """A config with ``phases`` on the tiny model of configs/smoke.yaml and the bundled samples."""
+    cfg = yaml.safe_load(SMOKE.read_text())
+    cfg["data"]["train"] = cfg["data"]["val"] = str(REPO / "samples")
+    del cfg["optim"]["max_steps"]
+    cfg["log"]["out"] = str(tmp_path / "run")
+    for section, values in sections.items():
+        cfg.setdefault(section, {}).update(values)
+    cfg["phases"] = phases
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(cfg))
+    return path
 
 
-def test_stage_configs_keep_their_recorded_recipe():
-    """The stage chain (each extends the one before) still resolves to the recipe the README records."""
-    samples = str(REPO / "samples")
-    cfg = load_config(REPO / "configs" / "default_stage14.yaml", {"data.train": samples, "data.val": samples})
-    assert (cfg.model.N, cfg.model.M, cfg.model.lmbda_min, cfg.model.lmbda_max) == (128, 160, 0.00045, 0.18)
-    assert (cfg.data.crop, cfg.optim.seed, cfg.optim.max_steps, cfg.optim.lr) == (256, 14, 16000, 1e-4)
-    assert (cfg.optim.precision, cfg.optim.quantization, cfg.optim.lmbdas) == ("bf16", "mixed", [0.00045, 0.18])
-    stage16 = load_config(REPO / "configs" / "default_stage16.yaml", {"data.train": samples, "data.val": samples})
-    assert (stage16.model.N, stage16.data.crop, stage16.optim.seed, stage16.optim.max_steps) == (128, 128, 16, 14000)
-    assert (stage16.optim.lr, stage16.optim.precision, stage16.log.val_every) == (3e-5, "fp32", 7000)
-    stage17 = load_config(REPO / "configs" / "default_stage17.yaml", {"data.train": samples, "data.val": samples})
-    assert stage17.optim.seed == 17 and stage17.log.out.endswith("runs/v2s17")
-    assert {k: v for k, v in stage17.to_dict().items() if k != "log"} == {
-        **{k: v for k, v in stage16.to_dict().items() if k != "log"},
-        "optim": {**stage16.to_dict()["optim"], "seed": 17}}
-    stage18 = load_config(REPO / "configs" / "default_stage18.yaml", {"data.train": samples, "data.val": samples})
-    assert (stage18.model, stage18.data) == (stage17.model, stage17.data)
-    assert (stage18.optim.seed, stage18.optim.lr, stage18.optim.warmup_steps, stage18.optim.max_steps,
-            stage18.optim.lr_milestones, stage18.optim.precision) == (18, 1e-4, 500, 11000, [0.6, 0.85], "fp32")
-    stage19 = _extends_with_optim(stage18, "default_stage19.yaml", seed=19, max_steps=10000,
-                                  revived_rate_ramp=[1500, 5000])
-    stage20 = _extends_with_optim(stage19, "default_stage20.yaml", seed=20, max_steps=8000,
-                                  revived_rate_ramp=[1500, 4500])
-    assert stage20.log.out.endswith("runs/v2s20") and stage20.log.val_every == 4000
-    stage21 = _extends_with_optim(stage20, "default_stage21.yaml", seed=21, max_steps=4500,
-                                  lr_milestones=[0.7, 0.9], revived_rate_ramp=[1000, 3000])
-    assert stage21.log.out.endswith("runs/v2s21") and stage21.log.val_every == 2250
-    stage22 = _extends_with_optim(stage21, "default_stage22.yaml", seed=22, max_steps=6000)
-    assert stage22.log.out.endswith("runs/v2s22") and stage22.log.val_every == 3000
-    stage23 = _extends_with_optim(stage22, "default_stage23.yaml", model={"lmbda_max": 0.5}, seed=23, max_steps=7000,
-                                  lmbdas=[0.00045, 0.5])
-    assert stage23.log.out.endswith("runs/v2s23") and stage23.log.val_every == 3500
-    stage24 = _extends_with_optim(stage23, "default_stage24.yaml", seed=24, max_steps=9000,
-                                  revived_rate_ramp=[1500, 6500])
-    assert stage24.log.out.endswith("runs/v2s24") and stage24.log.val_every == 4500
-    stage25 = _extends_with_optim(stage24, "default_stage25.yaml", seed=25, max_steps=7000,
-                                  revived_rate_ramp=[1000, 7000])
-    assert stage25.log.out.endswith("runs/v2s25") and stage25.log.val_every == 3500
-    stage26 = _extends_with_optim(stage25, "default_stage26.yaml", seed=26, max_steps=9000, lr=3e-5,
-                                  revived_rate_ramp=[])
-    assert stage26.log.out.endswith("runs/v2s26") and stage26.log.val_every == 4500
-    stage27 = _extends_with_optim(stage26, "default_stage27.yaml", seed=27, max_steps=20000, lr=5e-5)
-    assert stage27.log.out.endswith("runs/v2s27") and stage27.log.val_every == 10000
-    stage1 = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
-    assert (stage1.model.N, stage1.data.crop, stage1.optim.lr, stage1.optim.precision) == (96, 128, 3e-4, "fp32")
-
-
-@pytest.mark.parametrize("name", ["finetune_rsu.yaml", "gpu.yaml"])
-def test_configs_that_continue_the_shipped_model_match_it(name):
-    """These configs start from the shipped weights (--init), so their model section must be theirs."""
-    from dataclasses import asdict
-
+def test_the_default_recipe_starts_from_scratch_and_ends_at_the_shipped_model():
+    """configs/default.yaml trains from a fresh model; its last phase starts from the shipped model's
+    architecture, so `--phases 27 --init` the shipped model continues it."""
     from pacp_codec.checkpoint import load_model
     from pacp_codec.codec import DEFAULT_CHECKPOINT
 
     samples = str(REPO / "samples")
-    cfg = load_config(REPO / "configs" / name, {"data.train": samples, "data.val": samples})
-    assert asdict(cfg.model) == asdict(load_model(DEFAULT_CHECKPOINT)[0].config)
+    cfg = load_config(REPO / "configs" / "default.yaml", {"data.train": samples, "data.val": samples})
+    assert cfg.has_phases and (cfg.first_phase, cfg.last_phase) == (1, len(cfg.phases))
+    assert cfg.phases[0].start_model == cfg.model and cfg.phases[0].revive is None
+    assert cfg.phases[-1].start_model == load_model(DEFAULT_CHECKPOINT)[0].config
+    assert [p.log.out for p in cfg.phases[:2]] == [str(Path(cfg.log.out) / "phase-01"), str(Path(cfg.log.out) / "phase-02")]
 
 
-def test_print_config_shows_the_resolved_chain(tmp_path):
+@pytest.mark.parametrize(
+    "phases, message",
+    [
+        ("three", r"'phases' must be a non-empty list"),
+        ([], r"'phases' must be a non-empty list"),
+        ([{"seed": 1}], r"phase 1: gives no `steps`"),
+        ([{"steps": 0}], r"phase 1: steps must be a positive integer"),
+        ([{"steps": 2, "lerning_rate": 1.0}], r"phase 1: unknown key\(s\) lerning_rate \(known: "),
+        ([{"steps": 2, "out": "elsewhere"}], r"phase 1: unknown key\(s\) out"),
+        ([{"steps": 2, "max_steps": 3}], r"phase 1: unknown key\(s\) max_steps"),
+        ([{"steps": 2}, {"steps": 2, "lr": "fast"}], r"phase 2: optim.lr must be a number"),
+        ([{"steps": 2}, {"steps": 2, "lr": -1.0}], r"phase 2: optim.lr must be positive"),
+        ([{"steps": 2, "warmup_steps": 5}], r"phase 1: optim.warmup_steps must be >= 0 and less than max_steps \(2\)"),
+        ([{"steps": 2}, {"steps": 2, "widen": {"N": 8}}], r"phase 2: widen.N must be larger than the model's N \(16\)"),
+        ([{"steps": 2, "widen": {"M": 32}}], r"phase 1: unknown key\(s\) in 'widen': M"),
+        ([{"steps": 2, "reanchor": {}}], r"phase 1: 'reanchor' must give lmbda_min, lmbda_max or both"),
+        ([{"steps": 2, "reanchor": {"lmbda_min": 0.5}}], r"phase 1: model λ range must satisfy"),
+        ([{"steps": 2, "reanchor": {"lmbda_max": 0.05}}], r"phase 1: optim.lmbdas span .* but the model's λ range"),
+        ([{"steps": 2, "revive": {"centre": 1}}], r"phase 1: revive.centre must be true or false"),
+        ([{"steps": 2, "revive": {"dead_share": 2.0}}], r"phase 1: revive.dead_share must lie in \(0, 1\)"),
+        ([{"steps": 2}, {"steps": 5, "revived_rate_ramp": [1, 3]}],
+         r"phase 2: optim.revived_rate_ramp needs a `revive` in the same phase"),
+    ],
+)
+def test_bad_phases_are_config_errors_before_any_work(tmp_path, phases, message):
+    path = write_recipe(tmp_path, phases)
+    with pytest.raises(ConfigError, match=f"^{path}: {message}"):
+        load_config(path)
+    assert not (tmp_path / "run").exists()
+
+
+def test_phases_give_the_steps_and_a_phase_range_must_lie_within_them(tmp_path):
+    path = write_recipe(tmp_path, [{"steps": 2}], optim={"max_steps": 5})
+    with pytest.raises(ConfigError, match="optim.max_steps: a config with phases gives each phase its `steps`"):
+        load_config(path)
+    path = write_recipe(tmp_path, [{"steps": 2}, {"steps": 3}])
+    for spec, message in (("3", "the config has 2 phase"), ("2:1", "give 1 <= A <= B <= 2"), ("a:b", "give N, A:B")):
+        with pytest.raises(ConfigError, match=message):
+            load_config(path, phases=spec)
+    with pytest.raises(ConfigError, match="the config has 1 phase"):
+        load_config(write_config(tmp_path), phases="2")
+
+
+def test_print_config_shows_the_resolved_recipe(tmp_path):
+    path = write_recipe(tmp_path, [{"steps": 2, "precision": "bf16"}, {"steps": 3, "seed": 4, "widen": {"N": 24}}])
     proc = subprocess.run(
-        [sys.executable, "-m", "pacp_cli", "train", "--config", str(REPO / "configs" / "default_stage15.yaml"),
-         "--train-data", str(REPO / "samples"), "--val-data", str(REPO / "samples"),
-         "--out", str(tmp_path / "run"), "--precision", "fp32", "--print-config"],
+        [sys.executable, "-m", "pacp_cli", "train", "--config", str(path), "--phases", "2", "--max-steps", "7",
+         "--out", str(tmp_path / "elsewhere"), "--precision", "fp32", "--print-config"],
         capture_output=True, text=True,
     )
     assert proc.returncode == 0, proc.stderr
     shown = yaml.safe_load(proc.stdout)
-    assert shown["optim"]["seed"] == 15 and shown["data"]["crop"] == 256 and shown["model"]["N"] == 128
-    assert shown["optim"]["precision"] == "fp32"  # the stage's bf16, overridden
-    assert shown["log"]["out"] == str(tmp_path / "run") and not (tmp_path / "run").exists()
+    assert "# phase 2\n" in proc.stdout
+    assert shown["phases"] == [{"steps": 2}, {"steps": 7, "seed": 4, "widen": {"N": 24}}]  # --max-steps: phase 2's
+    assert shown["optim"]["precision"] == "fp32" and "max_steps" not in shown["optim"]  # phase 1's bf16 overridden
+    assert shown["log"]["out"] == str(tmp_path / "elsewhere") and not (tmp_path / "elsewhere").exists()
     printed = tmp_path / "printed.yaml"
     printed.write_text(proc.stdout)
-    assert load_config(printed).to_dict() == shown  # the printout is a complete config of its own
+    again = load_config(printed)
+    assert again.to_dict() == shown  # the printout is a complete config of its own
+    assert [p.to_dict() for p in again.phases] == [p.to_dict() for p in load_config(
+        path, {"log.out": str(tmp_path / "elsewhere"), "optim.precision": "fp32", "optim.max_steps": 7},
+        phases="2").phases]
+
+
+TINY_RECIPE = [
+    {"steps": 3},
+    {"steps": 2, "seed": 5, "lr": 5.0e-4, "crop": 32, "reanchor": {"lmbda_min": 0.0009}, "lmbdas": [0.0009, 0.0932]},
+    {"steps": 2, "seed": 6, "widen": {"N": 24}},
+]
+
+
+def test_phases_run_in_order_with_their_settings_and_model_changes(tmp_path, monkeypatch):
+    """Each phase trains with its own settings from the model the one before ended with, changed as
+    the phase says at its start; each writes its model; part of the recipe run with --init from a
+    phase's model gives what the whole run gave."""
+    from pacp_codec.checkpoint import load_model
+    from pacp_cli.main import main
+
+    path = write_recipe(tmp_path, TINY_RECIPE, log={"val_every": 100}, optim={"lr_milestones": [1.0]})
+    trainer = Trainer(load_config(path))
+    seen, train_step = [], Trainer._train_step
+
+    def recording(self, x, lmbda):
+        adam = self.opt.state_dict()["state"].get(0)  # the steps this phase's Adam has taken
+        seen.append((self.cfg.number, self.step, self._lr(), x.shape[-1], self.model.config.N,
+                     self.model.config.lmbda_min, int(adam["step"]) if adam else 0))
+        return train_step(self, x, lmbda)
+
+    monkeypatch.setattr(Trainer, "_train_step", recording)
+    final = trainer.run()
+    assert seen == [(1, s, 1e-3, 64, 16, 0.0018, s) for s in range(3)] \
+        + [(2, s, 5e-4, 32, 16, 0.0009, s) for s in range(2)] \
+        + [(3, s, 5e-4, 32, 24, 0.0009, s) for s in range(2)]  # phase 2's lr and crop, kept
+    assert final == tmp_path / "run" / "phase-03" / "model.safetensors"
+    for number, (N, lmbda_min, step) in enumerate([(16, 0.0018, 3), (16, 0.0009, 2), (24, 0.0009, 2)], 1):
+        model, provenance = load_model(tmp_path / "run" / f"phase-{number:02d}" / "model.safetensors")
+        assert (model.config.N, model.config.lmbda_min, provenance["step"]) == (N, lmbda_min, step)
+    state = torch.load(tmp_path / "run" / CHECKPOINT_NAME, weights_only=True)
+    assert (state["phase"], state["step"]) == (3, 2)
+
+    monkeypatch.setattr(Trainer, "_train_step", train_step)
+    assert main(["train", "--config", str(path), "--phases", "3", "--init",
+                 str(tmp_path / "run" / "phase-02" / "model.safetensors"), "--out", str(tmp_path / "part")]) == 0
+    part, _ = load_model(tmp_path / "part" / "phase-03" / "model.safetensors")
+    whole, _ = load_model(final)
+    for (name, a), (_, b) in zip(whole.state_dict().items(), part.state_dict().items()):
+        assert torch.allclose(a, b, rtol=1e-5, atol=1e-7), name
+    with pytest.raises(CheckpointError, match=r"differs from the config's .* at the start of phase 2"):
+        Trainer(load_config(path, phases="2"), init=str(final))
+
+
+def test_widen_keeps_what_the_model_computes_and_the_new_weights_learn():
+    from pacp_codec.models import MAEConfig, ModulatedAutoencoder
+    from pacp_training.surgery import widen
+
+    torch.manual_seed(0)
+    base = ModulatedAutoencoder(MAEConfig(N=16, M=24, hidden=16)).eval()
+    wide = widen(base, 24).eval()
+    assert wide.config.N == 24 and wide.g_a[1].weight.shape == (24, 24, 5, 5)
+    x = torch.rand(2, 3, 32, 48)
+    with torch.no_grad():
+        for lmbda in (0.0018, 0.01, 0.0932):
+            new, old = wide(x, lmbda), base(x, lmbda)
+            torch.testing.assert_close(new["x_hat"], old["x_hat"], rtol=1e-5, atol=1e-5)
+            torch.testing.assert_close(new["likelihoods"]["y"], old["likelihoods"]["y"])
+    wide.train()
+    loss = ((wide(x, 0.01, "mixed")["x_hat"] - x) ** 2).mean()
+    loss.backward()  # the zero weights from new channels into old ones can learn
+    assert wide.g_a[1].weight.grad[:16, 16:].abs().sum() > 0
+    assert wide.g_s[2].weight.grad[16:].abs().sum() > 0
+    with pytest.raises(ValueError, match="can only widen"):
+        widen(base, 8)
+
+
+def test_a_revive_phase_revives_the_dead_channels_and_ramps_their_rate_in(tmp_path, monkeypatch):
+    """A phase's `revive` revives the dead latent channels of the model the phase before ended with
+    (here 0 to 7, killed at the phase boundary) without changing x̂, and its ramp applies to them."""
+    revive = {"crops": 4, "crop": 64, "fit_steps": 5}
+    path = write_recipe(tmp_path, [{"steps": 2}, {"steps": 3, "revive": revive, "revived_rate_ramp": [1, 3]}],
+                        log={"val_every": 100})
+    trainer = Trainer(load_config(path))
+    x, dead = torch.rand(1, 3, 64, 64), torch.arange(8)
+    begin, outputs = Trainer._begin, []
+
+    def begin_with_dead_channels(self, phase, carried=None, revived=(), state=None):
+        with torch.no_grad():  # the E-layer's output for m3 of channels 0-7 at e^-12: they carry nothing
+            carried.modulation.out.bias[2 * 16 + dead] = -12.0
+            outputs.append(carried.eval()(x, 0.0932)["x_hat"])
+        begin(self, phase, carried, revived, state)
+        with torch.no_grad():
+            outputs.append(self.model.eval()(x, 0.0932)["x_hat"])
+
+    monkeypatch.setattr(Trainer, "_begin", begin_with_dead_channels)
+    trainer.run()
+    assert trainer.cfg.number == 2 and trainer.revived_channels == dead.tolist()
+    torch.testing.assert_close(outputs[1], outputs[0], rtol=1e-4, atol=1e-4)  # the revival keeps x̂
+    trainer.step = 0
+    share = trainer._rate_grad()
+    assert share[dead].sum() == 0 and share[8:].min() == 1
+    state = torch.load(tmp_path / "run" / CHECKPOINT_NAME, weights_only=True)
+    assert (state["phase"], state["revived_channels"]) == (2, dead.tolist())
+
+
+@pytest.mark.parametrize("crash_at", [5, 7], ids=["at-the-phase-boundary", "mid-phase"])
+def test_resume_mid_recipe_continues_exactly(tmp_path, monkeypatch, crash_at):
+    """A recipe run killed after a checkpoint and resumed ends as an uninterrupted one: from the checkpoint
+    at the end of phase 1 it starts phase 2 (widening), from one inside phase 2 it goes on there."""
+    from pacp_training.data import RandomCrops
+
+    phases = [{"steps": 4}, {"steps": 6, "seed": 3, "widen": {"N": 24}}]
+
+    def config(out):
+        return load_config(write_recipe(tmp_path, phases, log={"out": str(tmp_path / out), "ckpt_every": 2,
+                                                               "val_every": 100}))
+
+    reference = Trainer(config("a"))
+    reference.run()
+
+    draw, calls = RandomCrops.batch, {"n": 0}
+
+    def crash_on(self, size):
+        calls["n"] += 1
+        if calls["n"] == crash_at:
+            raise KeyboardInterrupt
+        return draw(self, size)
+
+    crashing = Trainer(config("b"))
+    monkeypatch.setattr(RandomCrops, "batch", crash_on)
+    with pytest.raises(KeyboardInterrupt):
+        crashing.run()
+    monkeypatch.setattr(RandomCrops, "batch", draw)
+
+    checkpoint = str(tmp_path / "b" / CHECKPOINT_NAME)
+    resumed = Trainer(config("b"), resume=checkpoint)
+    assert (resumed.cfg.number, resumed.step) == ((1, 4) if crash_at == 5 else (2, 2))
+    resumed.run()
+    assert resumed.model.config.N == 24
+    for (name, a), (_, b) in zip(reference.model.state_dict().items(), resumed.model.state_dict().items()):
+        assert torch.allclose(a, b, rtol=1e-5, atol=1e-7), name
+    with pytest.raises(CheckpointError, match="saved in phase 2, not among the phases run"):
+        cfg = config("b")
+        cfg.first_phase = 1
+        cfg.last_phase = 1
+        Trainer(cfg, resume=checkpoint)
 
 
 def _fixed_batch_loss(trainer: Trainer, lmbda: float = 0.01) -> float:
@@ -493,31 +640,17 @@ def test_frames_then_fine_tune_from_weights(tmp_path):
     model, _ = load_model(tmp_path / "ft" / "model.safetensors")
     assert not torch.equal(model.g_a[0].weight, base.g_a[0].weight)
 
-    wider = load_config(write_config(tmp_path, log={"out": str(tmp_path / "w")}, model={"lmbda_min": 0.0009}))
-    rebased = Trainer(wider, init=str(tmp_path / "base.safetensors")).model.eval()
+    reanchored = load_config(write_recipe(tmp_path, [{"steps": 1, "reanchor": {"lmbda_min": 0.0009}}],
+                                          log={"out": str(tmp_path / "w")}, data={"val": ""}))
+    rebased = Trainer(reanchored, init=str(tmp_path / "base.safetensors")).model.eval()
     assert rebased.config.lmbda_min == 0.0009
     lmbdas = torch.tensor([base.config.lmbda_min, 0.01, base.config.lmbda_max])
     for network in ("modulation", "demodulation"):
         for new, old in zip(getattr(rebased, network)(lmbdas), getattr(base, network)(lmbdas)):
             torch.testing.assert_close(new, old, rtol=1e-5, atol=1e-6)
 
-    widened_cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "n")}, model={"N": 24}))
-    widened = Trainer(widened_cfg, init=str(tmp_path / "base.safetensors")).model.eval()
-    assert widened.config.N == 24 and widened.g_a[1].weight.shape == (24, 24, 5, 5)
-    x = torch.rand(2, 3, 32, 48)
-    with torch.no_grad():
-        for lmbda in lmbdas:
-            new, old = widened(x, lmbda), base.eval()(x, lmbda)
-            torch.testing.assert_close(new["x_hat"], old["x_hat"], rtol=1e-5, atol=1e-5)
-            torch.testing.assert_close(new["likelihoods"]["y"], old["likelihoods"]["y"])
-    widened.train()
-    loss = ((widened(x, 0.01, "mixed")["x_hat"] - x) ** 2).mean()
-    loss.backward()  # the zero weights from new channels into old ones can learn
-    assert widened.g_a[1].weight.grad[:16, 16:].abs().sum() > 0
-    assert widened.g_s[2].weight.grad[16:].abs().sum() > 0
-
     other = load_config(write_config(tmp_path, log={"out": str(tmp_path / "x")}, model={"N": 8}))
-    with pytest.raises(Exception, match="differs from the config"):
+    with pytest.raises(CheckpointError, match="differs from the config's"):
         Trainer(other, init=str(tmp_path / "base.safetensors"))
 
 
@@ -596,3 +729,19 @@ def test_revive_gives_dead_channels_bits_without_changing_the_decoded_image(tmp_
     assert centred.stdout.count("dB before") == 3
     recentred, _ = load_model(tmp_path / "centred.safetensors")
     assert float((recentred.g_a[-1].bias.detach()[dead] - model.g_a[-1].bias.detach()[dead]).abs().min()) > 0
+
+
+def test_pacp_revive_defaults_are_a_phase_revive_defaults():
+    import argparse
+    import dataclasses
+
+    from pacp_cli.commands import revive as command
+    from pacp_codec.entropy import DEAD_CHANNEL_SHARE
+    from pacp_training.config import ReviveConfig
+
+    parser = argparse.ArgumentParser()
+    command.add_arguments(parser)
+    args = vars(parser.parse_args(["--init", "m", "--data", "d", "--out", "o"]))
+    args["dead_share"] = DEAD_CHANNEL_SHARE if args["dead_share"] is None else args["dead_share"]
+    defaults = dataclasses.asdict(ReviveConfig())
+    assert {name: args[name] for name in defaults} == defaults

@@ -1,28 +1,20 @@
-"""Finds the dead latent channels of a model and makes a copy in which they can learn again (``pacp revive``).
+"""Finds the dead latent channels of a model and makes a copy in which they can learn again.
 
-A channel is dead when it carries less than ``--dead-share`` of the bits at
-the model's largest λ on the first 64 of the random crops drawn from ``--data``. Each dead
-channel is revived like a live one (:func:`~pacp_training.surgery.revive_latents`,
+Used by ``pacp revive`` and by a training phase's ``revive`` (its settings:
+:class:`~pacp_training.config.ReviveConfig`). A channel is dead when it
+carries less than ``dead_share`` of the bits at the model's largest λ on the
+first 64 of ``crops`` random ``crop``-sized training crops. Each dead channel
+is revived like a live one (:func:`~pacp_training.surgery.revive_latents`,
 partners drawn at random) with a gain that gives its symbols a standard
-deviation of ``--target-std`` quantisation steps at the largest λ, so it costs
+deviation of ``target_std`` quantisation steps at the largest λ, so it costs
 bits where the rate is high and hardly any at low λ. The revived channels'
-densities in the entropy bottleneck are then fitted (Adam on their parameters
-only, the transforms fixed) to ``--crops`` random ``--crop``-sized crops at λ drawn
-log-uniformly, and their quantiles with CompressAI's auxiliary loss. Prints
-the rate at three λ before and after; the decoded image does not change,
-except with ``--centre`` (:func:`centre_channels`, which also prints the PSNR
-of the probe crops before and after).
-Train the result with ``pacp train --init REVIVED`` and a config with
-``optim.revived_rate_ramp`` (``configs/default_stage19.yaml``: 12 of 80 revived
-channels stayed alive; revived again, 2 of 68 in stage 20 and 3 of 66 in stage 21,
-``--target-std 1.0``); with the full rate gradient from the start, training
-killed them all again (``configs/default_stage18.yaml``). In the stage-21
-model the decoder's weights out of the 63 revived channels that died had
-norms of 0.03 to 0.27, against a median of 2.57 for the live channels; revived
-again, those channels' latents sat up to 77 quantisation steps from zero at
-the largest λ, which ``--centre`` takes away (``configs/default_stage22.yaml``;
-2 of 63 held all the same: the decoder had not learnt to use them when the
-ramp brought their rate in, see docs/training_log.md).
+densities in the entropy bottleneck are then fitted (Adam on their
+parameters only, the transforms fixed) to all the crops at λ drawn
+log-uniformly, and their quantiles with CompressAI's auxiliary loss. The
+decoded image does not change, except with ``centre`` (:func:`centre_channels`).
+Train the result with ``optim.revived_rate_ramp``, which keeps the rate's
+gradient from the revived channels until the decoder has begun to use them
+(:meth:`pacp_training.train.Trainer._rate_grad`).
 """
 
 from __future__ import annotations
@@ -33,6 +25,10 @@ from dataclasses import dataclass
 
 import torch
 
+from pacp_codec.errors import PacpError
+
+from .config import ReviveConfig
+from .data import RandomCrops
 from .surgery import revive_latents
 
 
@@ -101,19 +97,15 @@ class Revival:
     probes: list[tuple]
 
 
-def revive(model, images: list, *, dead_share: float, target_std: float = 0.5, centre: bool = False,
-           fit_steps: int = 400, crops: int = 256, crop: int = 128, seed: int = 0) -> Revival:
+def revive(model, images: list, settings: ReviveConfig) -> Revival:
     """Revives the dead latent channels of ``model`` (see the module's docstring) on random crops of ``images``.
 
     Raises :class:`~pacp_codec.errors.PacpError` when no channel is dead.
     """
-    from pacp_codec.errors import PacpError
-
-    from .data import RandomCrops
-
+    dead_share, target_std, crop = settings.dead_share, settings.target_std, settings.crop
     model.eval()
-    generator = torch.Generator().manual_seed(seed)
-    batch = RandomCrops(images, crop, generator).batch(crops)
+    generator = torch.Generator().manual_seed(settings.seed)
+    batch = RandomCrops(images, crop, generator).batch(settings.crops)
     probe = batch[: min(64, len(batch))]
     lo, hi = model.lmbda_range
     with torch.no_grad():
@@ -126,7 +118,7 @@ def revive(model, images: list, *, dead_share: float, target_std: float = 0.5, c
     like = live[torch.randint(len(live), (len(dead),), generator=generator)]
     lmbdas = torch.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * torch.rand(len(batch), generator=generator))
     source = model
-    if centre:
+    if settings.centre:
         source = copy.deepcopy(model)
         centre_channels(source, batch, lmbdas, dead)
         with torch.no_grad():
@@ -134,7 +126,7 @@ def revive(model, images: list, *, dead_share: float, target_std: float = 0.5, c
     z_std = (y / gain_hi).transpose(0, 1).flatten(1).std(dim=1)
     gain = target_std / (z_std[dead] * gain_hi[0].flatten()[like])
     revived = revive_latents(source, dead, like, gain)
-    fit_densities(revived, batch, lmbdas, dead, fit_steps)
+    fit_densities(revived, batch, lmbdas, dead, settings.fit_steps)
 
     pixels = len(probe) * crop**2
     probes = []
@@ -142,6 +134,6 @@ def revive(model, images: list, *, dead_share: float, target_std: float = 0.5, c
         for lmbda in (lo, math.sqrt(lo * hi), hi):
             before = float(bits_per_channel(model, probe, lmbda).sum()) / pixels
             after = bits_per_channel(revived, probe, lmbda)
-            psnrs = (probe_psnr(model, probe, lmbda), probe_psnr(revived, probe, lmbda)) if centre else (None, None)
+            psnrs = (probe_psnr(model, probe, lmbda), probe_psnr(revived, probe, lmbda)) if settings.centre else (None, None)
             probes.append((lmbda, before, float(after.sum()) / pixels, float(after[dead].sum()) / pixels, *psnrs))
     return Revival(revived, dead, probes)

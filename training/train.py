@@ -5,6 +5,14 @@ of a batch gets its own λ (log-uniform over the range, or one of a discrete
 set), and the loss is the λ-weighted R-D loss of each sample. Runs on one
 process, or on several through ``torchrun`` (gradients are averaged across
 processes with ``torch.distributed``, gloo or NCCL).
+
+A config's phases (:mod:`pacp_training.config`) run one after the other,
+each from the model the one before ended with, its model changes made at its
+start (revive, re-anchor, widen), with fresh optimisers and random state from
+its seed. The run's folder (``log.out``) holds the training checkpoint,
+which records the phase and its step; each phase's folder (``log.out`` for a
+config without phases, else ``log.out/phase-NN``) holds its last and best
+models and its TensorBoard log.
 """
 
 from __future__ import annotations
@@ -28,9 +36,10 @@ from pacp_codec.metrics import MS_SSIM_MIN_SIDE, ms_ssim, mse, psnr_from_mse
 from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
 from pacp_codec.precision import resolve_precision
 
-from .config import TrainConfig
+from .config import Phase, TrainConfig
 from .data import RandomCrops, load_image_tensors
 from .losses import bits_per_pixel, rate_distortion_loss
+from .revive import revive
 from .surgery import widen
 
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -92,13 +101,17 @@ def rd_cost(results: dict) -> float:
 
 
 class Trainer:
-    """Owns the model, optimisers, random state and the loop; see :meth:`run`."""
+    """Owns the model, optimisers, random state and the loop; trains a config's phases in order (:meth:`run`)."""
 
     def __init__(self, cfg: TrainConfig, resume: str | None = None, init: str | None = None) -> None:
-        """``resume``: continue a run from its training checkpoint (everything restored).
-        ``init``: start a new run from the weights of a model file (fine-tuning, e.g. on
-        one roadside camera's frames); its architecture must match ``cfg.model``."""
-        self.cfg = cfg
+        """Trains the phases ``cfg.first_phase`` to ``cfg.last_phase`` of ``cfg``.
+
+        ``resume``: continue a run from its training checkpoint (the phase, its step and
+        everything else restored). ``init``: start the first phase from the weights of a
+        model file (fine-tuning, e.g. on one roadside camera's frames, or part of a recipe
+        continued from a model); its architecture must be the one that phase starts from.
+        """
+        self.recipe = cfg
         self.world = int(os.environ.get("WORLD_SIZE", "1"))
         self.rank = int(os.environ.get("RANK", "0"))
         if self.world > 1 and not dist.is_initialized():
@@ -106,11 +119,38 @@ class Trainer:
         self.device = torch.device(
             f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if torch.cuda.is_available() else "cpu"
         )
+        #: The run's folder, which holds its training checkpoint; each phase's files are in ``cfg.log.out``.
         self.out = Path(cfg.log.out)
-        o = cfg.optim
+        self.phases = cfg.run_phases
+        self.writer = None
+        self.train_images, self.val_images = [], []
+        self._loaded: dict = {}  # what the images held now were loaded for
+        #: Seconds spent in run(): in all, and in the model's forward/backward/optimiser steps.
+        self.timing = {"wall_s": 0.0, "model_s": 0.0, "steps": 0}
+        if resume and init:
+            raise CheckpointError("use either --resume (continue a run) or --init (start from weights), not both")
+        if resume:
+            state = load_training_state(resume)
+            self._begin(self._phase_of(state, resume), state=(resume, state))
+        elif init:
+            self._begin(self.phases[0], *self._init_model(init, self.phases[0]))
+        else:
+            self._begin(self.phases[0])
 
-        torch.manual_seed(o.seed)  # identical initial weights on every process
-        self.model = ModulatedAutoencoder(cfg.model).to(self.device)
+    def _begin(self, phase: Phase, carried: ModulatedAutoencoder | None = None, revived=(),
+               state: tuple[str, dict] | None = None) -> None:
+        """Sets up ``phase``: the ``carried`` model with the phase's model changes made
+        (:meth:`_change_model`; None: a fresh model), fresh optimisers, random state
+        seeded from ``optim.seed``, step 0; or, with ``state``, (path, checkpoint) in this
+        phase, everything as the checkpoint saved it."""
+        self.cfg = phase
+        o = phase.optim
+        torch.manual_seed(o.seed)  # identical initial weights and model changes on every process
+        if carried is None:
+            model = ModulatedAutoencoder(phase.model)
+        else:
+            model, revived = self._change_model(carried.cpu(), phase, revived)
+        self.model = model.to(self.device)
         self.model.set_precision(resolve_precision(o.precision, self.device.type))
         main_params = [p for n, p in self.model.named_parameters() if not n.endswith(".quantiles")]
         aux_params = [p for n, p in self.model.named_parameters() if n.endswith(".quantiles")]
@@ -122,36 +162,68 @@ class Trainer:
         self.lr_scale = 1.0  # halved by each rollback
         self.rollbacks = 0
         self.loss_ema: float | None = None
-        #: The lowest validation R-D cost (:func:`rd_cost`) so far and its step; that model is BEST_MODEL_NAME.
+        #: The lowest validation R-D cost (:func:`rd_cost`) in this phase so far and its step; that model is BEST_MODEL_NAME.
         self.best: dict | None = None
-        #: Latent channels that `pacp revive` revived in the --init model (its provenance).
-        self.revived_channels: list[int] = []
-        if resume and init:
-            raise CheckpointError("use either --resume (continue a run) or --init (start from weights), not both")
-        if init:
-            self._init_weights(init)
-        if resume:
-            self._load(resume)
+        #: Latent channels revived at the start of this phase (or in the --init model, by `pacp revive`).
+        self.revived_channels: list[int] = list(revived)
+        if state is not None:
+            self._load(*state)
         if o.revived_rate_ramp and not self.revived_channels:
-            raise ConfigError("optim.revived_rate_ramp needs --init with a model written by "
+            raise ConfigError(f"{self._where()}optim.revived_rate_ramp needs --init with a model written by "
                               "`pacp revive` (or --resume of such a run): this run has no revived channels")
         self.snapshot = self._state()
+        self._load_images()
+        self.val_lmbdas = log_spaced(phase.model.lmbda_min, phase.model.lmbda_max, phase.log.val_lmbdas)
+        if self.writer is not None:
+            self.writer.close()
+        self.writer = SummaryWriter(str(Path(phase.log.out) / "tb")) if self.rank == 0 else None
 
-        self.train_images = load_image_tensors(cfg.data.train, min_side=cfg.data.crop)
-        self.crops = RandomCrops(self.train_images, cfg.data.crop, self.generator)
-        self.val_images = []
-        if cfg.data.val:
-            # MS-SSIM is undefined under MS_SSIM_MIN_SIDE px: such an image would make every
-            # validation cost NaN, so no model would ever become BEST_MODEL_NAME.
-            size = ({"min_side": MS_SSIM_MIN_SIDE, "why": "the 5 scales of the MS-SSIM distortion"}
-                    if cfg.optim.distortion == "ms-ssim" else {})
-            self.val_images = load_image_tensors(cfg.data.val, limit=cfg.data.val_max_images, **size)
-            if cfg.data.val_crop:
-                self.val_images = [self._centre_crop(i, cfg.data.val_crop) for i in self.val_images]
-        self.val_lmbdas = log_spaced(cfg.model.lmbda_min, cfg.model.lmbda_max, cfg.log.val_lmbdas)
-        self.writer = SummaryWriter(str(self.out / "tb")) if self.rank == 0 else None
-        #: Seconds spent in run(): in all, and in the model's forward/backward/optimiser steps.
-        self.timing = {"wall_s": 0.0, "model_s": 0.0, "steps": 0}
+    def _where(self) -> str:
+        """``phase N: `` in a config with phases, for messages; else nothing."""
+        return f"phase {self.cfg.number}: " if self.recipe.has_phases else ""
+
+    def _load_images(self) -> None:
+        """The phase's training and validation images, loaded again only where its data settings changed."""
+        d, distortion = self.cfg.data, self.cfg.optim.distortion
+        if self._loaded.get("train") != (d.train, d.crop):
+            self.train_images = load_image_tensors(d.train, min_side=d.crop)
+            self._loaded["train"] = (d.train, d.crop)
+        self.crops = RandomCrops(self.train_images, d.crop, self.generator)
+        if self._loaded.get("val") != (d.val, d.val_max_images, d.val_crop, distortion):
+            self.val_images = []
+            if d.val:
+                # MS-SSIM is undefined under MS_SSIM_MIN_SIDE px: such an image would make every
+                # validation cost NaN, so no model would ever become BEST_MODEL_NAME.
+                size = ({"min_side": MS_SSIM_MIN_SIDE, "why": "the 5 scales of the MS-SSIM distortion"}
+                        if distortion == "ms-ssim" else {})
+                self.val_images = load_image_tensors(d.val, limit=d.val_max_images, **size)
+                if d.val_crop:
+                    self.val_images = [self._centre_crop(i, d.val_crop) for i in self.val_images]
+            self._loaded["val"] = (d.val, d.val_max_images, d.val_crop, distortion)
+
+    def _change_model(self, model: ModulatedAutoencoder, phase: Phase, revived) -> tuple[ModulatedAutoencoder, list]:
+        """``model`` with ``phase``'s changes made, in this order: its dead latent channels revived
+        (:func:`~pacp_training.revive.revive` on ``data.train``), its λ range re-anchored, its
+        hidden stages widened; and the revived channels (else ``revived``)."""
+        say = tqdm.write if self.rank == 0 else (lambda _: None)
+        if phase.revive is not None:
+            images = load_image_tensors(phase.data.train, min_side=phase.revive.crop)
+            try:
+                result = revive(model, images, phase.revive)
+            except PacpError as exc:
+                raise PacpError(f"{self._where()}revive: {exc}") from None
+            lo, _, hi = result.probes
+            say(f"{self._where()}revived {len(result.dead)} of {model.config.M} dead latent channels; bpp at "
+                f"λ {lo[0]:.5g} {lo[1]:.4f} -> {lo[2]:.4f}, at λ {hi[0]:.5g} {hi[1]:.4f} -> {hi[2]:.4f}")
+            model, revived = result.model, result.dead.tolist()
+        if phase.reanchor is not None:
+            say(f"{self._where()}λ range [{model.config.lmbda_min}, {model.config.lmbda_max}] re-anchored to "
+                f"[{phase.reanchor[0]}, {phase.reanchor[1]}]")
+            model.set_lmbda_range(*phase.reanchor)
+        if phase.widen is not None:
+            say(f"{self._where()}N widened from {model.config.N} to {phase.widen} (same x̂ and rate)")
+            model = widen(model, phase.widen)
+        return model, list(revived)
 
     @staticmethod
     def _centre_crop(img: torch.Tensor, side: int) -> torch.Tensor:
@@ -169,6 +241,7 @@ class Trainer:
 
     def _state(self) -> dict:
         return {
+            "phase": self.cfg.number,
             "step": self.step,
             "model_format": MODEL_FORMAT,
             "model_config": self.cfg.model.to_dict(),
@@ -201,33 +274,30 @@ class Trainer:
         torch.set_rng_state(state["torch_rng"][self.rank])
         random.setstate(state["python_rng"])
 
-    def _init_weights(self, path: str) -> None:
-        """Starts from a model file's weights; a different λ range is re-anchored, a smaller N widened."""
+    def _init_model(self, path: str, phase: Phase) -> tuple[ModulatedAutoencoder, list]:
+        """A model file's model, which must have the architecture ``phase`` starts from, and its
+        revived channels (the provenance that `pacp revive` writes)."""
         model, provenance = load_model(path)
         revived = provenance.get("revived_channels", [])
         if not (isinstance(revived, list) and all(isinstance(c, int) and 0 <= c < model.config.M for c in revived)):
             raise CheckpointError(f"{path}: provenance 'revived_channels' is not a list of latent channels")
-        self.revived_channels = revived
-        wanted = self.cfg.model
-        if (model.config.lmbda_min, model.config.lmbda_max) != (wanted.lmbda_min, wanted.lmbda_max):
-            if self.rank == 0:
-                tqdm.write(
-                    f"--init: {path} was trained on λ [{model.config.lmbda_min}, {model.config.lmbda_max}]; "
-                    f"its modulation is re-anchored to [{wanted.lmbda_min}, {wanted.lmbda_max}]"
-                )
-            model.set_lmbda_range(wanted.lmbda_min, wanted.lmbda_max)
-        if model.config.N < wanted.N:
-            if self.rank == 0:
-                tqdm.write(f"--init: {path} has N = {model.config.N}; widened to {wanted.N} (same x̂ and rate)")
-            model = widen(model, wanted.N)
-        if model.config != wanted:
+        if model.config != phase.start_model:
+            where = f" at the start of phase {phase.number}" if self.recipe.has_phases else ""
             raise CheckpointError(
-                f"{path}: model {model.config.to_dict()} differs from the config's {self.cfg.model.to_dict()}"
+                f"{path}: model {model.config.to_dict()} differs from the config's {phase.start_model.to_dict()}{where}"
             )
-        self.model.load_state_dict(model.state_dict())
+        return model, revived
 
-    def _load(self, path: str) -> None:
-        state = load_training_state(path)
+    def _phase_of(self, state: dict, path: str) -> Phase:
+        """The phase to run in which a training checkpoint was saved."""
+        number = state.get("phase", 1)  # a checkpoint of a config without phases may not record it
+        for phase in self.phases:
+            if phase.number == number:
+                return phase
+        raise CheckpointError(f"{path}: saved in phase {number}, not among the phases run "
+                              f"({self.phases[0].number} to {self.phases[-1].number})")
+
+    def _load(self, path: str, state: dict) -> None:
         try:
             check_format(state.get("model_format"), Path(path))
             if MAEConfig.from_dict(state["model_config"]) != self.cfg.model:
@@ -252,8 +322,8 @@ class Trainer:
     # ------------------------------------------------------------------ step
     def _lr(self) -> float:
         """``optim.lr``, ramped up linearly over the first ``warmup_steps`` and cut by
-        ``lr_gamma`` at each milestone passed. The ramp is for runs started from
-        trained weights (``--init``): a fresh Adam's first step moves every
+        ``lr_gamma`` at each milestone passed. The ramp is for phases started from
+        trained weights: a fresh Adam's first step moves every
         weight by about the learning rate whatever its gradient; one such step
         at 1e-4 costs the shipped model 3 dB of validation PSNR at the top λ,
         most of it back within 10 steps (``scripts/probe_warmup.py``; the
@@ -268,10 +338,10 @@ class Trainer:
         (``optim.revived_rate_ramp`` = [start, end]): 0 for the revived channels before
         ``start``, rising linearly to 1 at ``end``; 1 for every other channel. None once
         it is 1 everywhere. A revived channel starts with zero weights into the decoder
-        (:func:`~pacp_training.surgery.revive_latents`), so at first it
-        only costs bits; with the full rate gradient, training took those bits away before
-        the decoder had learned to use it (stage 18 of the default model). The ramp lets
-        the distortion alone shape it first. The loss's value is the true rate throughout."""
+        (:func:`~pacp_training.surgery.revive_latents`), so at first it only costs bits;
+        with the full rate gradient, training can take those bits away before the decoder
+        has learned to use it. The ramp lets the distortion alone shape it first. The
+        loss's value is the true rate throughout."""
         ramp = self.cfg.optim.revived_rate_ramp
         if not ramp or self.step >= ramp[1]:
             return None
@@ -359,7 +429,7 @@ class Trainer:
                    f"R-D cost {cost:.4f}")
         if math.isfinite(cost) and (self.best is None or cost < self.best["rd_cost"]):
             self.best = {"rd_cost": cost, "step": self.step}
-            save_model(self.model, self.out / BEST_MODEL_NAME, step=self.step, val_rd_cost=cost,
+            save_model(self.model, Path(self.cfg.log.out) / BEST_MODEL_NAME, step=self.step, val_rd_cost=cost,
                        config=self.cfg.source, train_config=self.cfg.to_dict())
         with torch.no_grad():
             self.model.eval()
@@ -374,14 +444,27 @@ class Trainer:
         self.writer.add_images("val/original_lowest_highest_lambda", torch.cat([img] + recs), self.step)
 
     def run(self) -> Path:
-        """Trains to ``max_steps``; returns the path of the final model file."""
+        """Trains each phase to its steps, in order; returns the path of the last phase's model file."""
+        while True:
+            model_path = self._run_phase()
+            following = [p for p in self.phases if p.number > self.cfg.number]
+            if not following:
+                break
+            self._begin(following[0], self.model)
+        if self.rank == 0:
+            self.writer.close()
+        return model_path
+
+    def _run_phase(self) -> Path:
+        """Trains the current phase to ``max_steps``; writes its model file and returns its path."""
         o, lg = self.cfg.optim, self.cfg.log
         self.model.train()
         bad = 0
         window = {"loss": 0.0, "bpp": 0.0, "mse": 0.0, "n": 0, "model_s": 0.0, "t0": time.perf_counter()}
         t_run = time.perf_counter()
         start_step = self.step
-        bar = tqdm(total=o.max_steps, initial=self.step, disable=self.rank != 0, unit="step", dynamic_ncols=True)
+        bar = tqdm(total=o.max_steps, initial=self.step, disable=self.rank != 0, unit="step", dynamic_ncols=True,
+                   desc=f"phase {self.cfg.number}" if self.recipe.has_phases else None)
         while self.step < o.max_steps:
             x = self.crops.batch(o.batch_size).to(self.device)
             lmbda = self._sample_lmbdas(o.batch_size).to(self.device)
@@ -421,11 +504,10 @@ class Trainer:
         bar.close()
         self.timing["wall_s"] += time.perf_counter() - t_run
         self.timing["steps"] += self.step - start_step
-        model_path = self.out / MODEL_NAME
+        model_path = Path(lg.out) / MODEL_NAME
         if self.rank == 0:
             save_model(self.model.cpu(), model_path, step=self.step, config=self.cfg.source,
                        train_config=self.cfg.to_dict())
-            self.writer.close()
         if self.world > 1:
             dist.barrier()
         return model_path

@@ -1,7 +1,9 @@
 """``pacp revive --init MODEL --data DIR --out REVIVED``: revive a model's dead latent channels (:mod:`pacp_training.revive`).
 
-Train the result with ``pacp train --init REVIVED`` and a phase with
-``optim.revived_rate_ramp`` (the default recipe, configs/default.yaml, does).
+Train the result with ``pacp train --init REVIVED`` and a config with
+``optim.revived_rate_ramp``. A phase of a training config does the same with
+its ``revive`` key, whose settings (:class:`pacp_training.config.ReviveConfig`)
+are these options.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from pacp_codec.checkpoint import load_model, save_model
     from pacp_codec.entropy import DEAD_CHANNEL_SHARE
     from pacp_codec.errors import PacpError
+    from pacp_training.config import ReviveConfig
     from pacp_training.data import load_image_tensors
     from pacp_training.revive import revive
 
@@ -42,9 +45,10 @@ def run(args: argparse.Namespace) -> int:
     dead_share = DEAD_CHANNEL_SHARE if args.dead_share is None else args.dead_share
     model, _ = load_model(args.init)
     images = load_image_tensors(args.data, min_side=args.crop)
+    settings = ReviveConfig(dead_share=dead_share, target_std=args.target_std, centre=args.centre,
+                            fit_steps=args.fit_steps, crops=args.crops, crop=args.crop, seed=args.seed)
     try:
-        result = revive(model, images, dead_share=dead_share, target_std=args.target_std, centre=args.centre,
-                        fit_steps=args.fit_steps, crops=args.crops, crop=args.crop, seed=args.seed)
+        result = revive(model, images, settings)
     except PacpError as exc:
         raise PacpError(f"{args.init}: {exc}") from None
     hi = model.lmbda_range[1]
