@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
 def one_line_warnings() -> None:
     """Warnings print as ``warning: message``, without the source line; PyTorch's own
     deprecation notice for ``torch.jit.script`` (called at import by torch_geometric, which
-    CompressAI imports) is hidden."""
+    CompressAI's package ``__init__`` imports where CompressAI is used whole, as by
+    ``compressai.zoo``; pacp_codec skips it: :mod:`pacp_codec.compressai_import`) is hidden."""
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
     warnings.formatwarning = lambda msg, cat, *a, **k: f"warning: {msg}\n"
 

@@ -16,6 +16,8 @@ children that saw any other payload are ended.
 
 from __future__ import annotations
 
+from . import compressai_import  # noqa: F401,I001  (first: the compressai imports below skip compressai/__init__.py)
+
 import faulthandler
 import os
 import pickle

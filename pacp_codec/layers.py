@@ -1,13 +1,17 @@
-"""Layers of the modulated autoencoder that CompressAI does not provide.
+"""Layers of the modulated autoencoder besides CompressAI's GDN.
 
-GDN/IGDN come from :mod:`compressai.layers`; this module adds the
-modulation/demodulation network of the paper's appendix "Network Structure
+GDN/IGDN come from :mod:`compressai.layers`; this module adds CompressAI's
+``conv``/``deconv`` helpers (``compressai.models.utils``, whose package cannot be
+imported without its point-cloud models: see :mod:`pacp_codec.compressai_import`),
+the modulation/demodulation network of the paper's appendix "Network Structure
 Details" (R-D mapping -> fully connected layers with ReLU -> exponential layer),
 and faster inference paths for CompressAI's GDN and for the decoder's last
 transposed convolution.
 """
 
 from __future__ import annotations
+
+from . import compressai_import  # noqa: F401,I001  (first: the compressai imports below skip compressai/__init__.py)
 
 import math
 from typing import Sequence
@@ -16,6 +20,17 @@ import torch
 import torch.nn.functional as F
 from compressai.layers import GDN
 from torch import Tensor, nn
+
+
+def conv(in_channels: int, out_channels: int, kernel_size: int = 5, stride: int = 2) -> nn.Conv2d:
+    """A strided convolution with "same" padding, as ``compressai.models.utils.conv``."""
+    return nn.Conv2d(in_channels, out_channels, kernel_size, stride=stride, padding=kernel_size // 2)
+
+
+def deconv(in_channels: int, out_channels: int, kernel_size: int = 5, stride: int = 2) -> nn.ConvTranspose2d:
+    """The transposed convolution that undoes :func:`conv`'s down-sampling, as ``compressai.models.utils.deconv``."""
+    return nn.ConvTranspose2d(in_channels, out_channels, kernel_size, stride=stride,
+                              output_padding=stride - 1, padding=kernel_size // 2)
 
 
 class ModulationNetwork(nn.Module):

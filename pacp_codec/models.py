@@ -15,18 +15,18 @@ One set of weights serves every λ in the trained range, which is the multi-R-D 
 
 from __future__ import annotations
 
+from . import compressai_import  # noqa: F401,I001  (first: the compressai imports below skip compressai/__init__.py)
+
 import math
 import warnings
 from dataclasses import asdict, dataclass, fields, replace
 
 import torch
-from compressai.models import CompressionModel
-from compressai.models.utils import conv, deconv
 from compressai.ops import quantize_ste
 from torch import Tensor, nn
 
 from .entropy import ScaledEntropyBottleneck
-from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d
+from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d, conv, deconv
 from .precision import PRECISIONS, native_bf16
 
 #: The network's total down-sampling factor (4 · 2 · 2); inputs are padded to it.
@@ -73,8 +73,16 @@ class MAEConfig:
         return cls(**data)
 
 
-class ModulatedAutoencoder(CompressionModel):
-    """Variable-rate GDN autoencoder with λ-modulated stages (Yang et al. 2020, PACP appendix)."""
+class ModulatedAutoencoder(nn.Module):
+    """Variable-rate GDN autoencoder with λ-modulated stages (Yang et al. 2020, PACP appendix).
+
+    A plain ``nn.Module``, not CompressAI's ``CompressionModel``, which cannot be
+    imported without CompressAI's point-cloud code (:mod:`pacp_codec.compressai_import`).
+    Of what that class adds, only :meth:`aux_loss` applies here: its
+    ``update()`` builds CDF tables, which :class:`ScaledEntropyBottleneck` builds
+    per λ instead, and its ``load_state_dict`` resizes those tables' buffers,
+    which stay empty here.
+    """
 
     def __init__(self, config: MAEConfig | None = None) -> None:
         super().__init__()
@@ -99,6 +107,10 @@ class ModulatedAutoencoder(CompressionModel):
 
         self.entropy_bottleneck = ScaledEntropyBottleneck(M)
         self.precision = "fp32"
+
+    def aux_loss(self) -> Tensor:
+        """The entropy bottleneck's auxiliary loss, which fits its quantiles (the tails and median of each channel)."""
+        return self.entropy_bottleneck.loss()
 
     @property
     def lmbda_range(self) -> tuple[float, float]:
