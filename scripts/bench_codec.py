@@ -15,10 +15,10 @@
   2048x1536 image with those settings (the limit set for the project is
   3 GB), and of its range decoder's child processes (the largest, and all
   processes together);
-* training steps per second at ``--train-config`` (default: configs/default.yaml,
-  N = 96; the shipped model's later stages, configs/default_stage11.yaml on,
-  have N = 128) and the share of step time
-  spent outside the model's forward/backward/optimiser step.
+* training steps per second at the last phase of ``--train-config`` (default:
+  configs/default.yaml, whose last phase trains the shipped model's
+  architecture, N = 128) and the share of step time spent outside the
+  model's forward/backward/optimiser step.
 
 The MAE and its training are timed in each precision of ``--precisions``
 (default fp32 and bf16; :mod:`pacp_codec.precision`).
@@ -214,14 +214,15 @@ def bench_training(config: Path, train_data: str | None, steps: int, precision: 
                  "optim.precision": precision}
     if train_data:
         overrides["data.train"] = train_data
-    cfg = load_config(config, overrides)
+    last = len(load_config(config).phases)
+    cfg = load_config(config, overrides, phases=str(last))
     trainer = Trainer(cfg)
     trainer.run()
     t = trainer.timing
     return {
         "train_steps": t["steps"], "train_steps_per_s": t["steps"] / t["wall_s"],
         "train_overhead_share": 1 - t["model_s"] / t["wall_s"], "batch": cfg.optim.batch_size,
-        "crop": cfg.data.crop, "precision": precision, "config": str(config), "N": cfg.model.N,
+        "crop": cfg.data.crop, "precision": precision, "config": str(config), "phase": last, "N": cfg.model.N,
     }
 
 
