@@ -46,6 +46,8 @@ MAX_STREAMS = 16
 #: Largest side and pixel count a file may declare (bounds decoder memory).
 MAX_SIDE = 8192
 MAX_PIXELS = 8192 * 8192
+#: The network's total down-sampling factor (4 · 2 · 2): images are padded to a multiple of it.
+STRIDE = 16
 
 
 @dataclass(frozen=True)

@@ -25,12 +25,10 @@ import torch
 from compressai.ops import quantize_ste
 from torch import Tensor, nn
 
+from .bitstream import STRIDE
 from .entropy import ScaledEntropyBottleneck
 from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d, conv, deconv
 from .precision import PRECISIONS, native_bf16
-
-#: The network's total down-sampling factor (4 · 2 · 2); inputs are padded to it.
-STRIDE = 16
 
 #: bf16 runs only where the latent has at least this many rows and columns; smaller ones
 #: run in float32. oneDNN's bf16 (AMX) strided convolutions in PyTorch 2.14.1 return wrong

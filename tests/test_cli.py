@@ -103,3 +103,20 @@ def test_closed_stdout_ends_quietly(tmp_path):
                               stdout=stdout, stderr=subprocess.PIPE, text=True)
     assert proc.returncode == 141
     assert proc.stderr == ""
+
+
+def test_info_and_help_import_no_torch(tmp_path, codec, sample_image):
+    """``pacp info`` and ``pacp --help`` start in a fraction of a second: no torch, numpy or CompressAI."""
+    data = tmp_path / "a.pacp"
+    data.write_bytes(codec.compress(sample_image[:64, :64].copy(), 0.01))
+    code = (
+        "import contextlib, io, sys\n"
+        "from pacp_cli.main import main\n"
+        f"assert main(['info', {str(data)!r}]) == 0\n"
+        "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+        "    main(['--help'])\n"
+        "print(sorted(m for m in ('torch', 'numpy', 'compressai') if m in sys.modules))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"

@@ -11,10 +11,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pacp_codec.bitstream import bits_per_pixel, unpack
+    from pacp_codec.bitstream import STRIDE, bits_per_pixel, unpack
     from pacp_codec.errors import BitstreamError
     from pacp_codec.lambda_table import ratio_from_bpp
-    from pacp_codec.models import STRIDE
 
     path = Path(args.input)
     if not path.is_file():
