@@ -5,9 +5,9 @@ Two optima, both over every link set of at most K admissible links:
 * :func:`best_p2`: problem P2 itself, rates (u, d) fixed as the greedy saw them,
   constraints (19a), (19b), (2): the setting of Proposition 3;
 * :func:`best_joint`: P with P1 solved exactly for every link set (per receiver
-  fractional knapsack, budgets from the set's size), priorities fixed at the
-  given P, links the knapsack gives no rate dropped: the optimum Algorithm 2's
-  alternation aims at.
+  fractional knapsack with the links' least rates, budgets from the set's size),
+  priorities fixed at the given P, links the knapsack gives no rate dropped: the
+  optimum Algorithm 2's alternation aims at.
 """
 
 from __future__ import annotations
@@ -88,11 +88,15 @@ def best_p2(problem: Problem, P: np.ndarray, u: np.ndarray, d: np.ndarray, allow
 
 
 def best_joint(problem: Problem, P: np.ndarray, allowed: np.ndarray) -> tuple[float, tuple]:
-    """(optimal utility, link indices) over link sets with P1 solved exactly for each, priorities fixed at P."""
+    """(optimal utility, link indices) over link sets with P1 solved exactly for each, priorities fixed at P.
+
+    P1 per receiver as :func:`pacp_optimizer.p1.solve_knapsack` solves it: links admitted in decreasing
+    density P/ρ while their least rates fit the budget, each given its least rate, the rest of the budget
+    filled in density order; r and d from :meth:`Problem.split`."""
     ut = problem.scn.utility
     union = _UnionCache(problem)
     tx, rx, A = problem.tx, problem.rx, problem.A
-    dens = np.where(problem.ratio_ok, P / problem.rho, 0.0)
+    dens = np.where(problem.feasible, P / problem.rho, 0.0)
 
     def score(links):
         value = 0.0
@@ -101,16 +105,21 @@ def best_joint(problem: Problem, P: np.ndarray, allowed: np.ndarray) -> tuple[fl
             room = min((problem.E_T[j] - e_tx) / (problem.eps[j] * problem.tau_c[j]) - A[j], problem.phi[j])
             if room < -_TOL:
                 return None
-            used = []
+            room = max(room, 0.0)
+            admitted = []
             for l in sorted(ls, key=lambda l: -dens[l]):
-                if dens[l] <= 0:
-                    continue
-                ul = min(problem.ub[l], max(room, 0.0))
-                room -= ul
+                if dens[l] > 0 and problem.lb[l] <= room + _TOL:
+                    admitted.append(l)
+                    room -= problem.lb[l]
+            used = []
+            for l in admitted:
+                ul = problem.lb[l] + min(problem.ub[l] - problem.lb[l], max(room, 0.0))
+                room -= ul - problem.lb[l]
                 if ul > _TOL:
                     used.append(l)
-                    value += ut.omega1_per_Mbit_per_s * P[l] * min(A[tx[l]], ul / problem.rho[l])
+                    d = A[tx[l]] if problem.codec else min(A[tx[l]], ul / problem.rho[l])
+                    value += ut.omega1_per_Mbit_per_s * P[l] * d
             value += ut.omega2_per_m2 * union(j, tuple(int(tx[l]) for l in used))
         return value
 
-    return _search(problem, np.flatnonzero(allowed & (problem.ub > 0)), score)
+    return _search(problem, np.flatnonzero(allowed & problem.feasible & (problem.ub > 0)), score)

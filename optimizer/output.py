@@ -6,9 +6,14 @@ areas: the parameters, every vehicle's budgets, every candidate link (chosen or
 not) with its capacity, distance, ratio floor, priority and decisions, each
 constraint's slack, and the baselines' allocations on the same instance.
 
-With a λ table (``pacp optimize --lut``, :func:`codec_rates`) every link also
-carries the codec's λ for its ratio, the ratio the codec will aim at and
-whether that had to be clamped; the table is read by the torch-free
+With a λ table every link also carries the codec's λ for its ratio, the ratio
+the codec will aim at and whether that had to be clamped (:func:`codec_rates`):
+in a codec-coupled scenario (``compression.ratios: codec``) always, with the
+scenario's table (or ``--lut``), and no chosen link is ever clamped (a ratio
+outside the table is a violation the verifier raises); in a paper-reading one
+with ``pacp optimize --lut``, where the paper's ratios lie far above any
+learned codec's and are clamped and flagged. ``params`` records the reading
+and the r_min, r_max and η in force. The table is read by the torch-free
 :mod:`pacp_codec.lambda_table`, so this package still never imports torch.
 """
 
@@ -44,6 +49,13 @@ UNITS = {
     "W": "MHz", "comm_range": "m", "time": "s",
     "slack.subchannels_2": "links", "slack.rate_*_3": "Mbit/s", "slack.ratio_*_4": "1", "slack.ratio_distance_5": "1",
     "slack.compute_7": "Mbit/s", "slack.energy_9": "J per period",
+    "u_min": "Mbit/s (r_min * A_i: one frame per interval at r_min, the minimum rate of a chosen link)",
+    "lb": "Mbit/s (least u of a chosen link: paper r_min*A_i, codec rho*A_i; 0 if infeasible)",
+    "ub": "Mbit/s (most u of a link: paper min(C, rho*A_i), codec min(C, r_max*A_i); 0 if infeasible)",
+    "feasible": "bool (some rate lies between lb and ub: the link may be chosen)",
+    "slack.rate_minimum": "Mbit/s", "slack.priority_gate": "1 (P - gate, PACP only)",
+    "slack.whole_frame_abs": "Mbit/s (|d - A_i|, codec reading only)",
+    "frame_interval": "s (T = 1 / frames_per_s)", "frame_Mbit": "Mbit (raw data of one frame interval, A_i * T)",
 }
 
 #: Units of the fields ``--lut`` adds (merged into ``units`` only when a table is given).
@@ -80,9 +92,46 @@ def _utility(alloc: Allocation, problem: Problem) -> dict:
     }
 
 
+#: What each reading of the ratio bounds means, recorded in ``params.reading``.
+READINGS = {
+    "paper": "r_min, r_max from the scenario (the paper's abstract codec); (5): r e^L >= eta; a link's rate splits as "
+             "r = rho, d = min(A_i, u/rho)",
+    "codec": "r_min, r_max = the ratio range of the codec's lambda table; (5): r >= eta * r_max * e^-L; the sender codes "
+             "its whole frame into the link's budget: d = A_i, r = u/A_i, the ratio the codec is asked for",
+}
+
+
+def reading_params(problem: Problem) -> dict:
+    """``params`` entries on the ratio reading in force: which, r_min, r_max, η and what η multiplies, the table."""
+    scn = problem.scn
+    cm = scn.compression
+    out = {
+        "ratios": cm.ratios, "reading": READINGS[cm.ratios], "r_min": json_number(cm.r_min, 12), "r_max": json_number(cm.r_max, 12),
+        "eta": cm.eta, "eta_scale": json_number(cm.eta_scale, 12), "blur_m": cm.blur_m,
+        "frame_interval": json_number(scn.frame_interval_s), "frame_Mbit": json_number(scn.compute.local_data_Mbit_per_frame),
+        "minimum_rate": "every chosen link carries u >= r_min * A_i (u_min per link)",
+    }
+    if cm.ratios == "codec":
+        out["table"] = {"path": recorded_paths(cm.table), "model_id": cm.table_model_id}
+    if scn.cameras is not None:
+        out["cameras"] = {"count": scn.cameras.count, "width_px": scn.cameras.width_px, "height_px": scn.cameras.height_px}
+    return out
+
+
+def lmbda_spread(table: LambdaTable, r: np.ndarray) -> tuple[float, float] | None:
+    """(smallest, largest) λ = G(r) over the finite ratios ``r``; None when there are none."""
+    ratios = [float(v) for v in r if math.isfinite(v)]
+    if not ratios:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RateTargetWarning)
+        lmbdas = [table.lmbda_for_ratio(v) for v in ratios]
+    return min(lmbdas), max(lmbdas)
+
+
 def _chosen(problem: Problem, alloc: Allocation) -> list:
     return [
-        {"tx": int(problem.tx[l]), "rx": int(problem.rx[l]), "u": json_number(alloc.u[l]), "d": json_number(alloc.d[l]), "r": json_number(alloc.r[l]), "P": json_number(alloc.P[l])}
+        {"tx": int(problem.tx[l]), "rx": int(problem.rx[l]), "u": json_number(alloc.u[l]), "d": json_number(alloc.d[l]), "r": json_number(alloc.r[l], 12), "P": json_number(alloc.P[l])}
         for l in np.flatnonzero(alloc.s)
     ]
 
@@ -131,7 +180,7 @@ def allocation_record(problem: Problem, alloc: Allocation, slack: dict, baseline
     :func:`codec_rates`, and the document a ``lut`` section (:func:`lut_summary`).
     """
     scn = problem.scn
-    ch, cm, ut, en = scn.channel, scn.compression, scn.utility, scn.energy
+    ch, ut, en = scn.channel, scn.utility, scn.energy
     w = problem.world
     vehicles = [
         {
@@ -147,7 +196,9 @@ def allocation_record(problem: Problem, alloc: Allocation, slack: dict, baseline
             "tx": int(problem.tx[l]), "rx": int(problem.rx[l]), "s": int(alloc.s[l]),
             "C": json_number(problem.C[l]), "snr": json_number(problem.snr_db[l], 4), "distance": json_number(problem.distance[l], 4),
             "L": json_number(problem.L[l]), "rho": json_number(problem.rho[l]), "P": json_number(alloc.P[l]),
-            "d": json_number(alloc.d[l]), "r": json_number(alloc.r[l]), "u": json_number(alloc.u[l]),
+            "d": json_number(alloc.d[l]), "r": json_number(alloc.r[l], 12), "u": json_number(alloc.u[l]),
+            "u_min": json_number(problem.u_min[l]), "lb": json_number(problem.lb[l]), "ub": json_number(problem.ub[l]),
+            "feasible": bool(problem.feasible[l]),
         }
         for l in range(problem.m)
     ]
@@ -165,7 +216,7 @@ def allocation_record(problem: Problem, alloc: Allocation, slack: dict, baseline
         "scenario": {"name": scn.name, "source": recorded_paths(scn.source), "seed": scn.seed},
         "units": UNITS if table is None else UNITS | LUT_UNITS,
         "params": {
-            "K": ch.subchannels, "r_min": cm.r_min, "r_max": cm.r_max, "eta": cm.eta,
+            "K": ch.subchannels, **reading_params(problem),
             "omega1": ut.omega1_per_Mbit_per_s, "omega2": ut.omega2_per_m2,
             "W": ch.bandwidth_MHz, "comm_range": ch.comm_range_m, "period": en.period_s,
             "priority_gate": scn.solver.priority_gate, "eps_P": scn.solver.eps_P,
@@ -242,7 +293,7 @@ def render_scenario(problem: Problem, alloc: Allocation) -> bytes:
         )
         ax.add_patch(arrow)
         mx, my = (w.x[i] + w.x[j]) / 2, (w.y[i] + w.y[j]) / 2
-        ax.text(mx, my + 1.2, f"{alloc.u[l]:.0f}|{alloc.d[l]:.0f} Mb/s r={alloc.r[l]:.2f}", fontsize=5, ha="center", color="#7f3b08", zorder=7)
+        ax.text(mx, my + 1.2, f"{alloc.u[l]:.3g}|{alloc.d[l]:.0f} Mb/s r={alloc.r[l]:.3g}", fontsize=5, ha="center", color="#7f3b08", zorder=7)
     ax.set_xlim(-2, w.length_m + 2)
     ax.set_ylim(-w.half_width_m - 1, w.half_width_m + 1)
     ax.set_aspect("equal")

@@ -3,9 +3,10 @@
 For a link i → j (sender i, ego j):
 
 1. BEV_i, what i perceives, reaches j degraded by the codec and the link:
-   blurred with a Gaussian of std ``blur_m·(1/r_ij - 1)`` metres (a
-   ratio r near 1 keeps the boxes sharp, r = 0.3 smears them by 1.2 m with the
-   default 0.5 m), and scaled by the link quality q_ij ∈ [0, 1], the fraction of
+   blurred with a Gaussian of std ``blur_m·(r_max/r_ij - 1)`` metres, r relative
+   to the top ratio r_max of the scenario's reading, so that ``blur_m`` means the
+   same in both (no blur at r_max, ``blur_m`` at r_max/2; in the paper's reading
+   r = 0.3 smears the boxes by 1.08 m with the default 0.5 m), and scaled by the link quality q_ij ∈ [0, 1], the fraction of
    the frame that arrives (frame success at the link's SNR times d_ij/A_i, see
    :meth:`pacp_optimizer.problem.Problem.priorities`);
 2. it is mapped into j's frame with T̂ = T × Θ of Eq. (10) (OpenCV ``warpAffine``,
@@ -33,9 +34,9 @@ from .transforms import warp_to_receiver
 from .world import World
 
 
-def blur_std_m(r: np.ndarray | float, blur_m: float) -> np.ndarray:
-    """BEV blur (m) after compression at ratio r: blur_m·(1/r - 1)."""
-    return blur_m * (1.0 / np.asarray(r, dtype=float) - 1.0)
+def blur_std_m(r: np.ndarray | float, blur_m: float, r_max: float) -> np.ndarray:
+    """BEV blur (m) after compression at ratio r: blur_m·(r_max/r - 1), none at the top ratio r_max."""
+    return blur_m * np.maximum(r_max / np.asarray(r, dtype=float) - 1.0, 0.0)
 
 
 class BevMatch:
@@ -47,11 +48,12 @@ class BevMatch:
     and a norm per link.
     """
 
-    def __init__(self, world: World, perception: Perception, tx: np.ndarray, rx: np.ndarray, blur_m: float, r_min: float):
+    def __init__(self, world: World, perception: Perception, tx: np.ndarray, rx: np.ndarray, blur_m: float, r_min: float,
+                 r_max: float):
         self._world, self._per = world, perception
         self._tx, self._rx = tx, rx
-        self._blur_m = blur_m
-        self._margin = int(np.ceil(3 * float(blur_std_m(r_min, blur_m)) / perception.resolution_m)) + 1
+        self._blur_m, self._r_max = blur_m, r_max
+        self._margin = int(np.ceil(3 * float(blur_std_m(r_min, blur_m, r_max)) / perception.resolution_m)) + 1
         self._warped: dict[int, np.ndarray] = {}
         self._cache: dict[tuple[int, float], np.ndarray] = {}
         self._roi: list = []
@@ -87,7 +89,7 @@ class BevMatch:
                 self._per.resolution_m,
                 roi=(c0 - m, r0 - m, w + 2 * m, h + 2 * m),
             )
-        sigma_px = float(blur_std_m(r, self._blur_m)) / self._per.resolution_m
+        sigma_px = float(blur_std_m(r, self._blur_m, self._r_max)) / self._per.resolution_m
         blurred = cv2.GaussianBlur(warped, (0, 0), sigmaX=sigma_px, borderType=cv2.BORDER_CONSTANT) if sigma_px > 0.05 else warped
         out = self._cache[key] = blurred[m : m + h, m : m + w][pi]
         return out

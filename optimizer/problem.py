@@ -2,9 +2,28 @@
 
 Candidate links are the ordered pairs (i → j), i ≠ j, at most ``comm_range_m``
 apart. Per link: the sub-channel capacity C_ij (bandwidth W/K), the normalised
-distance L_ij = distance / comm_range, and the ratio floor
-ρ_ij = max(r_min, η e^{-L_ij}) of constraints (4)-(5). A link whose floor is
-above r_max has no admissible ratio and is never established.
+distance L_ij = distance / comm_range, and the ratio floor of constraints
+(4)-(5), ρ_ij = max(r_min, η s e^{-L_ij}) with s = 1 in the paper's reading and
+s = r_max (the codec's top ratio) in the codec-coupled one
+(:attr:`CompressionConfig.eta_scale`). A link whose floor is above r_max has no
+admissible ratio and is never established.
+
+How a link's compressed rate u = r·d splits into ratio and raw rate
+(:meth:`Problem.split`), and the bounds on u that follow:
+
+* **paper** reading: r = ρ and d = min(A_i, u/ρ), the optimum of P_{1-1} that
+  P_{1-2} relies on (the most compression (4)-(5) allow); u ≤ min(C, ρ A_i).
+* **codec** reading: the sender codes its whole frame, every camera, every
+  frame interval, into the link's budget u·T: d = A_i and r = u/A_i, the ratio
+  the codec is asked for; ρ A_i ≤ u ≤ min(C, r_max A_i).
+
+In both, a chosen link carries at least one frame per interval at r_min:
+u ≥ r_min A_i, the **minimum rate** (a link below it is not a link: the
+coverage term would pay for its existence whatever it carries). A link whose
+bounds leave no rate, u_hi < u_lo (its channel carries less than the smallest
+frame, r_min A_i T bits, in one interval, or in the codec reading less than its
+floor ρ A_i T), is **infeasible** (:attr:`Problem.feasible`) and never chosen,
+by PACP or a baseline.
 
 Per receiver j (Eq. (16) and (19)):
 
@@ -99,9 +118,29 @@ class Problem:
     gain_db: np.ndarray  # 10 log10 h_ij
     snr_db: np.ndarray  # on one sub-channel W/K
     C: np.ndarray  # Mbit/s on one sub-channel
-    ub: np.ndarray  # Mbit/s: min(C, ρ A_i), the most u one link can use (0 if no ratio)
+    ub: np.ndarray  # Mbit/s: the most u one link can use (paper: min(C, ρ A_i); codec: min(C, r_max A_i)); 0 if infeasible
+    lb: np.ndarray  # Mbit/s: the least u a chosen link carries (paper: r_min A_i; codec: ρ A_i); 0 if infeasible
+    u_min: np.ndarray  # Mbit/s: r_min A_i, one frame per interval at r_min (the minimum rate)
+    feasible: np.ndarray  # bool: ratio_ok and lb ≤ ub before zeroing (some rate exists)
     bev_match: BevMatch
     coverage: Coverage
+
+    @property
+    def codec(self) -> bool:
+        """Whether the scenario reads ratios the codec's way (``compression.ratios: codec``)."""
+        return self.scn.compression.ratios == "codec"
+
+    def split(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(r, d) of compressed rates ``u`` on every candidate link, in the scenario's reading (module docstring).
+
+        Where u = 0 both are 0 (r is set to NaN by :meth:`evaluate` for unselected links).
+        """
+        u = np.asarray(u, float)
+        A = self.A[self.tx]
+        carries = u > 0
+        if self.codec:
+            return np.where(carries, u / A, 0.0), np.where(carries, A, 0.0)
+        return np.where(carries, self.rho, 0.0), np.where(carries, np.minimum(A, u / self.rho), 0.0)
 
     @property
     def n(self) -> int:
@@ -132,13 +171,16 @@ class Problem:
     def standalone(self) -> tuple[np.ndarray, np.ndarray]:
         """(u, d) each link would carry if it were its receiver's only link.
 
-        u = min(C_ij, ρ_ij A_i, min(γ_j, φ_j) for one link), d = u/ρ_ij: the
-        bound of (16a) and the receiver's compute (7) and energy (9) budgets.
+        u = min(u_hi, min(γ_j, φ_j) for one link) (u_hi the bound of (16a) in the
+        scenario's reading, then the receiver's compute (7) and energy (9)
+        budgets), and 0 where that is below the link's least rate ``lb``;
+        d from :meth:`split`.
         """
         rx = self.rx
         e_room = (self.E_T[rx] - self.tau_t[rx] * self.P_t[self.tx]) / (self.eps[rx] * self.tau_c[rx]) - self.A[rx]
         u = np.clip(np.minimum(self.ub, np.minimum(e_room, self.phi[rx])), 0.0, None)
-        return u, np.where(self.ratio_ok, u / self.rho, 0.0)
+        u = np.where(self.feasible & (u >= self.lb * (1 - 1e-12)), u, 0.0)
+        return u, self.split(u)[1]
 
     def priorities(self, r: np.ndarray, d: np.ndarray, snr: np.ndarray | None = None) -> np.ndarray:
         """P_ij (Eq. (11)) when link ij sends raw rate d at ratio r over a band of SNR ``snr`` (default: W/K).
@@ -154,29 +196,24 @@ class Problem:
     def initial_priorities(self) -> np.ndarray:
         """P^(0) of Algorithm 2, line 1: one initial frame per link over an equal share of the bandwidth.
 
-        Every admissible candidate link gets W/M (M links) and sends one frame
+        Every feasible candidate link gets W/M (M links) and sends one frame
         compressed at its floor ratio ρ_ij; the frame is a one-off measurement
         with no deadline, so it arrives whole unless lost (1 - PER at the
         share's SNR).
         """
         ch = self.scn.channel
-        share = ch.bandwidth_MHz * 1e6 / max(int(self.ratio_ok.sum()), 1)
+        share = ch.bandwidth_MHz * 1e6 / max(int(self.feasible.sum()), 1)
         return self.priorities(self.rho, self.A[self.tx], snr_db(self.gain_db, share, ch))
 
     def evaluate(self, scheme: str, s: np.ndarray, u: np.ndarray, **info) -> Allocation:
         """The :class:`Allocation` for link set ``s`` and compressed rates ``u``, scored by Eq. (13).
 
-        d_ij = min(A_i, u_ij/ρ_ij) for PACP's rates; callers with a fixed ratio pass ``r``.
+        r and d follow from u by :meth:`split`, the same for every scheme.
         """
         s = s & (u > RATE_EPS)
         u = np.where(s, u, 0.0)
-        r_fixed = info.pop("r", None)
-        if r_fixed is None:
-            d = np.where(s, np.minimum(self.A[self.tx], u / self.rho), 0.0)
-        else:
-            d = np.where(s, u / r_fixed, 0.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            r = np.where(s, u / d, np.nan)
+        r, d = self.split(u)
+        r = np.where(s, r, np.nan)
         _, d_alone = self.standalone()
         P = self.priorities(r, np.where(s, d, d_alone))
         cov = np.array([self.coverage.union_area(j, self.tx[s & (self.rx == j)]) for j in range(self.n)])
@@ -204,21 +241,27 @@ def build_problem(scn: Scenario, seed: int | None = None, world: World | None = 
     tx, rx = np.nonzero((dist <= ch.comm_range_m) & ~np.eye(n, dtype=bool))
     distance = dist[tx, rx]
     L = distance / ch.comm_range_m
-    rho = np.maximum(cm.r_min, cm.eta * np.exp(-L))
+    rho = np.maximum(cm.r_min, cm.eta * cm.eta_scale * np.exp(-L))
     ratio_ok = rho <= cm.r_max
     gain = channel_gain_db(distance, shadowing_db(n, ch.shadowing_std_dB, seed)[tx, rx], ch)
     band = ch.bandwidth_MHz * 1e6 / ch.subchannels
     snr = snr_db(gain, band, ch)
     cap = capacity_mbps(snr, band)
-    A = np.full(n, cmp.A_Mbit_per_s)
-    ub = np.where(ratio_ok, np.minimum(cap, rho * A[tx]), 0.0)
+    A = np.full(n, scn.A_Mbit_per_s)
+    u_min = cm.r_min * A[tx]
+    if cm.ratios == "codec":
+        lo, hi = rho * A[tx], np.minimum(cap, cm.r_max * A[tx])
+    else:
+        lo, hi = u_min, np.minimum(cap, rho * A[tx])
+    feasible = ratio_ok & (hi >= lo * (1 - 1e-12))
+    ub, lb = np.where(feasible, hi, 0.0), np.where(feasible, lo, 0.0)
     return Problem(
         scn=scn, world=world, perception=perception,
         A=A, cpu_GHz=cpu, F_over_beta=cmp.f_over_beta(cpu),
         E_T=np.full(n, en.threshold_J), eps=np.full(n, en.eps_J_per_Mbit),
         tau_c=np.full(n, en.tau_c_s), tau_t=np.full(n, en.tau_t_s), P_t=np.full(n, ch.tx_power_mW / 1e3),
         tx=tx, rx=rx, distance=distance, L=L, rho=rho, ratio_ok=ratio_ok,
-        gain_db=gain, snr_db=snr, C=cap, ub=ub,
-        bev_match=BevMatch(world, perception, tx, rx, cm.blur_m, cm.r_min),
+        gain_db=gain, snr_db=snr, C=cap, ub=ub, lb=lb, u_min=u_min, feasible=feasible,
+        bev_match=BevMatch(world, perception, tx, rx, cm.blur_m, cm.r_min, cm.r_max),
         coverage=Coverage(perception, tx, rx, n),
     )

@@ -45,6 +45,28 @@ own in the scenario file:
   interference level of the noise experiment (0, 4, 8 dB), and from 3GPP
   TR 37.885 (the highway line-of-sight path loss at 5.9 GHz with 3 dB
   log-normal shadowing) a 9 dB receiver noise figure and 3 dBi antennas.
+
+Two readings of the compression ratio
+-------------------------------------
+r is compressed bits / raw bits of the sender's 8-bit RGB camera data in both
+(for the codec r = bpp / 24), and A_i is raw camera data per second. The
+section ``compression`` says which bounds apply (``ratios``):
+
+* ``ratios: paper`` (the paper-reproduction scenarios): r_min and r_max are
+  keys of the file (the paper's (0.3, 0.95), a property of the paper's
+  abstract codec), and (5) is r e^{L} ≥ η as printed.
+* ``ratios: codec`` (codec-coupled scenarios): r_min and r_max are the ratio
+  range of the codec's λ table ``table`` (a path, relative to the scenario
+  file, or ``shipped`` for the shipped model's table; ``pacp optimize/pipeline
+  --lut`` overrides it), so that every ratio the optimiser decides is one the
+  codec produces; the keys r_min and r_max are refused. (5) is read relative to
+  the codec's top ratio, r ≥ η r_max e^{-L}.
+
+The sender's data is either ``compute.local_data_Mbit_per_frame`` (an abstract
+amount, the paper's "40 Mbits") or a ``cameras`` section (count, width_px,
+height_px), from which A_i = count · width · height · 24 bit · frames_per_s
+follows; never both. Codec-coupled scenarios need ``cameras``: the pipeline
+codes frames of that size.
 """
 
 from __future__ import annotations
@@ -59,6 +81,7 @@ from pathlib import Path
 import yaml
 
 from pacp_codec.errors import ConfigError
+from pacp_codec.lambda_table import RAW_BITS_PER_PIXEL, SHIPPED_TABLE, LambdaTable, LutError
 
 
 class ScenarioError(ConfigError):
@@ -143,10 +166,24 @@ class ChannelConfig:
 
 
 @dataclass(frozen=True)
+class CameraConfig:
+    """The sender's cameras: A_i = count · width · height · 24 bit per frame (8-bit RGB) at ``frames_per_s``."""
+
+    count: int = _f("cameras", 1, 16)
+    width_px: int = _f("px", 16, 8192)
+    height_px: int = _f("px", 16, 8192)
+
+    @property
+    def frame_Mbit(self) -> float:
+        """Raw bits of one frame interval of every camera, in Mbit."""
+        return self.count * self.width_px * self.height_px * RAW_BITS_PER_PIXEL / 1e6
+
+
+@dataclass(frozen=True)
 class ComputeConfig:
     """Constraint (7): A_j + Σ_i u_ij ≤ F_j/β."""
 
-    local_data_Mbit_per_frame: float = _f("Mbit/frame", 0, open_lo=True, doc="A_j per frame")
+    local_data_Mbit_per_frame: float = _f("Mbit/frame", 0, open_lo=True, doc="A_j per frame (or a cameras section)")
     frames_per_s: float = _f("frames/s", 0, open_lo=True)
     cpu_GHz: tuple = _f("GHz", 0, open_lo=True, doc="[min, max] clock of F_j per core, uniform")
     cpu_cores: int = _f("cores", 1)
@@ -173,14 +210,32 @@ class EnergyConfig:
     tau_t_s: float = _f("s", 0, doc="τ^t_j")
 
 
+#: The two readings of the ratio bounds (see the module docstring).
+RATIO_READINGS = ("paper", "codec")
+
+
 @dataclass(frozen=True)
 class CompressionConfig:
-    """Constraints (4) and (5) on the ratio r_ij (compressed size / raw size)."""
+    """Constraints (4) and (5) on the ratio r_ij (compressed size / raw size), in one of two readings.
+
+    ``ratios`` is "paper" (r_min, r_max from the file; (5): r e^{L} ≥ η) or
+    "codec" (r_min, r_max the ratio range of the λ table ``table``;
+    (5): r ≥ η r_max e^{-L}).
+    """
 
     r_min: float = _f("1", 0, 1, open_lo=True)
     r_max: float = _f("1", 0, 1, open_lo=True)
-    eta: float = _f("1", 0, 1, open_lo=True, doc="η in r_ij e^{L_ij} ≥ η")
-    blur_m: float = _f("m", 0, doc="BEV blur std of the codec: blur_m·(1/r - 1)")
+    eta: float = _f("1", 0, 1, open_lo=True, doc="η in (5): r e^{L} ≥ η (paper), r ≥ η r_max e^{-L} (codec)")
+    blur_m: float = _f("m", 0, doc="BEV blur std of the codec at r = r_max / 2: blur_m·(r_max/r - 1)")
+    ratios: str = field(default="paper", metadata={"unit": "", "doc": "paper or codec"})
+    #: codec reading: the λ table's path (resolved) and the model it was measured with
+    table: str | None = field(default=None, metadata={"unit": "", "doc": "λ table: a path or shipped"})
+    table_model_id: str | None = field(default=None, compare=False, metadata={"unit": "", "doc": ""})
+
+    @property
+    def eta_scale(self) -> float:
+        """What η multiplies in (5): 1 (paper) or the codec's top ratio r_max (codec)."""
+        return self.r_max if self.ratios == "codec" else 1.0
 
 
 @dataclass(frozen=True)
@@ -218,9 +273,22 @@ class Scenario:
     utility: UtilityConfig
     solver: SolverConfig
     source: str = ""
+    cameras: CameraConfig | None = None
+
+    @property
+    def A_Mbit_per_s(self) -> float:
+        """A_i, the sender's raw data rate (Mbit/s)."""
+        return self.compute.A_Mbit_per_s
+
+    @property
+    def frame_interval_s(self) -> float:
+        """T = 1 / frames_per_s."""
+        return 1.0 / self.compute.frames_per_s
 
     def replace(self, **changes: float | int) -> "Scenario":
-        """A copy with ``section__key=value`` changes (``seed=...`` at top level), checked like a loaded file."""
+        """A copy with ``section__key=value`` changes (``seed=...`` at top level), checked like a loaded file.
+
+        A codec-coupled scenario keeps its (resolved) λ table."""
         data = self.to_dict()
         for path, value in changes.items():
             sec, _, key = path.partition("__")
@@ -233,11 +301,29 @@ class Scenario:
         return scenario_from_dict(data, self.source or self.name)
 
     def to_dict(self) -> dict:
-        """The scenario as the nested dict a YAML file would hold (β in cycles/bit)."""
+        """The scenario as the nested dict a YAML file would hold (β in cycles/bit; a codec scenario's
+        table as its resolved path, its r_min and r_max left to the table)."""
         out: dict = {"name": self.name, "seed": self.seed}
         for sec in _SECTIONS:
             out[sec] = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(getattr(self, sec)).items()}
+        cm = out["compression"]
+        del cm["table_model_id"]
+        if self.compression.ratios == "codec":
+            del cm["r_min"], cm["r_max"]
+        else:
+            del cm["table"]
+        if self.cameras is not None:
+            out["cameras"] = dataclasses.asdict(self.cameras)
+            del out["compute"]["local_data_Mbit_per_frame"]
         return out
+
+    def with_table(self, table: str | Path) -> "Scenario":
+        """A codec-coupled scenario with another λ table (``--lut``); a paper-reading one unchanged."""
+        if self.compression.ratios != "codec":
+            return self
+        data = self.to_dict()
+        data["compression"]["table"] = str(table)
+        return scenario_from_dict(data, self.source or self.name, base_dir=Path.cwd())
 
 
 _SECTIONS: dict[str, type] = {
@@ -274,17 +360,26 @@ def _check_range(where: str, value: float, meta: dict) -> None:
         raise ScenarioError(f"{where} = {value:g} {unit}: must be ≤ {hi:g}")
 
 
-def _section(where: str, cls: type, raw) -> object:
+def _section(where: str, cls: type, raw, supplied: dict | None = None) -> object:
+    """The dataclass ``cls`` from the mapping ``raw``; ``supplied`` holds the keys another section
+    determines ({key: (value, reason)}): the file must not give them."""
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: must be a mapping of keys to values")
+    supplied = supplied or {}
     hints = typing.get_type_hints(cls)
-    known = {f.name: f for f in dataclasses.fields(cls)}
+    known = {f.name: f for f in dataclasses.fields(cls) if "lo" in f.metadata}
     unknown = sorted(set(raw) - set(known))
     if unknown:
         raise ScenarioError(f"{where}: unknown key(s) {', '.join(unknown)} (known: {', '.join(known)})")
     values = {}
     for name, fld in known.items():
         key = f"{where}.{name}"
+        if name in supplied:
+            value, reason = supplied[name]
+            if name in raw:
+                raise ScenarioError(f"{key} must not be given: {reason}")
+            values[name] = value
+            continue
         if name not in raw:
             doc = fld.metadata["doc"]
             raise ScenarioError(f"{key} is missing (unit: {fld.metadata['unit']}{'; ' + doc if doc else ''})")
@@ -306,11 +401,55 @@ def _section(where: str, cls: type, raw) -> object:
     return cls(**values)
 
 
-def scenario_from_dict(data, source: str = "<dict>") -> Scenario:
-    """Builds and checks a :class:`Scenario` from the parsed YAML mapping."""
+def resolve_table(value, where: str, base_dir: Path) -> LambdaTable:
+    """The λ table a codec-coupled scenario names: ``shipped`` (the shipped model's) or a path (relative to ``base_dir``)."""
+    if not isinstance(value, str) or not value:
+        raise ScenarioError(f"{where} must be a path to a λ table or 'shipped', got {value!r}")
+    path = SHIPPED_TABLE if value == "shipped" else Path(value)
+    if not path.is_absolute():
+        path = base_dir / path
+    try:
+        return LambdaTable.load(path)
+    except LutError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+
+
+def _compression(raw, source: str, base_dir: Path) -> CompressionConfig:
+    """The ``compression`` section in either reading (``ratios: paper`` or ``ratios: codec``)."""
+    where = "compression"
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{where}: must be a mapping of keys to values")
+    ratios = raw.get("ratios")
+    if ratios not in RATIO_READINGS:
+        got = "is missing" if "ratios" not in raw else f"is {ratios!r}"
+        raise ScenarioError(f"{where}.ratios {got}: paper (r_min, r_max from this file, the paper's reading) or "
+                            "codec (r_min, r_max from the codec's λ table, compression.table)")
+    rest = {k: v for k, v in raw.items() if k not in ("ratios", "table")}
+    if ratios == "paper":
+        if "table" in raw:
+            raise ScenarioError(f"{where}.table goes with ratios: codec (this scenario reads ratios the paper's way)")
+        cfg = _section(where, CompressionConfig, rest)
+        return dataclasses.replace(cfg, ratios="paper")
+    if "table" not in raw:
+        raise ScenarioError(f"{where}.table is missing: ratios: codec takes r_min and r_max from a λ table "
+                            "(a path, relative to the scenario file, or 'shipped')")
+    table = resolve_table(raw["table"], f"{source}: {where}.table", base_dir)
+    lo, hi = table.ratio_range
+    reason = "ratios: codec takes it from the λ table"
+    cfg = _section(where, CompressionConfig, rest, {"r_min": (lo, reason), "r_max": (hi, reason)})
+    return dataclasses.replace(cfg, ratios="codec", table=str(Path(table.info["path"]).resolve()), table_model_id=table.model_id)
+
+
+def scenario_from_dict(data, source: str = "<dict>", base_dir: Path | None = None, table: str | Path | None = None) -> Scenario:
+    """Builds and checks a :class:`Scenario` from the parsed YAML mapping.
+
+    ``base_dir`` is where a relative ``compression.table`` is looked up (default: the working folder);
+    ``table`` replaces a codec-coupled scenario's table (``--lut``) and is ignored by a paper-reading one.
+    """
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: a scenario file must be a mapping with sections {', '.join(_SECTIONS)}")
-    unknown = sorted(set(data) - set(_SECTIONS) - {"name", "seed"})
+    base_dir = Path.cwd() if base_dir is None else base_dir
+    unknown = sorted(set(data) - set(_SECTIONS) - {"name", "seed", "cameras"})
     if unknown:
         raise ScenarioError(f"{source}: unknown section(s) {', '.join(unknown)}")
     for key in ("name", "seed", *_SECTIONS):
@@ -321,14 +460,40 @@ def scenario_from_dict(data, source: str = "<dict>") -> Scenario:
     seed = _number(f"{source}: seed", data["seed"], int)
     if seed < 0:
         raise ScenarioError(f"{source}: seed must be ≥ 0, got {seed}")
-    sections = {sec: _section(sec, cls, data[sec]) for sec, cls in _SECTIONS.items()}
-    scn = Scenario(name=data["name"], seed=seed, source=source, **sections)
+    cameras = None
+    compute_supplied = {}
+    if isinstance(data["compression"], dict) and data["compression"].get("ratios") == "codec" and "cameras" not in data:
+        raise ScenarioError(f"{source}: ratios: codec needs a cameras section (count, width_px, height_px): the codec's "
+                            "ratio is that of 8-bit RGB camera frames, and the pipeline codes frames of that size")
+    if "cameras" in data:
+        cameras = _section("cameras", CameraConfig, data["cameras"])
+        compute_supplied["local_data_Mbit_per_frame"] = (
+            cameras.frame_Mbit, f"it follows from the cameras section ({cameras.count} × {cameras.width_px} × "
+                                f"{cameras.height_px} px × 24 bit = {cameras.frame_Mbit:g} Mbit per frame)")
+    compression = data["compression"]
+    if table is not None and isinstance(compression, dict) and compression.get("ratios") == "codec":
+        compression = {**compression, "table": str(table)}
+        base = Path.cwd()
+    else:
+        base = base_dir
+    sections = {}
+    for sec, cls in _SECTIONS.items():
+        if sec == "compression":
+            sections[sec] = _compression(compression, source, base)
+        elif sec == "compute":
+            sections[sec] = _section(sec, cls, data[sec], compute_supplied)
+        else:
+            sections[sec] = _section(sec, cls, data[sec])
+    scn = Scenario(name=data["name"], seed=seed, source=source, cameras=cameras, **sections)
     check_feasible(scn)
     return scn
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Reads and checks a scenario YAML file; raises :class:`ScenarioError` on any problem."""
+def load_scenario(path: str | Path, table: str | Path | None = None) -> Scenario:
+    """Reads and checks a scenario YAML file; raises :class:`ScenarioError` on any problem.
+
+    ``table`` (``--lut``) replaces a codec-coupled scenario's λ table; a relative
+    ``compression.table`` in the file is looked up beside the file."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -338,7 +503,7 @@ def load_scenario(path: str | Path) -> Scenario:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{path}: not valid YAML ({exc})") from None
-    return scenario_from_dict(data, str(path))
+    return scenario_from_dict(data, str(path), base_dir=path.resolve().parent, table=table)
 
 
 def check_feasible(scn: Scenario) -> None:
@@ -369,6 +534,9 @@ def check_feasible(scn: Scenario) -> None:
         )
     if cm.r_min > cm.r_max:
         raise ScenarioError(f"{where}: compression-ratio constraint (4) is empty: r_min = {cm.r_min:g} > r_max = {cm.r_max:g}")
+    if cm.ratios == "codec" and scn.cameras is None:
+        raise ScenarioError(f"{where}: ratios: codec needs a cameras section (count, width_px, height_px): the codec's "
+                            "ratio is that of 8-bit RGB camera frames, and the pipeline codes frames of that size")
     for name in ("tau_c_s", "tau_t_s"):
         if getattr(en, name) > en.period_s:
             raise ScenarioError(f"{where}: energy.{name} = {getattr(en, name):g} s is longer than the period {en.period_s:g} s")

@@ -66,6 +66,11 @@ def default_table_path(checkpoint: str | os.PathLike) -> Path:
     return checkpoint.with_name(f"{checkpoint.stem}_lut.json")
 
 
+#: The λ table of the shipped default model (``pacp_codec/pretrained/mae_default.safetensors``), found
+#: without importing the codec (and torch): what a scenario's ``compression.table: shipped`` names.
+SHIPPED_TABLE = Path(__file__).resolve().parent / "pretrained" / "mae_default_lut.json"
+
+
 def positive(value: float, what: str) -> float:
     """``value`` as a float; :class:`ValueError` naming ``what`` unless it is a finite positive number."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:

@@ -185,3 +185,38 @@ def test_lut_user_errors_exit_2(tmp_path):
     _table(tmp_path / "t.json", 0.01, 0.06)
     res = pacp("--sweep", "noise", "--scenario", SMALL, "--out", tmp_path / "c", "--lut", tmp_path / "t.json")
     assert res.returncode == 2 and "not with --sweep" in res.stderr
+
+
+V2V = ROOT / "configs" / "scenarios" / "v2v_sidelink.yaml"
+
+
+def test_a_codec_coupled_allocation_records_its_reading_and_lambdas_without_torch(tmp_path):
+    from pacp_codec.lambda_table import LambdaTable
+
+    res = pacp_without_torch("--scenario", "v2v_sidelink", "--out", tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "warning" not in res.stderr and "none clamped" in res.stdout and "λ from" in res.stdout
+    doc = json.loads((tmp_path / "allocation.json").read_text())
+    table = LambdaTable.load(V2V.with_name("v2v_sidelink_lut.json"))
+    p = doc["params"]
+    assert p["ratios"] == "codec" and p["eta_scale"] == pytest.approx(p["r_max"])
+    assert (p["r_min"], p["r_max"]) == pytest.approx(table.ratio_range)
+    assert p["table"] == {"path": "configs/scenarios/v2v_sidelink_lut.json", "model_id": table.model_id}
+    assert p["cameras"] == {"count": 4, "width_px": 960, "height_px": 540} and p["frame_interval"] == 0.1
+    assert doc["lut"]["clamped_links"] == 0
+    chosen = [l for l in doc["links"] if l["s"]]
+    assert chosen and len({round(l["lmbda"], 9) for l in chosen}) > 1  # different λ on different links
+    for l in chosen:
+        assert l["clamped"] is False and p["r_min"] <= l["r"] <= p["r_max"] and l["feasible"]
+        assert l["u"] >= l["lb"] - 1e-6 and l["u"] <= min(l["ub"], l["C"]) + 1e-6 and l["u"] >= l["u_min"] - 1e-6
+        assert l["d"] == pytest.approx(doc["vehicles"][l["tx"]]["A"])  # the whole frame
+    for name in ("DMDDA", "FTS"):
+        assert all(link["clamped"] is False for link in doc["baselines"][name]["links"])
+    assert doc["slack"]["priority_gate"] >= 0 and doc["slack"]["rate_minimum"] >= 0
+
+
+def test_a_paper_allocation_records_the_paper_reading(allocation):
+    _, doc = allocation
+    p = doc["params"]
+    assert p["ratios"] == "paper" and (p["r_min"], p["r_max"], p["eta"], p["eta_scale"]) == (0.3, 0.95, 1, 1)
+    assert "table" not in p

@@ -5,9 +5,12 @@
     pacp optimize --sweep power|bandwidth|vehicles|range|energy|noise|all [--scenario BASE] [--seeds 50] --out DIR
         -> DIR/sweep_KIND.csv, DIR/sweep_KIND_gains.csv, DIR/sweep_KIND.png
 
-With ``--lut`` every link of ``allocation.json`` also gets the codec's λ for
-its ratio (:func:`pacp_optimizer.output.codec_rates`); ratios outside the
-table's range are clamped, flagged per link, and summarised in one warning.
+A codec-coupled scenario (``compression.ratios: codec``) takes r_min and r_max
+from its λ table, and every chosen link gets the codec's λ for its ratio
+(:func:`pacp_optimizer.output.codec_rates`), none clamped; ``--lut`` replaces
+the scenario's table. For a paper-reading scenario ``--lut`` only annotates:
+the paper's ratios lie outside any learned codec's table, and are clamped,
+flagged per link, and summarised in one warning.
 
 Nothing heavy is imported until :func:`run`, and torch never is. Every output is written to a
 temporary file beside its target and renamed, after all of a run's results are
@@ -33,14 +36,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--solver", choices=("knapsack", "lp"), default="knapsack",
                    help="P1-2 solver: closed-form fractional knapsack (default) or the cvxpy LP")
     p.add_argument("--lut", metavar="JSON",
-                   help="λ table of the codec (from `pacp lut`): give every link the λ for its ratio r (r = bpp / 24)")
+                   help="λ table of the codec (from `pacp lut`): replaces a codec-coupled scenario's table; for a "
+                        "paper-reading scenario it gives every link the λ for its ratio r (r = bpp / 24), clamped")
     p.add_argument("--out", default="out/optimize", help="output folder (default out/optimize)")
 
 
 def _optimise(args, scn, out: Path) -> None:
     import warnings
 
-    from pacp_codec.fileio import atomic_write_bytes
+    from pacp_codec.fileio import atomic_write_bytes, recorded_path
     from pacp_codec.lambda_table import LambdaTable, RateTargetWarning
 
     from pacp_optimizer.algorithm import pacp
@@ -49,10 +53,16 @@ def _optimise(args, scn, out: Path) -> None:
     from pacp_optimizer.problem import build_problem
     from pacp_optimizer.verify import verify
 
-    table = LambdaTable.load(args.lut) if args.lut is not None else None
+    from pacp_optimizer.output import lmbda_spread
+
+    codec = scn.compression.ratios == "codec"
+    if codec:
+        table = LambdaTable.load(scn.compression.table)
+    else:
+        table = LambdaTable.load(args.lut) if args.lut is not None else None
     problem = build_problem(scn)
     alloc = pacp(problem, args.solver)
-    slack = verify(problem, alloc)
+    slack = verify(problem, alloc, gate=True)
     baselines = {}
     for name, solve in BASELINES.items():
         b = solve(problem)
@@ -65,13 +75,21 @@ def _optimise(args, scn, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name, data in files.items():
         atomic_write_bytes(out / name, data)
-    print(f"{scn.name}: N = {problem.n}, {problem.m} candidate links, K = {problem.K}")
+    cm = scn.compression
+    print(f"{scn.name}: N = {problem.n}, {problem.m} candidate links ({int(problem.feasible.sum())} feasible), K = {problem.K}; "
+          f"ratios: {cm.ratios}, r in [{cm.r_min:.5g}, {cm.r_max:.5g}], η = {cm.eta:g}")
     print(f"PACP      U = {alloc.utility:.4f} (quality {alloc.quality:.4f}, coverage {alloc.coverage:.4f}), "
           f"throughput {alloc.throughput:.1f} Mbit/s, {int(alloc.s.sum())} links, "
           f"{alloc.iterations} iterations, {alloc.time_s * 1e3:.1f} ms")
     for name, (b, _) in baselines.items():
         print(f"{name:<9} U = {b.utility:.4f}, throughput {b.throughput:.1f} Mbit/s, {int(b.s.sum())} links")
-    if table is not None:
+    if codec:
+        spread = lmbda_spread(table, alloc.r[alloc.s])
+        lut = record["lut"]
+        text = "no link" if spread is None else (f"λ from {spread[0]:.4g} to {spread[1]:.4g} (×{spread[1] / spread[0]:.3g}) "
+                                                  f"over {lut['selected_links']} chosen links")
+        print(f"λ table {recorded_path(cm.table)} (model {table.model_id}): {text}, none clamped")
+    elif table is not None:
         lut = record["lut"]
         lo, hi = table.ratio_range
         print(f"λ table {args.lut} (model {table.model_id}, r in [{lo:.5f}, {hi:.5f}]): λ for {lut['selected_links']} chosen links")
@@ -119,14 +137,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.scenario is None and args.sweep is None:
         raise ConfigError("give --scenario FILE (optimise one scenario) or --sweep KIND (reproduce a figure)")
-    scn = load_scenario(scenario_path(args.scenario or "paper_default"))
+    scn = load_scenario(scenario_path(args.scenario or "paper_default"), table=args.lut)
     if args.seed is not None:
         if args.seed < 0:
             raise ConfigError(f"--seed must be ≥ 0, got {args.seed}")
         scn = scn.replace(seed=args.seed)
     out = output_folder(args.out)
-    if args.sweep is not None and args.lut is not None:
-        raise ConfigError("--lut goes with --scenario (one allocation), not with --sweep")
+    if args.sweep is not None and args.lut is not None and scn.compression.ratios != "codec":
+        raise ConfigError("--lut goes with --scenario (one allocation), not with --sweep, for a paper-reading scenario")
     if args.sweep is not None:
         _sweep(args, scn, out)
     else:

@@ -61,10 +61,11 @@ energy:
   tau_t_s: 1                     # τ^t_j, choice
 
 compression:
+  ratios: paper                  # the paper's reading: r_min, r_max as printed, (5) r e^L >= eta
   r_min: 0.3                     # "(0.3, 0.95)"
   r_max: 0.95
   eta: 1                         # η
-  blur_m: 0.5                    # choice: BEV blur std after the codec, blur_m·(1/r - 1)
+  blur_m: 0.5                    # choice: BEV blur std after the codec, blur_m·(r_max/r - 1)
 
 utility:
   omega1_per_Mbit_per_s: 0.01    # ω1

@@ -1,6 +1,9 @@
 # A small scenario for tests and quick checks: 5 vehicles on 100 m, K = 3, slow CPUs
-# and a 5 J energy budget so that constraints (7) and (9) bind. Same units reading as
-# paper_default.yaml (see optimizer/scenario.py and docs/optimizer.md).
+# and a 6 J energy budget so that constraints (7) and (9) bind: after the local data's
+# 4 J, 2 J carry one link of at least the minimum rate (one frame per interval at
+# r_min, 0.3 x 400 = 120 Mbit/s) into each receiver. (It had 5 J before the minimum
+# rate; 1 J carries no link of that rate.) Same units reading as paper_default.yaml
+# (see optimizer/scenario.py and docs/optimizer.md).
 name: small
 seed: 3
 
@@ -50,13 +53,14 @@ compute:
   beta_cycles_per_bit: 100
 
 energy:
-  threshold_J: 5
+  threshold_J: 6
   period_s: 1
   eps_J_per_Mbit: 0.01
   tau_c_s: 1
   tau_t_s: 1
 
 compression:
+  ratios: paper
   r_min: 0.3
   r_max: 0.95
   eta: 1
