@@ -70,12 +70,21 @@ def save_model(model: ModulatedAutoencoder, path: str | os.PathLike, **provenanc
     atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata=metadata))
 
 
+def _one_line(exc: BaseException) -> str:
+    """An exception's message on one line: a heading that ends in ":" gives its first item and the count of the others."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()] or [type(exc).__name__]
+    text = lines[0]
+    if text.endswith(":") and len(lines) > 1:
+        text = lines[1] + (f" (and {len(lines) - 2} more)" if len(lines) > 2 else "")
+    return text if len(text) <= 300 else text[:299] + "…"
+
+
 def _model_from_state(config: dict, state: dict, source: Path) -> ModulatedAutoencoder:
     try:
         model = ModulatedAutoencoder(MAEConfig.from_dict(config))
         model.load_state_dict(state)
     except (ValueError, RuntimeError, KeyError, TypeError) as exc:
-        raise CheckpointError(f"{source}: weights do not fit the model it describes ({exc})") from None
+        raise CheckpointError(f"{source}: weights do not fit the model it describes ({_one_line(exc)})") from None
     return model.eval()
 
 
@@ -98,6 +107,8 @@ def load_model(path: str | os.PathLike) -> tuple[ModulatedAutoencoder, dict]:
     try:
         with safe_open(str(path), framework="pt") as fh:
             metadata = fh.metadata() or {}
+        if "format" not in metadata and "config" not in metadata:
+            raise CheckpointError(f"{path}: not a pacp model file (its metadata names no pacp format or architecture)")
         check_format(metadata.get("format"), path)
         config = json.loads(metadata["config"])
         provenance = json.loads(metadata.get("provenance", "{}"))
@@ -105,7 +116,7 @@ def load_model(path: str | os.PathLike) -> tuple[ModulatedAutoencoder, dict]:
     except CheckpointError:
         raise
     except (SafetensorError, OSError, ValueError, KeyError) as exc:
-        raise CheckpointError(f"{path}: unreadable model file ({exc})") from None
+        raise CheckpointError(f"{path}: unreadable model file ({_one_line(exc)})") from None
     return _model_from_state(config, weights, path), provenance
 
 
@@ -122,5 +133,8 @@ def load_training_state(path: str | os.PathLike) -> dict:
         raise CheckpointError(f"{path}: no such checkpoint")
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as exc:
-        raise CheckpointError(f"{path}: not a loadable training checkpoint ({exc})") from None
+    except pickle.UnpicklingError:
+        raise CheckpointError(f"{path}: not a loadable training checkpoint (torch.load with weights_only=True "
+                              "refused it: damaged, or not a file of plain tensors)") from None
+    except (RuntimeError, EOFError, OSError, ValueError) as exc:
+        raise CheckpointError(f"{path}: not a loadable training checkpoint ({_one_line(exc)})") from None
