@@ -10,6 +10,11 @@ of :mod:`pacp_codec.lambda_table`.
   in log λ, that stops as soon as the file is within ``tolerance`` (2 %) of
   the byte budget ``bpp · H · W / 8``; when no λ of the model's range gets
   there it returns the closest size it found and says so.
+* **a budget never to exceed** (:func:`compress_to_budget`, what ``pacp
+  pipeline`` uses: a frame must fit its link): exact mode takes the largest λ
+  whose file is at most the budget, within 3 % under it; table mode encodes at
+  G(r) and, when that file is over the budget, corrects from the measured size
+  until it fits.
 
 A target outside the range (of the table in table mode, of what the model can
 produce for the image in exact mode) is clamped to the nearest achievable point
@@ -257,3 +262,139 @@ def compress_to_rate(
             RateTargetWarning, stacklevel=2,
         )
     return result
+
+
+#: :func:`compress_to_budget`'s default: exact mode stops once the file is within 3 % under the budget.
+BUDGET_TOLERANCE = 0.03
+#: Table mode's safety factor on each correction step (the step aims this much below the budget).
+BUDGET_CORRECTION_MARGIN = 0.98
+
+
+@dataclass(frozen=True)
+class BudgetResult:
+    """The outcome of :func:`compress_to_budget`: a file of at most ``budget_bytes`` bytes, when the model can make one."""
+
+    data: bytes
+    lmbda: float
+    budget_bytes: int
+    mode: str  # "table" or "exact"
+    encodes: int
+    seconds: float
+    tolerance: float
+
+    @property
+    def size(self) -> int:
+        return len(self.data)
+
+    @property
+    def fits(self) -> bool:
+        """The file is at most the budget (False only when even the model's smallest file for the image is larger)."""
+        return self.size <= self.budget_bytes
+
+    @property
+    def fill(self) -> float:
+        """size / budget."""
+        return self.size / self.budget_bytes
+
+    @property
+    def reached(self) -> bool:
+        """Within ``tolerance`` under the budget: (1 - tolerance) · budget ≤ size ≤ budget."""
+        return self.fits and self.fill >= 1 - self.tolerance
+
+
+def compress_to_budget(
+    codec: Codec,
+    image,
+    budget_bytes: int,
+    *,
+    exact: bool = True,
+    lut: LambdaTable | str | os.PathLike | None = None,
+    tolerance: float = BUDGET_TOLERANCE,
+) -> BudgetResult:
+    """Compresses ``image`` into a file of at most ``budget_bytes`` bytes, never more when the model can help it.
+
+    * **exact** (default): the largest λ of the model's range whose file fits, searched in log λ from the
+      table's guess (when there is a table) by bracketing and bisection; it stops as soon as a fitting file is
+      within ``tolerance`` (3 %) under the budget. When the model's top λ still fits, that is the answer (the
+      budget is more than the image needs at the top quality: :attr:`BudgetResult.reached` is False).
+    * **table**: one encode at λ = G(budget's bpp) of the table; if that file is over the budget, a correction
+      step from the measured size (the target scaled by budget / size, and by a 2 % margin) and another encode,
+      repeated until the file fits. A first file under the budget is kept as it is, however far under.
+
+    Either way a file larger than the budget comes back only when the model's smallest λ is still too large
+    (:attr:`BudgetResult.fits` is False); the caller decides what that means.
+    """
+    budget_bytes = int(budget_bytes)
+    if budget_bytes <= 0:
+        raise ValueError(f"budget must be a positive number of bytes, got {budget_bytes!r}")
+    if not 0 < tolerance < 1:
+        raise ValueError(f"tolerance must be in (0, 1), got {tolerance!r}")
+    array = codec.as_array(image)
+    h, w = array.shape[:2]
+    table = load_table_for(codec, lut, required=not exact)
+    lo_l, hi_l = (codec.check_lmbda(v) for v in codec.lmbda_range)
+    target = budget_bytes * 8 / (h * w)
+    start = time.perf_counter()
+    tried: dict[float, bytes] = {}
+
+    def encode(lmbda: float) -> int:
+        lmbda = codec.check_lmbda(min(max(lmbda, lo_l), hi_l))
+        if lmbda not in tried:
+            tried[lmbda] = codec.compress(array, lmbda)
+        return len(tried[lmbda])
+
+    def guess(bpp: float) -> float:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RateTargetWarning)  # a target beyond the table: its end is the guess
+            return table.lmbda_for_bpp(bpp)
+
+    def result(mode: str) -> BudgetResult:
+        fitting = [l for l, d in tried.items() if len(d) <= budget_bytes]
+        lmbda = max(fitting, key=lambda l: len(tried[l])) if fitting else min(tried, key=lambda l: len(tried[l]))
+        return BudgetResult(tried[lmbda], lmbda, budget_bytes, mode, len(tried), time.perf_counter() - start, tolerance)
+
+    if not exact:
+        lmbda = codec.check_lmbda(min(max(guess(target), lo_l), hi_l))
+        size = encode(lmbda)
+        while size > budget_bytes and len(tried) < EXACT_MAX_ENCODES and lmbda > lo_l:
+            target *= budget_bytes / size * BUDGET_CORRECTION_MARGIN
+            nxt = codec.check_lmbda(min(max(guess(target), lo_l), hi_l))
+            if nxt >= lmbda:  # the table's bottom: it predicts no smaller λ, so halve
+                nxt = codec.check_lmbda(max(lo_l, lmbda / 2))
+            lmbda = nxt
+            size = encode(lmbda)
+        return result("table")
+
+    lo, hi = math.log(lo_l), math.log(hi_l)
+    small, large = -math.inf, math.inf  # log λ of the largest fitting and the smallest too-large file
+
+    def probe(x: float) -> bool:
+        """Encodes at log λ ``x``, narrows the bracket; True when the file fits within the tolerance."""
+        nonlocal small, large
+        size = encode(math.exp(x))
+        if size <= budget_bytes:
+            small = max(small, x)
+            return size >= (1 - tolerance) * budget_bytes
+        large = min(large, x)
+        return False
+
+    x = math.log(min(max(guess(target), lo_l), hi_l)) if table is not None else 0.5 * (lo + hi)
+    step = EXACT_FIRST_STEP if table is not None else 0.25 * (hi - lo)
+    if probe(x):
+        return result("exact")
+    while not (math.isfinite(small) and math.isfinite(large)) and len(tried) < EXACT_MAX_ENCODES:
+        if math.isinf(large):  # every file so far fits: go up
+            if x >= hi:
+                return result("exact")  # the top λ fits: the budget is more than the image needs
+            x = min(x + step, hi)
+        else:  # every file so far is too large: go down
+            if x <= lo:
+                return result("exact")  # even the smallest λ is too large
+            x = max(x - step, lo)
+        step *= 2
+        if probe(x):
+            return result("exact")
+    while len(tried) < EXACT_MAX_ENCODES and large - small > 1e-6:
+        if probe(0.5 * (small + large)):
+            break
+    return result("exact")

@@ -71,7 +71,7 @@ def test_pipeline_and_optimize_run_from_another_folder(installed, tmp_path):
     proc = _run(installed, tmp_path, "pipeline", "--out", "pipe")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads((tmp_path / "pipe" / "pipeline.json").read_text())
-    assert doc["links"] and all((tmp_path / "pipe" / row["file"]).is_file() for row in doc["links"])
+    assert doc["links"] and all((tmp_path / "pipe" / f).is_file() for row in doc["links"] for f in row["files"])
     proc = _run(installed, tmp_path, "optimize", "--scenario", "paper_default", "--out", "opt")
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "opt" / "allocation.json").is_file()

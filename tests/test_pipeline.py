@@ -1,8 +1,10 @@
-"""``pacp pipeline``: scenario → allocation → codec → decoder on the sample frames.
+"""``pacp pipeline``: a codec-coupled scenario → PACP's and the baselines' allocations → codec → decoder.
 
-The outputs parse, every number is re-measured from the written ``.pacp`` files
-(sizes, λ in the header, PSNR of the decoded frame), ratios the codec cannot
-produce are clamped and flagged, and a missing λ table is a one-line error.
+A tiny codec-coupled scenario (4 vehicles, two 176x176 cameras, a narrow channel so that capacities fall
+inside the codec's range) with a λ table measured on its own frames keeps this fast. The outputs parse,
+every number is re-measured from the written ``.pacp`` files, every chosen ratio lies inside the table and
+none is clamped, no frame exceeds its share of the budget (exact mode fills it to within 3 %), and bad
+input is a one-line error with nothing written.
 """
 
 from __future__ import annotations
@@ -11,7 +13,6 @@ import contextlib
 import csv
 import io
 import json
-import shutil
 import warnings
 from pathlib import Path
 
@@ -19,135 +20,238 @@ import numpy as np
 import pytest
 import yaml
 
-from pacp_codec.bitstream import bits_per_pixel
 from pacp_cli.main import main
-from pacp_codec.codec import DEFAULT_CHECKPOINT
-from pacp_codec.image import load_image
-from pacp_codec.lambda_table import RateTargetWarning
-from pacp_codec.metrics import psnr
+from pacp_codec.lambda_table import LambdaTable
+from pacp_codec.metrics import ms_ssim, psnr
+from pacp_eval.camera import camera_frames, fit_to_camera
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ROOT / "configs" / "scenarios" / "small.yaml"
-FRAMES = sorted((ROOT / "samples").glob("dashcam_*.png"))
+SCENARIOS = ROOT / "configs" / "scenarios"
+CAMERA = (176, 176)  # MS-SSIM needs 161 px a side
 
 
 @pytest.fixture(scope="module")
-def table(codec, small_table):
-    """A small λ table of the shipped model, measured on crops of the frames."""
-    return small_table(codec, FRAMES[::2], 4)
+def tiny(codec, tmp_path_factory) -> Path:
+    """v2v_sidelink cut down: 4 vehicles on 80 m, two 176x176 cameras, K = 4 sub-channels of 22.5 kHz (C·T in the
+    table's range), and a λ table measured on the very frames the senders code (the bundled samples, fitted)."""
+    from pacp_codec.rate_control import build_table
+
+    tmp = tmp_path_factory.mktemp("tiny")
+    images, _ = camera_frames(None, 4, *CAMERA)
+    grid = list(np.geomspace(*codec.lmbda_range, 8))[1:-1]  # short of the model's ends: every frame reaches the table's
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "rate does not increase with")
+        build_table(codec, images, grid).save(tmp / "tiny_lut.json")
+    data = yaml.safe_load((SCENARIOS / "v2v_sidelink.yaml").read_text())
+    data.update(name="tiny", seed=0)
+    data["traffic"]["vehicles"] = 4
+    data["road"]["length_m"] = 80
+    data["cameras"] = {"count": 2, "width_px": CAMERA[0], "height_px": CAMERA[1]}
+    data["channel"].update(bandwidth_MHz=0.09, subchannels=4)
+    data["compression"]["table"] = "tiny_lut.json"
+    (tmp / "tiny.yaml").write_text(yaml.safe_dump(data))
+    return tmp / "tiny.yaml"
 
 
-def run_pipeline(*args) -> tuple[int, str, str, list]:
-    """Runs ``pacp pipeline ARGS`` in this process; returns (exit status, stdout, stderr, RateTargetWarnings)."""
+def run_pipeline(*args) -> tuple[int, str, str]:
+    """Runs ``pacp pipeline ARGS`` in this process; returns (exit status, stdout, stderr)."""
     stdout, stderr = io.StringIO(), io.StringIO()
-    with warnings.catch_warnings(record=True) as caught, contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+    with warnings.catch_warnings(), contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
         warnings.simplefilter("always")
         rc = main(["pipeline", *map(str, args)])
-    return rc, stdout.getvalue(), stderr.getvalue(), [w for w in caught if issubclass(w.category, RateTargetWarning)]
+    return rc, stdout.getvalue(), stderr.getvalue()
 
 
-@pytest.fixture(scope="module")
-def clamped_run(lut_file, tmp_path_factory):
-    """The small scenario: its ratios (r ≥ r_min = 0.3) are far above what the codec produces."""
+def _run(tiny, tmp_path_factory, *extra) -> tuple[Path, dict, str]:
     out = tmp_path_factory.mktemp("pipeline")
-    rc, stdout, stderr, caught = run_pipeline("--scenario", SMALL, "--out", out, "--lut", lut_file)
+    rc, stdout, stderr = run_pipeline("--scenario", tiny, "--out", out, *extra)
     assert rc == 0, stderr
-    return out, stdout, caught
-
-
-def in_range_ratio(table) -> float:
-    """A ratio in the middle (log scale) of the test table's range, whatever model ships."""
-    lo, hi = table.ratio_range
-    return round(float(np.sqrt(lo * hi)), 6)
+    return out, json.loads((out / "pipeline.json").read_text()), stdout
 
 
 @pytest.fixture(scope="module")
-def in_range_run(lut_file, table, tmp_path_factory):
-    """The small scenario with r_min = η inside the test table's range."""
-    tmp = tmp_path_factory.mktemp("in_range")
-    data = yaml.safe_load(SMALL.read_text())
-    r = in_range_ratio(table)
-    data["compression"].update(r_min=r, eta=r, blur_m=0.02)
-    scenario = tmp / "low_ratio.yaml"
-    scenario.write_text(yaml.safe_dump(data))
-    rc, stdout, stderr, caught = run_pipeline("--scenario", scenario, "--out", tmp / "out", "--lut", lut_file)
-    assert rc == 0, stderr
-    return tmp / "out", stdout, caught
+def exact_run(tiny, tmp_path_factory):
+    return _run(tiny, tmp_path_factory, "--exact")
 
 
-def _outputs(out: Path) -> tuple[dict, list[dict]]:
-    return json.loads((out / "pipeline.json").read_text()), list(csv.DictReader((out / "pipeline.csv").open()))
+@pytest.fixture(scope="module")
+def table_run(tiny, tmp_path_factory):
+    return _run(tiny, tmp_path_factory)
 
 
-def test_outputs_parse_and_agree(clamped_run):
-    out, stdout, _ = clamped_run
-    doc, rows = _outputs(out)
-    assert doc["format"] == "pacp-pipeline/1" and doc["mode"] == "table"
-    assert doc["frame_interval"] == pytest.approx(0.1)  # 1 / frames_per_s of small.yaml
-    assert 0 < len(doc["links"]) == doc["allocation"]["links"] <= doc["allocation"]["K"]
-    assert len(rows) == len(doc["links"])
-    for link, row in zip(doc["links"], rows):
-        assert int(row["tx"]) == link["tx"] and int(row["achieved_bits"]) == link["achieved_bits"]
-        assert float(row["psnr"]) == pytest.approx(link["psnr"])
+def _links(doc: dict) -> list[dict]:
+    return [link for m in doc["methods"].values() for link in m["links"]]
+
+
+def test_outputs_parse_and_name_every_field(exact_run):
+    out, doc, stdout = exact_run
+    assert doc["format"] == "pacp-pipeline/2" and doc["ratios"] == "codec" and doc["mode"] == "exact"
+    assert doc["frame_interval"] == pytest.approx(0.1) and doc["cameras"] == {"count": 2, "width_px": 176, "height_px": 176}
+    assert set(doc["methods"]) == {"PACP", "DMDDA", "FTS", "No Fusion"}
+    assert doc["links"] == doc["methods"]["PACP"]["links"] and doc["links"]
+    assert doc["methods"]["No Fusion"]["summary"]["links"] == 0
+    for link in _links(doc):
+        assert {"allocated_bits", "channel_bits", "achieved_bits", "clamped", "lmbda", "psnr", "ms_ssim"} <= set(link)
         assert f"{link['tx']}→{link['rx']}" in stdout
-        assert link["frame"] == FRAMES[link["tx"] % len(FRAMES)].name
-    assert {"bpp", "psnr", "requested_bits", "achieved_bits", "budget_bits"} <= set(doc["units"])
+    rows = list(csv.DictReader((out / "pipeline.csv").open()))
+    assert len(rows) == len(_links(doc))
+    assert [int(r["achieved_bits"]) for r in rows] == [l["achieved_bits"] for l in _links(doc)]
+    assert (out / "pipeline.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "λ spread" in stdout and "whole pipeline" in stdout
+    for key in ("allocated_bits", "channel_bits", "achieved_bits", "psnr", "ms_ssim", "lmbda"):
+        assert key in doc["units"]
 
 
-def test_achieved_bits_are_the_real_files(clamped_run, codec):
-    out, _, _ = clamped_run
-    doc, _ = _outputs(out)
-    for link in doc["links"]:
-        data = (out / link["file"]).read_bytes()
-        image = load_image(ROOT / "samples" / link["frame"])
-        h, w = image.shape[:2]
-        assert (link["width"], link["height"]) == (w, h)
-        assert link["achieved_bits"] == 8 * len(data)
-        assert link["bpp"] == pytest.approx(bits_per_pixel(data, h, w), rel=1e-6)
-        assert link["requested_bits"] == pytest.approx(link["r"] * 24 * h * w, rel=1e-6)
-        assert codec.read_header(data).lmbda == pytest.approx(link["lmbda"], rel=1e-6)
-        assert link["psnr"] == pytest.approx(psnr(image, codec.decompress(data)), abs=1e-4)
-        assert link["budget_bits"] == pytest.approx(link["C"] * 1e6 * doc["frame_interval"], rel=1e-6)
-        assert link["fits_frame"] == (link["achieved_bits"] <= link["budget_bits"])
-        assert link["fits_scaled"] == (link["r_achieved"] * link["d"] * 1e6 * doc["frame_interval"] <= link["budget_bits"])
+def test_every_number_is_measured_on_the_files(exact_run, codec):
+    out, doc, _ = exact_run
+    images, _ = camera_frames(None, 4 * 2, *CAMERA)
+    T = doc["frame_interval"]
+    for link in _links(doc):
+        assert len(link["files"]) == 2 and len(link["frames"]) == 2
+        sizes = [len((out / f).read_bytes()) for f in link["files"]]
+        assert link["achieved_bits"] == 8 * sum(sizes)
+        assert link["allocated_bits"] == pytest.approx(link["u"] * 1e6 * T, abs=0.1)
+        assert link["channel_bits"] == pytest.approx(link["C"] * 1e6 * T, abs=0.1)
+        assert link["fits"] == (link["achieved_bits"] <= link["channel_bits"])
+        decoded_psnr = []
+        for c, (name, frame) in enumerate(zip(link["files"], link["frames"])):
+            data = (out / name).read_bytes()
+            image = images[link["tx"] * 2 + c]
+            assert codec.read_header(data).lmbda == pytest.approx(frame["lmbda"], rel=1e-6)
+            decoded = codec.decompress(data)
+            decoded_psnr.append(psnr(image, decoded))
+            assert frame["psnr"] == pytest.approx(decoded_psnr[-1], abs=1e-3)
+        assert link["psnr"] == pytest.approx(np.mean(decoded_psnr), abs=1e-3)
+    first = doc["links"][0]
+    data = (out / first["files"][0]).read_bytes()
+    assert first["frames"][0]["ms_ssim"] == pytest.approx(ms_ssim(images[first["tx"] * 2], codec.decompress(data)), abs=1e-5)
 
 
-def test_ratios_outside_the_table_are_clamped_and_flagged(clamped_run, table):
-    out, _, caught = clamped_run
-    doc, rows = _outputs(out)
+def test_exact_mode_ratios_stay_in_the_table_and_every_budget_is_filled_to_within_3_percent(exact_run, tiny):
+    _, doc, _ = exact_run
+    table = LambdaTable.load(tiny.with_name("tiny_lut.json"))
     lo, hi = table.ratio_range
-    for link, row in zip(doc["links"], rows):
-        assert link["r"] > hi and link["clamped"] is True and row["clamped"] == "True"
-        assert link["lmbda"] == pytest.approx(table.lmbda_range[1], rel=1e-6)  # the top of the table
-    assert doc["summary"]["clamped"] == len(doc["links"])
-    assert len(caught) == 1  # one summary line, not one per link
-    assert f"{len(doc['links'])} of {len(doc['links'])} links" in str(caught[0].message)
+    assert doc["lut"]["ratio_range"] == pytest.approx([lo, hi])
+    for link in _links(doc):
+        assert lo - 1e-9 <= link["r"] <= hi + 1e-9 and link["clamped"] is False
+        assert link["within_budget"] and link["fits"] and link["reached"]
+        assert 0.97 * link["allocated_bits"] <= link["achieved_bits"] <= link["allocated_bits"]
+        for frame in link["frames"]:
+            assert 0.97 * frame["budget_bits"] <= frame["achieved_bits"] <= frame["budget_bits"]
+    pacp_lmbdas = doc["methods"]["PACP"]["summary"]["lmbda_range"]
+    assert pacp_lmbdas[1] > pacp_lmbdas[0]  # different λ on different links
 
 
-def test_ratios_inside_the_table_are_met_without_a_warning(in_range_run, table):
-    out, _, caught = in_range_run
-    doc, _ = _outputs(out)
-    assert doc["links"] and not caught and doc["summary"]["clamped"] == 0
-    r = in_range_ratio(table)
-    for link in doc["links"]:
-        assert link["clamped"] is False and link["r"] == pytest.approx(r)
-        assert link["lmbda"] == pytest.approx(table.lmbda_for_ratio(r), rel=1e-6)
-        assert abs(link["relative_error"]) < 0.5  # table mode: near the target, as the calibration crops predict
+def test_table_mode_never_exceeds_a_budget(table_run):
+    _, doc, _ = table_run
+    assert doc["mode"] == "table"
+    for link in _links(doc):
+        assert link["clamped"] is False and link["within_budget"] and link["fits"]
+        assert all(f["achieved_bits"] <= f["budget_bits"] for f in link["frames"])
 
 
-def test_exact_mode(lut_file, tmp_path):
-    rc, _, stderr, caught = run_pipeline("--scenario", SMALL, "--out", tmp_path, "--lut", lut_file, "--exact")
-    assert rc == 0, stderr
-    doc, _ = _outputs(tmp_path)
-    assert doc["mode"] == "exact" and all(link["mode"] == "exact" and link["clamped"] for link in doc["links"])
-    assert len(caught) == 1 and "no λ of the model's range" in str(caught[0].message)
+def test_the_allocations_are_the_optimisers_and_hold_every_constraint(exact_run, tiny):
+    from pacp_optimizer.algorithm import pacp
+    from pacp_optimizer.baselines import BASELINES
+    from pacp_optimizer.problem import build_problem
+    from pacp_optimizer.scenario import load_scenario
+    from pacp_optimizer.verify import verify
+
+    _, doc, _ = exact_run
+    pb = build_problem(load_scenario(tiny))
+    for name, solve in {"PACP": pacp, **BASELINES}.items():
+        a = solve(pb)
+        verify(pb, a, gate=name == "PACP")
+        got = [(l["tx"], l["rx"]) for l in doc["methods"][name]["links"]]
+        assert got == [(int(pb.tx[l]), int(pb.rx[l])) for l in np.flatnonzero(a.s)]
+        assert doc["methods"][name]["utility"] == pytest.approx(a.utility, rel=1e-6)
 
 
-def test_missing_table_exits_2_with_one_line_and_writes_nothing(tmp_path):
-    model = tmp_path / "m.safetensors"  # the shipped model without a table beside it
-    shutil.copy(DEFAULT_CHECKPOINT, model)
+def test_the_delivered_quality_summary_adds_up(exact_run):
+    _, doc, _ = exact_run
+    for name, method in doc["methods"].items():
+        s, links = method["summary"], method["links"]
+        assert s["links"] == len(links) and s["frames"] == 2 * len(links)
+        assert s["air_bits"] == sum(l["achieved_bits"] for l in links)
+        if links:
+            weighted = sum(l["P"] * l["psnr"] for l in links) / sum(l["P"] for l in links)
+            assert s["psnr_weighted"] == pytest.approx(weighted, abs=1e-3)
+            assert 0 < s["ms_ssim_weighted"] <= 1
+        else:
+            assert s["psnr_weighted"] is None and method["utility"] == 0
+
+
+def _bad(tmp_path, tiny, edit) -> Path:
+    data = yaml.safe_load(tiny.read_text())
+    data["compression"]["table"] = str(tiny.with_name("tiny_lut.json"))
+    edit(data)
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.pop("cameras"), "ratios: codec needs a cameras section"),
+        (lambda d: d["compute"].update(local_data_Mbit_per_frame=40), "must not be given: it follows from the cameras section"),
+        (lambda d: d.pop("channel"), "channel is missing"),
+        (lambda d: d["channel"].pop("subchannels"), "channel.subchannels is missing"),
+    ],
+)
+def test_a_scenario_with_missing_or_contradictory_cameras_or_channel_exits_2(tmp_path, tiny, edit, message):
     out = tmp_path / "out"
-    rc, _, stderr, _ = run_pipeline("--checkpoint", model, "--out", out)
+    rc, _, stderr = run_pipeline("--scenario", _bad(tmp_path, tiny, edit), "--out", out)
     lines = stderr.strip().splitlines()
-    assert rc == 2 and len(lines) == 1 and lines[0].startswith("pacp pipeline: error: no λ table beside the checkpoint")
-    assert "--exact" in lines[0] and not out.exists()
+    assert rc == 2 and len(lines) == 1 and message in lines[0] and not out.exists()
+
+
+def test_a_paper_reading_scenario_exits_2(tmp_path):
+    out = tmp_path / "out"
+    rc, _, stderr = run_pipeline("--scenario", "small", "--out", out)
+    lines = stderr.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "needs a codec-coupled scenario" in lines[0] and "[0.3, 0.95]" in lines[0]
+    assert not out.exists()
+
+
+def test_a_table_from_another_model_exits_2(tmp_path, tiny, other_model_file):
+    out = tmp_path / "out"
+    rc, _, stderr = run_pipeline("--scenario", tiny, "--checkpoint", other_model_file, "--out", out)
+    lines = stderr.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "was measured with model" in lines[0] and not out.exists()
+
+
+def test_missing_frames_exit_2(tmp_path, tiny):
+    out = tmp_path / "out"
+    rc, _, stderr = run_pipeline("--scenario", tiny, "--frames", tmp_path / "nothing.mp4", "--out", out)
+    assert rc == 2 and "no such video file or folder" in stderr and not out.exists()
+
+
+def test_camera_frames_from_a_video_and_a_folder(tmp_path):
+    import cv2
+
+    video = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+    for k in range(6):
+        writer.write(np.full((48, 64, 3), 40 * k, np.uint8))
+    writer.release()
+    frames, names = camera_frames(video, 3, 32, 32)
+    assert [f.shape for f in frames] == [(32, 32, 3)] * 3 and names == ["clip.avi#0", "clip.avi#2", "clip.avi#4"]
+    assert [int(f.mean()) for f in frames] == pytest.approx([0, 80, 160], abs=3)  # spaced evenly, in order
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    from pacp_codec.image import save_image
+
+    save_image(np.zeros((20, 40, 3), np.uint8), folder / "a.png")
+    frames, names = camera_frames(folder, 3, 16, 16)
+    assert names == ["a.png"] * 3 and frames[0].shape == (16, 16, 3)
+
+
+def test_fit_to_camera_covers_and_crops_without_stretching():
+    image = np.zeros((270, 480, 3), np.uint8)
+    image[:, 240:] = 255  # right half white
+    fitted = fit_to_camera(image, 960, 540)  # 2x
+    assert fitted.shape == (540, 960, 3) and fitted[:, :470].max() < 10 and fitted[:, 490:].min() > 245
+    square = fit_to_camera(image, 200, 200)  # scaled to 200 high, the middle 200 columns kept
+    assert square.shape == (200, 200, 3) and square[:, :90].max() < 10 and square[:, 110:].min() > 245
+    assert fit_to_camera(image, 480, 270) is image

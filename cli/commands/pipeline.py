@@ -1,7 +1,9 @@
-"""``pacp pipeline``: scenario → allocation → each sender's codec → each receiver's decoder (:mod:`pacp_eval.pipeline`).
+"""``pacp pipeline``: scenario → allocations (PACP and the baselines) → each sender's codec → each receiver's decoder
+(:mod:`pacp_eval.pipeline`).
 
-    pacp pipeline [--scenario SCENARIO.yaml] [--out DIR] [--checkpoint M] [--lut lut.json] [--exact]
-        -> DIR/pipeline.json, DIR/pipeline.csv, DIR/links/tx{i}_rx{j}.pacp
+    pacp pipeline [--scenario v2v_sidelink] [--out DIR] [--frames VIDEO|FOLDER] [--exact] [--lut lut.json]
+                  [--checkpoint M] [--threads 1]
+        -> DIR/pipeline.json, DIR/pipeline.csv, DIR/pipeline.png, DIR/links/METHOD/tx{i}_rx{j}_cam{c}.pacp
 """
 
 from __future__ import annotations
@@ -11,49 +13,67 @@ import argparse
 from ..arguments import add_model_arguments, add_threads_argument, output_folder
 from ..table import table_row
 
+DEFAULT_SCENARIO = "v2v_sidelink"
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", help="scenario YAML, or the name of a shipped one (default: small)")
+    p.add_argument("--scenario", help=f"a codec-coupled scenario YAML, or the name of a shipped one (default: {DEFAULT_SCENARIO})")
     p.add_argument("--out", default="out/pipeline", help="output folder (default out/pipeline)")
+    p.add_argument("--frames", metavar="VIDEO|FOLDER",
+                   help="the cameras' frames: a video (frames spaced evenly over it) or a folder of images, fitted to "
+                        "the scenario's camera size (default: the bundled dash-camera samples)")
     add_model_arguments(p)
-    p.add_argument("--lut", metavar="JSON", help="λ table of the model (default: the one beside the checkpoint)")
+    p.add_argument("--lut", metavar="JSON", help="λ table of the model, replacing the scenario's")
     p.add_argument("--exact", action="store_true",
-                   help="search λ per frame to within 2%% of each link's byte budget instead of one encode at G(r)")
+                   help="per frame, the largest λ whose file fits its share of the link's budget, within 3%% under it "
+                        "(default: the table's λ, corrected from the measured size when over)")
     add_threads_argument(p)
 
 
-def _print_table(rows: list[dict]) -> None:
-    widths = [6, 15, 7, 7, 9, 9, 6, 6, 8, 7, 8, 4, 8]
-    print(table_row(["link", "frame", "r req", "r got", "req kbit", "got kbit", "bpp", "PSNR", "λ", "clamped",
-                "C·T kbit", "fits", "fits d·T"], widths))
-    for r in rows:
-        psnr = "n/a" if r["psnr"] is None else f"{r['psnr']:.2f}"
-        print(table_row([f"{r['tx']}→{r['rx']}", r["frame"], f"{r['r']:.4f}", f"{r['r_achieved']:.4f}",
-                    f"{r['requested_bits'] / 1e3:.1f}", f"{r['achieved_bits'] / 1e3:.1f}", f"{r['bpp']:.3f}", psnr,
-                    f"{r['lmbda']:.4g}", "yes" if r["clamped"] else "no", f"{r['budget_bits'] / 1e3:.0f}",
-                    "yes" if r["fits_frame"] else "NO", "yes" if r["fits_scaled"] else "NO"], widths))
+def _print_links(links: list[dict]) -> None:
+    widths = [9, 6, 6, 8, 8, 10, 10, 10, 6, 9, 7, 7, 5]
+    print(table_row(["method", "link", "d m", "C Mb/s", "r", "budget kb", "got kb", "C·T kb", "fill", "λ", "PSNR",
+                     "MS-SSIM", "fits"], widths))
+    for r in links:
+        ssim = "n/a" if r["ms_ssim"] is None else f"{r['ms_ssim']:.4f}"
+        print(table_row([r["method"], f"{r['tx']}→{r['rx']}", f"{r['distance']:.0f}", f"{r['C']:.2f}", f"{r['r']:.5f}",
+                         f"{r['allocated_bits'] / 1e3:.1f}", f"{r['achieved_bits'] / 1e3:.1f}",
+                         f"{r['channel_bits'] / 1e3:.1f}", f"{r['fill']:.3f}", f"{r['lmbda']:.4g}", f"{r['psnr']:.2f}",
+                         ssim, "yes" if r["fits"] else "NO"], widths))
+
+
+def _print_methods(methods: dict) -> None:
+    widths = [9, 5, 6, 12, 12, 9, 9, 8]
+    print(table_row(["method", "links", "frames", "air kbit/T", "budget kbit", "PSNR_P", "MS-SSIM_P", "U"], widths))
+    for name, m in methods.items():
+        s = m["summary"]
+        psnr = "n/a" if s["psnr_weighted"] is None else f"{s['psnr_weighted']:.2f}"
+        ssim = "n/a" if s["ms_ssim_weighted"] is None else f"{s['ms_ssim_weighted']:.4f}"
+        print(table_row([name, str(s["links"]), str(s["frames"]), f"{s['air_bits'] / 1e3:.1f}",
+                         f"{s['allocated_bits'] / 1e3:.1f}", psnr, ssim, f"{m['utility']:.3f}"], widths))
 
 
 def run(args: argparse.Namespace) -> int:
-    import warnings
-
-    from pacp_codec.lambda_table import RateTargetWarning
     from pacp_eval.pipeline import run_pipeline
     from pacp_optimizer.scenario import scenario_path
 
     out = output_folder(args.out)
-    doc = run_pipeline(scenario_path(args.scenario or "small"), out, checkpoint=args.checkpoint, precision=args.precision,
-                       lut=args.lut, exact=args.exact, threads=args.threads)
-    rows, lut, clamped = doc["links"], doc["lut"], doc["summary"]["clamped"]
-    alloc = doc["allocation"]
-    source = f"table mode, λ table {lut['path']}" if not args.exact else "exact mode"
-    print(f"{doc['scenario']['name']}: {len(rows)} of {alloc['candidate_links']} candidate links chosen (K = {alloc['K']}), "
-          f"U = {alloc['utility']:.4f}; {source}; frame interval T = {doc['frame_interval']:g} s")
-    _print_table(rows)
-    if clamped:
-        reach = (f"the table spans r in [{lut['ratio_range'][0]:.5f}, {lut['ratio_range'][1]:.5f}]" if not args.exact
-                 else "no λ of the model's range reaches them")
-        warnings.warn(f"{clamped} of {len(rows)} links ask for a ratio the codec cannot produce ({reach}); "
-                      "coded at the nearest achievable rate, flagged 'clamped' in pipeline.json", RateTargetWarning, stacklevel=2)
-    print(f"wrote {out / 'pipeline.json'}, {out / 'pipeline.csv'} and {len(rows)} files in {out / 'links'}")
+    doc = run_pipeline(scenario_path(args.scenario or DEFAULT_SCENARIO), out, checkpoint=args.checkpoint,
+                       precision=args.precision, lut=args.lut, exact=args.exact, threads=args.threads, frames=args.frames)
+    p, cams, alloc = doc["params"], doc["cameras"], doc["allocation"]
+    print(f"{doc['scenario']['name']}: ratios {doc['ratios']}, r in [{p['r_min']:.5f}, {p['r_max']:.5f}] (λ table "
+          f"{doc['lut']['path']}), {cams['count']} cameras of {cams['width_px']}x{cams['height_px']}, T = "
+          f"{doc['frame_interval']:g} s; {alloc['feasible_links']} of {alloc['candidate_links']} candidate links "
+          f"feasible, K = {alloc['K']}; {doc['mode']} mode")
+    rows = [link for m in doc["methods"].values() for link in m["links"]]
+    _print_links(rows)
+    _print_methods(doc["methods"])
+    spread = doc["methods"]["PACP"]["summary"]["lmbda_range"]
+    if spread:
+        print(f"PACP's λ spread: {spread[0]:.4g} to {spread[1]:.4g} (×{spread[1] / spread[0]:.3g}) over its "
+              f"{doc['methods']['PACP']['summary']['links']} links")
+    t = doc["timing"]
+    print(f"rate control: {t['encode_s_per_frame']:.3f} s and {t['encodes_per_frame']:.2f} encodes per frame, decode "
+          f"{t['decode_s_per_frame']:.3f} s per frame ({t['frames_coded']} frames coded); whole pipeline {t['total_s']:.1f} s")
+    print(f"wrote {out / 'pipeline.json'}, pipeline.csv, pipeline.png and {len(rows) * cams['count']} files in {out / 'links'}")
     return 0

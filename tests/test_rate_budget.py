@@ -1,0 +1,68 @@
+"""compress_to_budget: a file never larger than its budget; exact mode within 3 % under it; the ends of the range."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from pacp_codec.rate_control import BUDGET_TOLERANCE, compress_to_budget
+
+
+@pytest.fixture(scope="module")
+def crop(sample_image):
+    return np.ascontiguousarray(sample_image[:128, :128])
+
+
+@pytest.fixture(scope="module")
+def table(codec, crop):
+    """A table measured on the crop itself, short of the model's ends."""
+    from pacp_codec.rate_control import build_table
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "rate does not increase with")
+        return build_table(codec, [crop], list(np.geomspace(*codec.lmbda_range, 7))[1:-1])
+
+
+@pytest.fixture(scope="module")
+def ends(codec, crop):
+    """The crop's smallest and largest file (bytes), at the model's ends."""
+    lo, hi = codec.lmbda_range
+    return len(codec.compress(crop, lo)), len(codec.compress(crop, hi))
+
+
+@pytest.mark.parametrize("where", [0.2, 0.5, 0.8])
+def test_exact_mode_fills_the_budget_to_within_3_percent_and_never_exceeds(codec, crop, table, ends, where):
+    small, large = ends
+    budget = int(small + where * (large - small))
+    res = compress_to_budget(codec, crop, budget, exact=True, lut=table)
+    assert res.mode == "exact" and res.fits and res.reached
+    assert (1 - BUDGET_TOLERANCE) * budget <= res.size <= budget
+    assert codec.read_header(res.data).lmbda == pytest.approx(res.lmbda, rel=1e-6)
+
+
+def test_exact_mode_needs_no_table(codec, crop, ends):
+    small, large = ends
+    res = compress_to_budget(codec, crop, (small + large) // 2, exact=True, lut=None)
+    assert res.fits and res.reached
+
+
+@pytest.mark.parametrize("where", [0.2, 0.5, 0.8])
+def test_table_mode_never_exceeds(codec, crop, table, ends, where):
+    small, large = ends
+    budget = int(small + where * (large - small))
+    res = compress_to_budget(codec, crop, budget, exact=False, lut=table)
+    assert res.mode == "table" and res.fits and res.size <= budget and res.encodes >= 1
+
+
+def test_the_ends_of_the_range(codec, crop, table, ends):
+    small, large = ends
+    above = compress_to_budget(codec, crop, 3 * large, exact=True, lut=table)  # more than the top quality needs
+    assert above.fits and not above.reached and above.lmbda == pytest.approx(codec.lmbda_range[1], rel=1e-6)
+    below = compress_to_budget(codec, crop, small // 2, exact=True, lut=table)  # less than the smallest file
+    assert not below.fits and below.lmbda == pytest.approx(codec.lmbda_range[0], rel=1e-6)
+    below = compress_to_budget(codec, crop, small // 2, exact=False, lut=table)
+    assert not below.fits and below.lmbda == pytest.approx(codec.lmbda_range[0], rel=1e-6)
+    with pytest.raises(ValueError, match="positive number of bytes"):
+        compress_to_budget(codec, crop, 0)
