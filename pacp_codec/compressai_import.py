@@ -4,9 +4,9 @@
 every subpackage - ``datasets``, ``latent_codecs``, ``models`` (with the
 point-cloud models), ``registry``, ``transforms``, ``zoo`` ... - and through
 ``compressai.registry.transforms`` torchvision and torch_geometric (which loads
-torch._dynamo): some 2,200 modules and several seconds on top of torch itself.
-pacp_codec uses only these parts of CompressAI, none of which imports another
-subpackage's ``__init__`` than ``compressai.ops``'s:
+torch._dynamo, sympy and pandas): some 2,700 modules and several seconds on top
+of torch itself. pacp_codec uses only these parts of CompressAI, which import
+no subpackage of it but ``compressai.ops``:
 
 * ``compressai.entropy_models`` (``EntropyBottleneck``): numpy, scipy.stats,
   torch, ``compressai.ops`` and the C++ extension ``compressai._CXX``; when an
