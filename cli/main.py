@@ -28,6 +28,7 @@ COMMANDS = {
     "encode": "compress images into .pacp files",
     "decode": "decode .pacp files into images",
     "info": "show the header of a .pacp file",
+    "export": "the codec as TorchScript / torch.export files and standalone encode/decode scripts that run without pacp",
     "lut": "measure the λ table G(r) of a model on a calibration folder",
     "eval": "R-D evaluation against JPEG, WebP, AVIF, JPEG 2000: rd.json, plots, report.html",
     "compare": "compare two R-D evaluations (rd.json): BD-rate and BD-quality of B against A",
