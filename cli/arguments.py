@@ -42,10 +42,11 @@ def file_pairs(inputs: list[str], output: str, folder_files: Callable[[Path], li
                suffix: str) -> tuple[list[tuple[Path, Path]], Path | None]:
     """Each input file with the path of its output, for the arguments ``IN... OUT``; and the output folder.
 
-    One input that is not a folder: OUT is its output file, and the folder is
-    None (the command reports a missing input as it reads it). Several
-    inputs, or a folder (which stands for the files ``folder_files`` lists in
-    it): OUT is the output folder, and each file's output is
+    One input that is not a folder, and an OUT that is not an existing
+    folder: OUT is its output file, and the folder is None (the command
+    reports a missing input as it reads it). Otherwise - several inputs, a
+    folder (which stands for the files ``folder_files`` lists in it), or an
+    existing folder as OUT - OUT is the output folder, and each file's output is
     ``OUT/NAME{suffix}`` (NAME: the file's name without its extension); the
     caller creates the folder when it writes the first output. Raises
     :class:`~pacp_codec.errors.ConfigError`, before any input is read, for a
@@ -55,7 +56,7 @@ def file_pairs(inputs: list[str], output: str, folder_files: Callable[[Path], li
     from pacp_codec.errors import ConfigError
 
     paths = [Path(name) for name in inputs]
-    if len(paths) == 1 and not paths[0].is_dir():
+    if len(paths) == 1 and not paths[0].is_dir() and not Path(output).is_dir():
         return [(paths[0], Path(output))], None
     for path in paths:
         if not path.exists():

@@ -70,12 +70,14 @@ def test_many_images_and_a_folder_encode_and_decode_in_one_call_each(tmp_path, c
     assert len(model_loads) == 2  # once per call
 
 
-def test_one_folder_is_a_batch_too(tmp_path, capsys):
+def test_a_folder_is_a_batch_and_an_existing_folder_is_where_one_output_goes(tmp_path, capsys):
     small_images(tmp_path / "in", ["x.png"])
     assert main(["encode", str(tmp_path / "in"), str(tmp_path / "out"), "--lmbda", "0.01"]) == 0
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["x.pacp"]
     assert main(["decode", str(tmp_path / "out" / "x.pacp"), str(tmp_path / "one.png")]) == 0  # one file: OUT is the image
     assert load_image(tmp_path / "one.png").shape == (320, 320, 3)
+    assert main(["decode", str(tmp_path / "out" / "x.pacp"), str(tmp_path / "in")]) == 0  # ... or an existing folder
+    assert load_image(tmp_path / "in" / "x.png").shape == (320, 320, 3)
 
 
 def test_encoding_stops_at_the_first_bad_image_after_writing_the_good_ones(tmp_path, capsys):

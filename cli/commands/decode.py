@@ -1,9 +1,9 @@
 """``pacp decode IN.pacp... OUT``: reconstruct images from ``.pacp`` files.
 
 One file: OUT is the image to write (its extension picks the format; .png
-recommended). Several files, or a folder (its ``.pacp`` files, in name order):
-OUT is a folder, created if missing, that gets ``NAME.png`` for each
-``NAME.pacp``. The model is loaded once for the whole call, and each image is
+recommended), or, if OUT is an existing folder, ``NAME.png`` in it. Several
+files, or a folder (its ``.pacp`` files, in name order): OUT is a folder,
+created if missing, that gets ``NAME.png`` for each ``NAME.pacp``. The model is loaded once for the whole call, and each image is
 written (atomically) and reported on its own line as soon as it is decoded.
 At the first file that cannot be read or decoded the command stops with an
 error naming it (exit status 2): the images reported before it are complete,
@@ -24,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                 "printed before it are complete; nothing is written for it or for those after it.")
     add_files_arguments(
         p, "the .pacp file, or several, or folders of them",
-        "image file to write (.png recommended); with several files or a folder, the folder to write NAME.png into",
+        "image file to write (.png recommended), or the folder to write NAME.png into (always, with several files or a folder)",
     )
     add_model_arguments(p)
 

@@ -1,8 +1,9 @@
 """``pacp encode IN... OUT (--lmbda L | --ratio R | --bpp B [--exact])``: compress images into ``.pacp`` files.
 
-One image: OUT is the ``.pacp`` file. Several images, or a folder (its image
-files, by extension, in name order): OUT is a folder, created if missing, that
-gets ``NAME.pacp`` for each image ``NAME.*``. The model is loaded once for the
+One image: OUT is the ``.pacp`` file (or, if OUT is an existing folder, the
+file ``NAME.pacp`` in it). Several images, or a folder (its image files, by
+extension, in name order): OUT is a folder, created if missing, that gets
+``NAME.pacp`` for each image ``NAME.*``. The model is loaded once for the
 whole call, and each file is written (atomically) and reported on its own line
 as soon as it is coded. At the first image that cannot be read or coded the
 command stops with an error naming it (exit status 2): the files reported
@@ -33,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                 "printed before it are complete; nothing is written for it or for those after it.")
     add_files_arguments(
         p, "image file (PNG, JPEG, ...; RGB, RGBA, greyscale or 16-bit), or several, or folders of them",
-        "the .pacp file to write; with several images or a folder, the folder to write NAME.pacp into",
+        "the .pacp file to write, or the folder to write NAME.pacp into (always, with several images or a folder)",
     )
     target = p.add_mutually_exclusive_group(required=True)
     target.add_argument("--lmbda", type=float, help="rate-distortion trade-off λ (larger: more bits, better quality)")
