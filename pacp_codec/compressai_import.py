@@ -53,6 +53,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import sys
+import threading
 import types
 
 #: The CompressAI release whose layout this module relies on (pyproject pins it).
@@ -100,10 +101,12 @@ def _defer_scipy_stats() -> None:
     The module is made from its own spec (``__spec__``, ``__path__`` ... are
     set, which is all that an ``import`` statement or a submodule import reads
     of a module already in ``sys.modules``); a module ``__getattr__`` (PEP 562)
-    executes it in place when any other attribute is first asked for, and an
-    error there removes it from ``sys.modules``, as a failed import does.
-    (:class:`importlib.util.LazyLoader` cannot serve: it loads on any attribute
-    access, and ``import scipy.stats`` itself reads ``__spec__``.)
+    executes it in place when any other attribute is first asked for. As in an
+    import, another thread that asks meanwhile waits for the execution, the
+    module's own code sees itself partially initialised, and an error removes
+    it from ``sys.modules``. (:class:`importlib.util.LazyLoader` cannot serve:
+    it loads on any attribute access, and ``import scipy.stats`` itself reads
+    ``__spec__``.)
     """
     if "scipy.stats" in sys.modules or importlib.util.find_spec("scipy") is None:
         return
@@ -111,14 +114,23 @@ def _defer_scipy_stats() -> None:
     if spec is None or not hasattr(spec.loader, "exec_module"):
         return
     module = importlib.util.module_from_spec(spec)
+    lock, executing = threading.RLock(), []
 
     def load(name: str):
-        del module.__getattr__
-        try:
-            spec.loader.exec_module(module)
-        except BaseException:
-            sys.modules.pop("scipy.stats", None)
-            raise
+        with lock:
+            if executing:  # this thread, from the module's own code
+                raise AttributeError(f"partially initialized module 'scipy.stats' has no attribute {name!r}")
+            if module.__dict__.get("__getattr__") is load:
+                executing.append(True)
+                try:
+                    spec.loader.exec_module(module)
+                except BaseException:
+                    sys.modules.pop("scipy.stats", None)
+                    raise
+                finally:
+                    executing.clear()
+                    if module.__dict__.get("__getattr__") is load:
+                        del module.__getattr__
         return getattr(module, name)
 
     module.__getattr__ = load
