@@ -414,19 +414,21 @@ def manifest(model: ModulatedAutoencoder, source: str | None) -> dict:
                 "what the header announces (before anything is allocated), CRC-32, image size within max_side and "
                 "max_pixels, padding consistent with the size, λ finite and within lmbda_range, stream lengths that "
                 "add up and none empty, the model id, the stream count of the latent's size",
-                "range decoding in a forked child process per stream (os.fork: POSIX only), with a CPU-time limit "
-                "(RLIMIT_CPU) and a wall-clock deadline of 2 s + 2 µs per symbol: a crash or a hang of "
-                "CompressAI's decoder becomes an error",
-                "the symbols the child sends are counted and checked within ±max_symbol before use",
-                "the child re-encodes the symbols: a payload that is not exactly what the encoder writes for them "
-                "is refused before the image is written",
+                "range decoding in a process of its own per stream (a fresh python -I -S that loads only "
+                "CompressAI's rANS extension), limited to its CPU time (RLIMIT_CPU: 2 s + 2 µs per symbol) and "
+                "address space (RLIMIT_AS: 512 MiB + 160 bytes per symbol), with a deadline (5 s to start, then "
+                "the CPU budget): a crash, a hang or a runaway allocation of CompressAI's decoder becomes an error",
+                "the symbols the process sends are counted and checked within ±max_symbol before use",
+                "the process re-encodes the symbols: a payload that is not exactly what the encoder writes for "
+                "them is refused before the image is written",
             ],
             "does_not_check": [
-                "the child's memory (no RLIMIT_AS), as pacp decode",
-                "the input file's size before it is read whole, as pacp decode",
+                "the input file's size before it is read whole (as pacp decode)",
                 "the export folder itself: the TorchScript and .pt2 files are code, loaded as they are; their "
                 "SHA-256 detects damage, not tampering (the manifest can be edited too)",
-                "platforms without os.fork: the script refuses to decode there rather than decode unisolated",
+                "anything on systems other than POSIX ones (Linux, macOS): the isolated decoder needs select() on "
+                "pipes and resource limits, and the script refuses to decode elsewhere rather than decode unisolated",
+                "the decoding processes' other effects: they run as the same user, with the same rights",
             ],
         },
         "torch_version": torch.__version__,

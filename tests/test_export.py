@@ -147,6 +147,57 @@ def test_bitstream_is_pacps(scripts, codec, sample_image):
         assert str(script_error.value).split(" (")[0] == str(pacp_error.value).split(" (")[0].replace("this build", "this script")
 
 
+@pytest.fixture(scope="module")
+def coded(codec, sample_image):
+    """A 64x48 file of the shipped model, its streams, and the tables and stream groups of its latent."""
+    data = codec.compress(sample_image[:48, :64], 0.01)
+    header, streams = bitstream.unpack(data, bitstream.STRIDE)
+    eb = codec.model.entropy_bottleneck
+    size = header.latent_size(bitstream.STRIDE)
+    with torch.no_grad():
+        tables = eb.tables(codec.model.latent_gain(header.lmbda)[-1])
+    return {"streams": streams, "tables": tables, "groups": eb.stream_channels(size), "plane": size[0] * size[1],
+            "symbols": torch.round(codec.model.analysis(
+                torch.from_numpy(sample_image[:48, :64].copy()).permute(2, 0, 1)[None].float() / 255, header.lmbda)[0]
+                - eb._symbol_offsets(codec.model.latent_gain(header.lmbda)[-1])).int().reshape(-1).numpy()}
+
+
+def _isolated_decode(decode, coded, streams=None):
+    decoder = decode.IsolatedDecoder(coded["groups"], coded["plane"])
+    try:
+        return decoder.decode(coded["streams"] if streams is None else streams, coded["tables"], lambda v: v.copy())
+    finally:
+        decoder.close()
+
+
+def test_isolated_decoder_gives_the_symbols_and_refuses_what_it_cannot_check(scripts, coded, monkeypatch):
+    """The scripts' range decoder processes: the latent's symbols for a real file; for a crafted payload, a
+    process that dies, one that hangs and one over its memory limit, a one-line Refused and no process left."""
+    decode, _ = scripts
+    assert np.array_equal(_isolated_decode(decode, coded), coded["symbols"])
+    rng = np.random.default_rng(3)
+    crafted = [rng.integers(0, 256, len(s), dtype=np.uint8).tobytes() for s in coded["streams"]]
+    with pytest.raises(decode.Refused, match="corrupt payload"):
+        _isolated_decode(decode, coded, crafted)
+    spawned = []
+    popen = decode.subprocess.Popen
+
+    def recording_popen(*args, **kwargs):
+        spawned.append(popen(*args, **kwargs))
+        return spawned[-1]
+
+    monkeypatch.setattr(decode.subprocess, "Popen", recording_popen)
+    child = decode._CHILD
+    for code, message in (("import os; os.abort()", "failed on it"), ("import time; time.sleep(60)", "did not finish"),
+                          (child, "failed on it")):
+        monkeypatch.setattr(decode, "_CHILD", code)
+        monkeypatch.setattr(decode, "CHILD_START_S", 0.5)
+        monkeypatch.setattr(decode, "CHILD_BASE_BYTES", (1 << 20) if code is child else decode.CHILD_BASE_BYTES)
+        with pytest.raises(decode.Refused, match=message):
+            _isolated_decode(decode, coded)
+    assert spawned and all(p.poll() is not None for p in spawned)
+
+
 def test_export_of_a_bad_checkpoint_is_one_line(tmp_path, capsys):
     """A corrupt checkpoint, one of another architecture and a foreign file: one line, status 2, nothing written."""
     from safetensors.torch import save_file

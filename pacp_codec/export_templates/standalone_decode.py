@@ -14,12 +14,13 @@ Nothing in the file is trusted. Before anything is allocated the header is
 checked (magic, format version, flags, stream count, the file's length against
 the lengths it announces, CRC-32, image size within MAX_SIDE/MAX_PIXELS,
 padding, λ within the model's range, stream lengths that add up, the model id of
-this export); then each range-coder stream is decoded in a forked child process
-with a CPU-time limit and a deadline, since CompressAI's C++ decoder does no
-bounds checking: a crash or a hang there is an error here, the symbols it sends
-back are counted and range-checked before use, and the child re-encodes them:
-a payload the encoder could not have written is refused before any image is
-written. What it does not check is listed in MANIFEST.json
+this export); then each range-coder stream is decoded in a process of its own
+(a fresh ``python -I -S`` that loads only the rANS extension, with limits on
+its CPU time and address space, and a deadline), since CompressAI's C++
+decoder does no bounds checking: a crash or a hang there is an error here, the
+symbols it sends back are counted and range-checked before use, and it
+re-encodes them: a payload the encoder could not have written is refused
+before any image is written. What it does not check is listed in MANIFEST.json
 ("standalone_decoder"). Errors are one line on stderr and exit status 2.
 
 This file also holds what ``standalone_encode.py`` shares with it (the
@@ -37,8 +38,8 @@ import json
 import math
 import os
 import select
-import signal
 import struct
+import subprocess
 import sys
 import tempfile
 import time
@@ -84,25 +85,27 @@ class Refused(Exception):
 def rans_module():
     """``compressai.ans`` (RansEncoder, RansDecoder).
 
-    The extension is loaded from CompressAI's folder without running
-    ``compressai/__init__.py``, which imports all of CompressAI (torchvision,
-    torch_geometric: seconds) for a coder that needs none of it; where that
-    fails, the usual ``from compressai import ans``.
+    The extension is loaded from its file (:func:`rans_extension`) without
+    running ``compressai/__init__.py``, which imports all of CompressAI
+    (torchvision, torch_geometric: seconds) for a coder that needs none of it.
     """
-    if "compressai" not in sys.modules:
-        spec = importlib.util.find_spec("compressai")
-        for folder in (spec.submodule_search_locations or []) if spec else []:
-            for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-                path = os.path.join(folder, "ans" + suffix)
-                if os.path.isfile(path):
-                    loader = importlib.machinery.ExtensionFileLoader("compressai.ans", path)
-                    module_spec = importlib.util.spec_from_file_location("compressai.ans", path, loader=loader)
-                    module = importlib.util.module_from_spec(module_spec)
-                    module_spec.loader.exec_module(module)
-                    return module
-    from compressai import ans
+    path = rans_extension()
+    loader = importlib.machinery.ExtensionFileLoader("compressai.ans", path)
+    spec = importlib.util.spec_from_file_location("compressai.ans", path, loader=loader)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
-    return ans
+
+def rans_extension() -> str:
+    """The file of CompressAI's rANS extension (``compressai/ans*.so``), found without importing CompressAI."""
+    spec = importlib.util.find_spec("compressai")
+    for folder in (spec.submodule_search_locations or []) if spec else []:
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+            path = os.path.join(folder, "ans" + suffix)
+            if os.path.isfile(path):
+                return path
+    raise Refused("CompressAI's rANS extension (compressai/ans*.so) is not installed")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -346,93 +349,146 @@ class Export:
 # ----------------------------------------------------------------------------------------------
 # Isolated range decoding
 
+#: The range decoder's process: a fresh ``python -I -S`` that loads only CompressAI's rANS extension
+#: (argv[1]), limits its own CPU time (argv[2] s) and address space (argv[3] bytes), reads one request
+#: on stdin (little-endian: channels, row length, first and last channel, h·w, stream length; the CDF
+#: rows, lengths and offsets as int32; the stream), decodes it, writes the symbols (u64 byte count,
+#: int32 each), re-encodes them and writes one byte: 1 if that gave the stream back.
+_CHILD = r"""
+import importlib.machinery, importlib.util, resource, struct, sys
+from array import array
+for limit, value in ((resource.RLIMIT_CPU, int(float(sys.argv[2])) + 1), (resource.RLIMIT_AS, int(sys.argv[3]))):
+    soft, hard = resource.getrlimit(limit)
+    resource.setrlimit(limit, (value if hard == resource.RLIM_INFINITY else min(value, hard), hard))
+loader = importlib.machinery.ExtensionFileLoader("compressai.ans", sys.argv[1])
+spec = importlib.util.spec_from_file_location("compressai.ans", sys.argv[1], loader=loader)
+ans = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(ans)
+stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+def read(n):
+    data = stdin.read(n)
+    if len(data) != n:
+        sys.exit(1)
+    return data
+def ints(n):
+    values = array("i")
+    values.frombytes(read(4 * n))
+    if sys.byteorder != "little":
+        values.byteswap()
+    return values.tolist()
+channels, row, first, last, plane, size = struct.unpack("<IIIIIQ", read(28))
+flat = ints(channels * row)
+cdfs = [flat[c * row : (c + 1) * row] for c in range(channels)]
+lengths, offsets = ints(channels), ints(channels)
+stream = read(size)
+indexes = []
+for c in range(first, last):
+    indexes += [c] * plane
+values = ans.RansDecoder().decode_with_indexes(stream, indexes, cdfs, lengths, offsets)
+symbols = array("i", values)
+if sys.byteorder != "little":
+    symbols.byteswap()
+stdout.write(struct.pack("<Q", 4 * len(values)) + symbols.tobytes())
+stdout.flush()
+stdout.write(bytes([ans.RansEncoder().encode_with_indexes(values, indexes, cdfs, lengths, offsets) == stream]))
+stdout.flush()
+"""
+#: The decoder process's address space: this much, plus CHILD_BYTES_PER_SYMBOL for each symbol of its stream.
+CHILD_BASE_BYTES = 512 << 20
+CHILD_BYTES_PER_SYMBOL = 160
+#: Time a decoder process may take to start (Python and the extension), on top of its decoding budget.
+CHILD_START_S = 5.0
 
-def _read_exactly(fd: int, n: int, deadline: float) -> bytes:
-    chunks, got = [], 0
-    while got < n:
+
+def _transfer(process, request: bytes, reply_size: int, deadline: float) -> bytes:
+    """Writes ``request`` to the process's stdin (then closes it) and reads ``reply_size`` bytes of its stdout, by ``deadline``."""
+    inp = process.stdout.fileno()
+    out = process.stdin.fileno() if request else None
+    if out is not None:
+        os.set_blocking(out, False)
+    view, chunks, got = memoryview(request), [], 0
+    while view or got < reply_size:
         remaining = deadline - time.monotonic()
-        if remaining <= 0 or not select.select([fd], [], [], remaining)[0]:
+        readable, writable, _ = select.select([inp] if got < reply_size else [], [out] if view else [], [],
+                                              max(remaining, 0))
+        if remaining <= 0 or not (readable or writable):
             raise Refused("corrupt payload: the range decoder did not finish")
-        chunk = os.read(fd, min(n - got, 1 << 20))
-        if not chunk:
-            raise Refused("corrupt payload: the range decoder failed on it")
-        chunks.append(chunk)
-        got += len(chunk)
+        if writable:
+            try:
+                view = view[os.write(out, view[: 1 << 16]) :]
+            except BrokenPipeError:
+                raise Refused("corrupt payload: the range decoder failed on it") from None
+            if not view:
+                process.stdin.close()
+        if readable:
+            chunk = os.read(inp, min(reply_size - got, 1 << 20))
+            if not chunk:
+                raise Refused("corrupt payload: the range decoder failed on it")
+            chunks.append(chunk)
+            got += len(chunk)
     return b"".join(chunks)
 
 
-def _write_all(fd: int, data: bytes) -> None:
-    view = memoryview(data)
-    while view:
-        view = view[os.write(fd, view) :]
+class IsolatedDecoder:
+    """Decodes each range-coder stream of a latent in a process of its own; see :meth:`decode`.
 
-
-def _decode_child(rans, string: bytes, indexes: list, tables: tuple, replies: int, cpu_budget: float) -> None:
-    """In the child: decode, send the symbols as int32 (length first), re-encode, send the verdict byte."""
-    import resource
-
-    used = resource.getrusage(resource.RUSAGE_SELF)
-    hard = resource.getrlimit(resource.RLIMIT_CPU)[1]
-    limit = int(used.ru_utime + used.ru_stime + cpu_budget) + 1
-    resource.setrlimit(resource.RLIMIT_CPU, (limit if hard == resource.RLIM_INFINITY else min(limit, hard), hard))
-    values = rans.RansDecoder().decode_with_indexes(string, indexes, *tables)
-    symbols = struct.pack(f"<{len(values)}i", *values)
-    _write_all(replies, struct.pack("<Q", len(symbols)) + symbols)
-    accepted = rans.RansEncoder().encode_with_indexes(values, indexes, *tables) == string
-    _write_all(replies, bytes([accepted]))
-
-
-def decode_streams(rans, streams: list, indexes: list, tables: tuple, consume):
-    """Decodes each stream in a forked child of its own; returns ``consume(symbols)`` once every stream passed.
-
-    ``symbols``: the int32 symbols of all streams, in order, each stream's
-    count and range checked here (the child's word is not trusted).
-    ``consume`` runs while the children re-encode the symbols; its result is
-    returned only if each stream re-encodes to exactly its bytes.
+    The processes are started at construction (they start up while the caller
+    builds the tables) and ended by :meth:`close`, whatever happened.
     """
-    if not hasattr(os, "fork"):
-        raise Refused("this platform cannot fork: the isolated range decoder needs os.fork (POSIX)")
-    budget = DECODE_BASE_S + DECODE_S_PER_SYMBOL * max(len(i) for i in indexes)
-    children = []
-    try:
-        for string, stream_indexes in zip(streams, indexes):
-            replies_r, replies_w = os.pipe()
-            pid = os.fork()
-            if pid == 0:  # the child: decode, answer, exit without cleanup
-                status = 1
-                try:
-                    os.close(replies_r)
-                    for _, other in children:
-                        os.close(other)
-                    _decode_child(rans, bytes(string), stream_indexes, tables, replies_w, budget)
-                    status = 0
-                finally:
-                    os._exit(status)
-            os.close(replies_w)
-            children.append((pid, replies_r))
-        deadline = time.monotonic() + budget
+
+    def __init__(self, groups: list, plane: int) -> None:
+        if os.name != "posix":
+            raise Refused("the isolated range decoder needs a POSIX system (select on pipes, resource limits)")
+        self.groups, self.plane = groups, plane
+        self.budget = DECODE_BASE_S + DECODE_S_PER_SYMBOL * max(len(g) for g in groups) * plane
+        self.deadline = time.monotonic() + CHILD_START_S + self.budget
+        extension = rans_extension()
+        self.processes = []
+        try:
+            for group in groups:
+                memory = CHILD_BASE_BYTES + CHILD_BYTES_PER_SYMBOL * len(group) * plane
+                self.processes.append(subprocess.Popen(
+                    [sys.executable, "-I", "-S", "-c", _CHILD, extension, str(self.budget), str(memory)],
+                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL))
+        except OSError as exc:
+            self.close()
+            raise Refused(f"the range decoder process could not be started ({exc})") from None
+
+    def decode(self, streams: list, tables: tuple, consume):
+        """``consume(symbols)`` once every stream has re-encoded to itself; :class:`Refused` otherwise.
+
+        ``symbols``: the int32 symbols of all streams in order, each stream's
+        count and range checked here (the process's word is not trusted).
+        ``consume`` runs while the processes re-encode the symbols.
+        """
+        cdfs, lengths, offsets = tables
+        rows = np.asarray(cdfs, dtype="<i4")
+        head = rows.tobytes() + np.asarray(lengths, dtype="<i4").tobytes() + np.asarray(offsets, dtype="<i4").tobytes()
         parts = []
-        for (pid, replies), stream_indexes in zip(children, indexes):
-            (size,) = struct.unpack("<Q", _read_exactly(replies, 8, deadline))
-            if size != 4 * len(stream_indexes):  # bounds what is read before anything is allocated
+        for process, group, string in zip(self.processes, self.groups, streams):
+            request = struct.pack("<IIIIIQ", rows.shape[0], rows.shape[1], group.start, group.stop, self.plane,
+                                  len(string)) + head + bytes(string)
+            expected = 4 * len(group) * self.plane
+            reply = _transfer(process, request, 8, self.deadline)
+            if struct.unpack("<Q", reply)[0] != expected:  # bounds what is read before anything is allocated
                 raise Refused("corrupt payload: the range decoder returned symbols that do not fit")
-            parts.append(_read_exactly(replies, size, deadline))
-        symbols = np.frombuffer(b"".join(parts), dtype=np.int32)
+            parts.append(_transfer(process, b"", expected, self.deadline))
+        symbols = np.frombuffer(b"".join(parts), dtype="<i4").astype(np.int32)
         if symbols.size and (int(symbols.min()) < -MAX_SYMBOL or int(symbols.max()) > MAX_SYMBOL):
             raise Refused("corrupt payload: the range decoder returned symbols that do not fit")
         result = consume(symbols)
-        deadline = time.monotonic() + budget
-        if not all([_read_exactly(replies, 1, deadline) == b"\x01" for _, replies in children]):
+        deadline = time.monotonic() + self.budget
+        if not all([_transfer(process, b"", 1, deadline) == b"\x01" for process in self.processes]):
             raise Refused("corrupt payload: it does not decode to a valid latent")
         return result
-    finally:
-        for pid, replies in children:
-            try:
-                os.kill(pid, signal.SIGKILL)
-                os.waitpid(pid, 0)
-            except (ProcessLookupError, ChildProcessError):
-                pass
-            os.close(replies)
+
+    def close(self) -> None:
+        for process in self.processes:
+            process.kill()
+            process.wait()
+            for pipe in (process.stdin, process.stdout):
+                if pipe is not None and not pipe.closed:
+                    pipe.close()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -450,20 +506,24 @@ def decode(export: Export, data: bytes) -> np.ndarray:
         raise Refused(f"λ={lmbda:g} in the file is outside the model's range [{lo:g}, {hi:g}]")
     size = ((height + pad_b) // export.stride, (width + pad_r) // export.stride)
     entropy = export.entropy
-    indexes = entropy.indexes(size)
-    if len(streams) != len(indexes):
-        raise Refused(f"corrupt payload: a latent of this size is coded in {len(indexes)} streams")
+    groups = entropy.stream_channels(size)
+    if len(streams) != len(groups):
+        raise Refused(f"corrupt payload: a latent of this size is coded in {len(groups)} streams")
     lmbda_t = export.lmbda_tensor(lmbda)
-    with torch.no_grad():
-        s = entropy.coding_scale(export.modules["latent_gain"](lmbda_t)[-1])
-        tables = entropy.tables(s)
-        offsets = entropy.symbol_offsets(s)
+    decoder = IsolatedDecoder(groups, size[0] * size[1])  # starts while the tables are built
+    try:
+        with torch.no_grad():
+            s = entropy.coding_scale(export.modules["latent_gain"](lmbda_t)[-1])
+            tables = entropy.tables(s)
+            offsets = entropy.symbol_offsets(s)
 
-        def synthesise(symbols: np.ndarray) -> torch.Tensor:
-            y_hat = torch.from_numpy(symbols.astype(np.float32)).reshape(entropy.channels, *size) + offsets
-            return export.modules["synthesis"](y_hat[None], lmbda_t).clamp_(0, 1)
+            def synthesise(symbols: np.ndarray) -> torch.Tensor:
+                y_hat = torch.from_numpy(symbols.astype(np.float32)).reshape(entropy.channels, *size) + offsets
+                return export.modules["synthesis"](y_hat[None], lmbda_t).clamp_(0, 1)
 
-        x_hat = decode_streams(rans_module(), streams, indexes, tables, synthesise)
+            x_hat = decoder.decode(streams, tables, synthesise)
+    finally:
+        decoder.close()
     x = x_hat[..., :height, :width]
     return x[0].clamp(0, 1).mul(255.0).round_().byte().permute(1, 2, 0).contiguous().numpy()
 
