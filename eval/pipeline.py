@@ -102,7 +102,8 @@ def render(doc: dict) -> bytes:
     import matplotlib.pyplot as plt
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4), dpi=130)
-    top = 1.0
+    markers = {"PACP": "o", "DMDDA": "s", "FTS": "^"}
+    seen: list[float] = []
     for name, method in doc["methods"].items():
         links = method["links"]
         if not links:
@@ -110,16 +111,18 @@ def render(doc: dict) -> bytes:
         budget = [l["allocated_bits"] / 1e6 for l in links]
         achieved = [l["achieved_bits"] / 1e6 for l in links]
         channel = [l["channel_bits"] / 1e6 for l in links]
-        top = max(top, *budget, *achieved, *channel)
-        colour = COLOURS.get(name, "k")
-        ax1.scatter(budget, achieved, s=22, color=colour, label=f"{name} ({len(links)} links)", zorder=3)
-        ax1.scatter(budget, channel, s=14, marker="_", color=colour, zorder=2)
-        ax2.scatter(budget, [l["psnr"] for l in links], s=22, color=colour, label=name, zorder=3)
-    ax1.plot([0, top * 1.05], [0, top * 1.05], color="0.5", lw=0.8, ls="--", zorder=1, label="achieved = budget")
+        seen += budget + achieved + channel
+        colour, marker = COLOURS.get(name, "k"), markers.get(name, "o")
+        ax1.scatter(budget, achieved, s=26, color=colour, marker=marker, alpha=0.75, label=f"{name} ({len(links)} links)", zorder=3)
+        ax1.scatter(budget, channel, s=30, marker="_", color=colour, zorder=2)
+        ax2.scatter(budget, [l["psnr"] for l in links], s=26, color=colour, marker=marker, alpha=0.75, label=name, zorder=3)
+    lo, top = (min(seen), max(seen)) if seen else (0.0, 1.0)
+    pad = 0.05 * (top - lo or top or 1.0)
+    ax1.plot([lo - pad, top + pad], [lo - pad, top + pad], color="0.5", lw=0.8, ls="--", zorder=1, label="achieved = budget")
+    ax1.set_xlim(lo - pad, top + pad)
+    ax1.set_ylim(lo - pad, top + pad)
     ax1.set_xlabel("budget u·T (Mbit per frame interval)")
-    ax1.set_ylabel("achieved bits, whole files (Mbit); – : channel C·T")
-    ax1.set_xlim(0, top * 1.05)
-    ax1.set_ylim(0, top * 1.05)
+    ax1.set_ylabel("achieved bits, whole files (Mbit); dash: channel C·T")
     ax1.legend(fontsize=7)
     ax1.grid(alpha=0.3)
     ax2.set_xlabel("budget u·T (Mbit per frame interval)")

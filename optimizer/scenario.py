@@ -317,14 +317,6 @@ class Scenario:
             del out["compute"]["local_data_Mbit_per_frame"]
         return out
 
-    def with_table(self, table: str | Path) -> "Scenario":
-        """A codec-coupled scenario with another λ table (``--lut``); a paper-reading one unchanged."""
-        if self.compression.ratios != "codec":
-            return self
-        data = self.to_dict()
-        data["compression"]["table"] = str(table)
-        return scenario_from_dict(data, self.source or self.name, base_dir=Path.cwd())
-
 
 _SECTIONS: dict[str, type] = {
     "road": RoadConfig,

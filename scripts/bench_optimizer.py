@@ -46,7 +46,7 @@ def optimality(n_instances: int) -> None:
         pb = small_instance(base, k)
         k += 1
         a = pacp(pb)
-        allowed = pb.ratio_ok & (a.P >= pb.scn.solver.priority_gate)
+        allowed = pb.feasible & (a.P >= pb.scn.solver.priority_gate)
         s0 = initial_links(pb)
         u, d = p2_rates(pb, s0, solve_knapsack(pb, s0, a.P))
         s = greedy(pb, a.P, u, d, allowed)
