@@ -96,15 +96,21 @@ def load_image(path: str | os.PathLike) -> np.ndarray:
         raise ImageError(f"{path}: not a readable image ({exc})") from None
 
 
+#: zlib level of the PNGs pacp writes: level 1 wrote the 24 decoded Kodak images in 1.2 s against
+#: Pillow's default 6's 5.1 s, for files 7.5 % larger (the same pixels; scripts/bench_cli.py times decoding).
+PNG_COMPRESS_LEVEL = 1
+
+
 def save_image(array: np.ndarray, path: str | os.PathLike) -> None:
-    """Writes an (H, W, 3) uint8 array atomically; the format follows the extension."""
+    """Writes an (H, W, 3) uint8 array atomically; the format follows the extension (PNG at :data:`PNG_COMPRESS_LEVEL`)."""
     path = Path(path)
     fmt = Image.registered_extensions().get(path.suffix.lower())
     if fmt is None:
         raise ImageError(f"{path}: unknown image extension {path.suffix!r} (use .png)")
     if not path.parent.is_dir():
         raise ImageError(f"{path}: folder {path.parent} does not exist")
-    atomic_write(path, lambda tmp: Image.fromarray(array).save(tmp, format=fmt))
+    options = {"compress_level": PNG_COMPRESS_LEVEL} if fmt == "PNG" else {}
+    atomic_write(path, lambda tmp: Image.fromarray(array).save(tmp, format=fmt, **options))
 
 
 def to_tensor(array: np.ndarray) -> torch.Tensor:

@@ -94,7 +94,7 @@ def decode_stages(codec, data: bytes, repeats: int) -> dict:
     import torch
 
     from pacp_codec import bitstream
-    from pacp_codec.entropy import symbols_to_int32
+    from pacp_codec.isolated_coder import symbols_to_int32
     from pacp_codec.models import STRIDE
 
     header, streams = bitstream.unpack(data, STRIDE)

@@ -12,8 +12,9 @@ import pytest
 import torch
 from compressai.entropy_models import EntropyBottleneck
 
-from pacp_codec import entropy
-from pacp_codec.entropy import IsolatedEntropyCoder, ScaledEntropyBottleneck
+from pacp_codec import isolated_coder
+from pacp_codec.entropy import ScaledEntropyBottleneck
+from pacp_codec.isolated_coder import IsolatedEntropyCoder
 from pacp_codec.errors import BitstreamError
 from pacp_codec.image import pad_to_multiple, to_tensor
 from pacp_codec.models import STRIDE
@@ -142,7 +143,7 @@ class ByteCoder:
             while True:
                 pass
         if string == b"huge":  # symbols beyond the range the encoder allows
-            return [entropy.MAX_SYMBOL + 1] * len(string)
+            return [isolated_coder.MAX_SYMBOL + 1] * len(string)
         if string == b"short":  # fewer symbols than the latent has
             return [0]
         return [b for b in string.rstrip(b"!")] + [0] * (len(string) - len(string.rstrip(b"!")))
@@ -152,7 +153,7 @@ class ByteCoder:
 
 
 def test_decoder_process_is_reused_for_good_payloads_and_replaced_after_a_bad_one(monkeypatch):
-    monkeypatch.setattr(entropy, "DECODE_BASE_S", 1.0)
+    monkeypatch.setattr(isolated_coder, "DECODE_BASE_S", 1.0)
     coder = IsolatedEntropyCoder(ByteCoder())
 
     def decode(payload: bytes):
@@ -191,7 +192,7 @@ def test_result_of_overlapped_work_is_withheld_when_the_check_fails():
 
 
 def test_streams_decode_in_processes_of_their_own_and_one_bad_stream_ends_them_all(monkeypatch):
-    monkeypatch.setattr(entropy, "DECODE_BASE_S", 1.0)
+    monkeypatch.setattr(isolated_coder, "DECODE_BASE_S", 1.0)
     coder = IsolatedEntropyCoder(ByteCoder())
     tables = ([], [], [])
     assert coder.decode_then([b"ab", b"cde"], [[0] * 2, [0] * 3], tables, lambda v: v.tolist()) == [97, 98, 99, 100, 101]
@@ -231,6 +232,6 @@ def test_a_forked_process_gets_its_own_decoder_and_leaves_the_parents_alone():
 def test_encoder_refuses_symbols_beyond_the_coders_range():
     coder = IsolatedEntropyCoder(ByteCoder())
     assert coder.encode_with_indexes(np.array([104, 105], dtype=np.int32), [0, 0], [], [], []) == b"hi"
-    for bad in (entropy.MAX_SYMBOL + 1, -entropy.MAX_SYMBOL - 1, np.iinfo(np.int32).min):
+    for bad in (isolated_coder.MAX_SYMBOL + 1, -isolated_coder.MAX_SYMBOL - 1, np.iinfo(np.int32).min):
         with pytest.raises(ValueError, match="not an image this model can code"):
             coder.encode_with_indexes(np.array([0, bad], dtype=np.int32), [0, 0], [], [], [])

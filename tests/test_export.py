@@ -121,7 +121,7 @@ def test_bitstream_is_pacps(scripts, codec, sample_image):
     for name in ("MAGIC", "VERSION", "CRC_SIZE", "MAX_STREAMS", "MAX_SIDE", "MAX_PIXELS"):
         assert getattr(decode, name) == getattr(bitstream, name), name
     assert decode.HEADER.format == bitstream._HEADER.format
-    from pacp_codec.entropy import DECODE_BASE_S, DECODE_S_PER_SYMBOL, MAX_SYMBOL
+    from pacp_codec.isolated_coder import DECODE_BASE_S, DECODE_S_PER_SYMBOL, MAX_SYMBOL
 
     assert (decode.MAX_SYMBOL, decode.DECODE_BASE_S, decode.DECODE_S_PER_SYMBOL) == (
         MAX_SYMBOL, DECODE_BASE_S, DECODE_S_PER_SYMBOL)
