@@ -243,3 +243,20 @@ def test_baselines_in_the_paper_reading_compress_to_the_floor_and_survive_a_tigh
         assert a.s.any(), name
         np.testing.assert_allclose(a.r[a.s], pb.rho[a.s])
         verify(pb, a)
+
+
+# PACP's allocations of paper_default before issue 31 (links, compressed rates in Mbit/s): the paper reading keeps them.
+PAPER_BEFORE = {
+    0: ([(1, 3), (1, 4), (6, 0), (6, 9)], [284.8879, 301.8266, 374.4012, 298.5134]),
+    1: ([(1, 6), (1, 7), (4, 5), (9, 0)], [295.9601, 292.0429, 300.261, 353.1293]),
+    2: ([(4, 0), (4, 1), (4, 5), (5, 4)], [268.3726, 254.7333, 283.3568, 283.3568]),
+}
+
+
+@pytest.mark.parametrize("seed", sorted(PAPER_BEFORE))
+def test_the_paper_reading_keeps_paper_defaults_allocations(seed):
+    pb = build_problem(PAPER, seed=seed)
+    a = pacp(pb)
+    links, rates = PAPER_BEFORE[seed]
+    assert [(int(pb.tx[l]), int(pb.rx[l])) for l in np.flatnonzero(a.s)] == links
+    np.testing.assert_allclose(a.u[a.s], rates, atol=1e-3)
