@@ -424,6 +424,8 @@ def manifest(model: ModulatedAutoencoder, source: str | None) -> dict:
             ],
             "does_not_check": [
                 "the input file's size before it is read whole (as pacp decode)",
+                "the memory of the synthesis transform for the size a file declares (up to max_side a side: "
+                "several GB), which runs while the re-encoding check does (as pacp decode)",
                 "the export folder itself: the TorchScript and .pt2 files are code, loaded as they are; their "
                 "SHA-256 detects damage, not tampering (the manifest can be edited too)",
                 "anything on systems other than POSIX ones (Linux, macOS): the isolated decoder needs select() on "

@@ -236,6 +236,7 @@ class EntropyModel:
         self.factors = [torch.from_numpy(data[f"factor{i}"]) for i in range(self.filters)]
         if self.quantiles.shape != (self.channels, 1, 3):
             raise Refused(f"{path}: quantiles of shape {tuple(self.quantiles.shape)}, expected ({self.channels}, 1, 3)")
+        self._tables: tuple | None = None  # the last coding scale's tables, as the codec keeps them
 
     def coding_scale(self, gain: torch.Tensor) -> torch.Tensor:
         """The gain m3(λ) (C,) rounded to the coding grid 2^(1/scale_grid)."""
@@ -254,15 +255,22 @@ class EntropyModel:
                 logits = logits + torch.tanh(self.factors[i]) * torch.tanh(logits)
         return logits
 
-    @torch.no_grad()
     def tables(self, s: torch.Tensor) -> tuple:
         """(CDFs, CDF lengths, offsets) of every channel at coding scale ``s`` (C,), as lists for the coder.
 
         Symbol k of channel c has the mass of the density over the bin of
         width 1/s_c around μ_c + k/s_c; the CDF covers the symbols from
         -ceil((μ - q_lo)·s) to ceil((q_hi - μ)·s), then one tail bin (the two
-        tails' mass, the upper evaluated at the table's last column).
+        tails' mass, the upper evaluated at the table's last column). The
+        last scale's tables are kept for the next call.
         """
+        key = s.numpy().tobytes()
+        if self._tables is None or self._tables[0] != key:
+            self._tables = (key, self._build_tables(s))
+        return self._tables[1]
+
+    @torch.no_grad()
+    def _build_tables(self, s: torch.Tensor) -> tuple:
         q = self.quantiles[:, 0, :]
         medians = q[:, 1]
         minima = torch.clamp(torch.ceil((medians - q[:, 0]) * s), min=0).long()
@@ -464,14 +472,15 @@ class IsolatedDecoder:
         cdfs, lengths, offsets = tables
         rows = np.asarray(cdfs, dtype="<i4")
         head = rows.tobytes() + np.asarray(lengths, dtype="<i4").tobytes() + np.asarray(offsets, dtype="<i4").tobytes()
-        parts = []
-        for process, group, string in zip(self.processes, self.groups, streams):
+        for process, group, string in zip(self.processes, self.groups, streams):  # all at work, then all read
             request = struct.pack("<IIIIIQ", rows.shape[0], rows.shape[1], group.start, group.stop, self.plane,
                                   len(string)) + head + bytes(string)
+            _transfer(process, request, 0, self.deadline)
+        parts = []
+        for process, group in zip(self.processes, self.groups):
             expected = 4 * len(group) * self.plane
-            reply = _transfer(process, request, 8, self.deadline)
-            if struct.unpack("<Q", reply)[0] != expected:  # bounds what is read before anything is allocated
-                raise Refused("corrupt payload: the range decoder returned symbols that do not fit")
+            if struct.unpack("<Q", _transfer(process, b"", 8, self.deadline))[0] != expected:
+                raise Refused("corrupt payload: the range decoder returned symbols that do not fit")  # before reading them
             parts.append(_transfer(process, b"", expected, self.deadline))
         symbols = np.frombuffer(b"".join(parts), dtype="<i4").astype(np.int32)
         if symbols.size and (int(symbols.min()) < -MAX_SYMBOL or int(symbols.max()) > MAX_SYMBOL):
