@@ -103,17 +103,29 @@ def rd_cost(results: dict) -> float:
 class Trainer:
     """Owns the model, optimisers, random state and the loop; trains a config's phases in order (:meth:`run`)."""
 
-    def __init__(self, cfg: TrainConfig, resume: str | None = None, init: str | None = None) -> None:
+    def __init__(self, cfg: TrainConfig, resume: str | None = None, init: str | None = None,
+                 budget_s: float | None = None) -> None:
         """Trains the phases ``cfg.first_phase`` to ``cfg.last_phase`` of ``cfg``.
 
         ``resume``: continue a run from its training checkpoint (the phase, its step and
         everything else restored). ``init``: start the first phase from the weights of a
         model file (fine-tuning, e.g. on one roadside camera's frames, or part of a recipe
         continued from a model); its architecture must be the one that phase starts from.
+        ``budget_s``: a wall-clock budget for each phase's loop, in seconds (:meth:`_phase_done`).
         """
+        if budget_s is not None and not (math.isfinite(budget_s) and budget_s > 0):
+            raise ConfigError(f"the time budget must be a positive number of seconds, got {budget_s!r}")
+        #: Each phase's wall-clock budget (None: none): the phase ends at ``optim.max_steps`` or before the
+        #: step that would end past the budget, whichever comes first; milestones are then fractions of either.
+        self.budget_s = budget_s
+        #: Extra provenance recorded in the model files written (e.g. the base of a fine-tuning).
+        self.provenance: dict = {}
+        self._phase_t0 = time.perf_counter()
         self.recipe = cfg
         self.world = int(os.environ.get("WORLD_SIZE", "1"))
         self.rank = int(os.environ.get("RANK", "0"))
+        if budget_s is not None and self.world > 1:
+            raise ConfigError("a time budget needs one process: with several, each would stop at its own step")
         if self.world > 1 and not dist.is_initialized():
             dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
         self.device = torch.device(
@@ -152,10 +164,10 @@ class Trainer:
             model, revived = self._change_model(carried.cpu(), phase, revived)
         self.model = model.to(self.device)
         self.model.set_precision(resolve_precision(o.precision, self.device.type))
-        main_params = [p for n, p in self.model.named_parameters() if not n.endswith(".quantiles")]
-        aux_params = [p for n, p in self.model.named_parameters() if n.endswith(".quantiles")]
+        main_params, aux_params = self._parameter_groups()
         self.opt = torch.optim.Adam(main_params, lr=o.lr)
-        self.aux_opt = torch.optim.Adam(aux_params, lr=o.aux_lr)
+        # None where the quantiles do not train (a fine-tuning that leaves the entropy model as it is)
+        self.aux_opt = torch.optim.Adam(aux_params, lr=o.aux_lr) if aux_params else None
         self.generator = torch.Generator().manual_seed(o.seed * 1000 + self.rank)
         torch.manual_seed(o.seed * 1000 + self.rank + 1)  # quantisation noise differs per process
         self.step = 0
@@ -177,6 +189,23 @@ class Trainer:
         if self.writer is not None:
             self.writer.close()
         self.writer = SummaryWriter(str(Path(phase.log.out) / "tb")) if self.rank == 0 else None
+
+    # ----------------------------------------------------- extension points
+    # Overridden by a trainer that adapts only some parameters, or trains them on a grid
+    # (pacp_training.finetune.FineTuner); the defaults are plain training.
+    def _parameter_groups(self) -> tuple[list, list]:
+        """(parameters of the R-D loss's optimiser, of the auxiliary loss's): all but the entropy
+        bottleneck's quantiles, and those."""
+        named = list(self.model.named_parameters())
+        return ([p for n, p in named if not n.endswith(".quantiles")], [p for n, p in named if n.endswith(".quantiles")])
+
+    def _forward(self, x: torch.Tensor, lmbda: torch.Tensor, rate_grad: torch.Tensor | None) -> dict:
+        """The training pass of a step: the model's forward in ``optim.quantization``."""
+        return self.model(x, lmbda, self.cfg.optim.quantization, rate_grad=rate_grad)
+
+    def _eval_model(self) -> ModulatedAutoencoder:
+        """The model that validation measures and the model files hold: the trained one."""
+        return self.model
 
     def _where(self) -> str:
         """``phase N: `` in a config with phases, for messages; else nothing."""
@@ -248,7 +277,7 @@ class Trainer:
             "train_config": self.cfg.to_dict(),
             "model": copy.deepcopy(self.model.state_dict()),
             "opt": copy.deepcopy(self.opt.state_dict()),
-            "aux_opt": copy.deepcopy(self.aux_opt.state_dict()),
+            "aux_opt": copy.deepcopy(self.aux_opt.state_dict()) if self.aux_opt is not None else None,
             "lr_scale": self.lr_scale,
             "rollbacks": self.rollbacks,
             "loss_ema": self.loss_ema,
@@ -263,7 +292,8 @@ class Trainer:
     def _restore(self, state: dict) -> None:
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["opt"])
-        self.aux_opt.load_state_dict(state["aux_opt"])
+        if self.aux_opt is not None:
+            self.aux_opt.load_state_dict(state["aux_opt"])
         self.step = int(state["step"])
         self.lr_scale = float(state["lr_scale"])
         self.rollbacks = int(state["rollbacks"])
@@ -322,14 +352,16 @@ class Trainer:
     # ------------------------------------------------------------------ step
     def _lr(self) -> float:
         """``optim.lr``, ramped up linearly over the first ``warmup_steps`` and cut by
-        ``lr_gamma`` at each milestone passed. The ramp is for phases started from
+        ``lr_gamma`` at each milestone passed (with a time budget, also once that share of it has
+        passed). The ramp is for phases started from
         trained weights: a fresh Adam's first step moves every
         weight by about the learning rate whatever its gradient; one such step
         at 1e-4 costs the shipped model 3 dB of validation PSNR at the top λ,
         most of it back within 10 steps (``scripts/probe_warmup.py``; the
         README's Training section has the figures with and without a ramp)."""
         o = self.cfg.optim
-        passed = sum(self.step >= int(m * o.max_steps) for m in o.lr_milestones)
+        passed = sum(self.step >= int(m * o.max_steps) or (self.budget_s is not None and self._elapsed() >= m * self.budget_s)
+                     for m in o.lr_milestones)
         ramp = min(1.0, (self.step + 1) / o.warmup_steps) if o.warmup_steps else 1.0
         return o.lr * ramp * (o.lr_gamma**passed) * self.lr_scale
 
@@ -369,7 +401,7 @@ class Trainer:
         o = self.cfg.optim
         for group in self.opt.param_groups:
             group["lr"] = self._lr()
-        out = self.model(x, lmbda, o.quantization, rate_grad=self._rate_grad())
+        out = self._forward(x, lmbda, self._rate_grad())
         losses = rate_distortion_loss(out, x, lmbda, o.distortion)
         self.opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
@@ -386,12 +418,16 @@ class Trainer:
             return None
         self.opt.step()
 
-        aux = self.model.aux_loss()
-        self.aux_opt.zero_grad(set_to_none=True)
-        aux.backward()
-        if self.world > 1:
-            self._all_reduce_grads(p for g in self.aux_opt.param_groups for p in g["params"])
-        self.aux_opt.step()
+        if self.aux_opt is None:
+            with torch.no_grad():
+                aux = self.model.aux_loss()
+        else:
+            aux = self.model.aux_loss()
+            self.aux_opt.zero_grad(set_to_none=True)
+            aux.backward()
+            if self.world > 1:
+                self._all_reduce_grads(p for g in self.aux_opt.param_groups for p in g["params"])
+            self.aux_opt.step()
         self.loss_ema = loss if self.loss_ema is None else 0.99 * self.loss_ema + 0.01 * loss
         return {"loss": loss, "bpp": float(stats[1]), "mse": float(stats[2]), "aux": float(aux.detach())}
 
@@ -416,7 +452,8 @@ class Trainer:
     def _log_validation(self) -> None:
         if self.rank != 0 or not self.val_images:
             return
-        results = validate(self.model, self.val_images, self.val_lmbdas, self.cfg.optim.distortion)
+        model = self._eval_model()
+        results = validate(model, self.val_images, self.val_lmbdas, self.cfg.optim.distortion)
         for lmbda, r in results.items():
             self.writer.add_scalar(f"val_bpp/lmbda_{lmbda:.4g}", r["bpp"], self.step)
             self.writer.add_scalar(f"val_psnr/lmbda_{lmbda:.4g}", r["psnr"], self.step)
@@ -429,15 +466,15 @@ class Trainer:
                    f"R-D cost {cost:.4f}")
         if math.isfinite(cost) and (self.best is None or cost < self.best["rd_cost"]):
             self.best = {"rd_cost": cost, "step": self.step}
-            save_model(self.model, Path(self.cfg.log.out) / BEST_MODEL_NAME, step=self.step, val_rd_cost=cost,
-                       config=self.cfg.source, train_config=self.cfg.to_dict())
+            save_model(model, Path(self.cfg.log.out) / BEST_MODEL_NAME, step=self.step, val_rd_cost=cost,
+                       config=self.cfg.source, train_config=self.cfg.to_dict(), **self.provenance)
         with torch.no_grad():
-            self.model.eval()
+            model.eval()
             img = self.val_images[0][None].float().div(255.0)
             padded, _ = pad_to_multiple(img.to(self.device), STRIDE)
             h, w = img.shape[-2:]
             recs = [
-                self.model(padded, lm)["x_hat"][..., :h, :w].clamp(0, 1).cpu()
+                model(padded, lm)["x_hat"][..., :h, :w].clamp(0, 1).cpu()
                 for lm in (self.val_lmbdas[0], self.val_lmbdas[-1])
             ]
             self.model.train()
@@ -455,17 +492,41 @@ class Trainer:
             self.writer.close()
         return model_path
 
+    def _elapsed(self) -> float:
+        """Seconds since the current phase's loop started in this process."""
+        return time.perf_counter() - self._phase_t0
+
+    def _phase_done(self, steps_run: int) -> bool:
+        """Whether the phase ends now, after ``steps_run`` steps in this process: at ``optim.max_steps``,
+        or, with a time budget, when one more step (at the mean time per step so far) would end past it.
+        A budget the first step already overran is a :class:`ConfigError`."""
+        if self.step >= self.cfg.optim.max_steps:
+            return True
+        if self.budget_s is None or steps_run == 0:
+            return False
+        elapsed = self._elapsed()
+        if steps_run == 1 and elapsed > self.budget_s:
+            raise ConfigError(f"a time budget of {self.budget_s:g} s is too short for one training step: "
+                              f"the first took {elapsed:.1f} s here")
+        return elapsed * (steps_run + 1) / steps_run > self.budget_s
+
     def _run_phase(self) -> Path:
-        """Trains the current phase to ``max_steps``; writes its model file and returns its path."""
+        """Trains the current phase to ``max_steps`` (or its time budget); writes its model file and returns its path."""
         o, lg = self.cfg.optim, self.cfg.log
         self.model.train()
         bad = 0
         window = {"loss": 0.0, "bpp": 0.0, "mse": 0.0, "n": 0, "model_s": 0.0, "t0": time.perf_counter()}
-        t_run = time.perf_counter()
+        t_run = self._phase_t0 = time.perf_counter()
         start_step = self.step
-        bar = tqdm(total=o.max_steps, initial=self.step, disable=self.rank != 0, unit="step", dynamic_ncols=True,
-                   desc=f"phase {self.cfg.number}" if self.recipe.has_phases else None)
-        while self.step < o.max_steps:
+        desc = f"phase {self.cfg.number}" if self.recipe.has_phases else None
+        if self.budget_s is None:
+            bar = tqdm(total=o.max_steps, initial=self.step, disable=self.rank != 0, unit="step", dynamic_ncols=True,
+                       desc=desc)
+        else:  # a bar of seconds, the step in its postfix
+            bar = tqdm(total=round(self.budget_s, 1), disable=self.rank != 0, unit="s", dynamic_ncols=True, desc=desc,
+                       bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}{postfix}]")
+        done = self._phase_done(0)
+        while not done:
             x = self.crops.batch(o.batch_size).to(self.device)
             lmbda = self._sample_lmbdas(o.batch_size).to(self.device)
             t_model = time.perf_counter()
@@ -481,7 +542,13 @@ class Trainer:
                 continue
             bad = 0
             self.step += 1
-            bar.update(1)
+            done = self._phase_done(self.step - start_step)
+            if self.budget_s is None:
+                bar.update(1)
+            else:
+                bar.n = round(min(self._elapsed(), self.budget_s), 1)
+                bar.set_postfix_str(f"step {self.step}", refresh=False)
+                bar.refresh()
             for k in ("loss", "bpp", "mse"):
                 window[k] += metrics[k]
             window["n"] += 1
@@ -489,7 +556,8 @@ class Trainer:
                 n = window["n"]
                 wall = time.perf_counter() - window["t0"]
                 psnr = psnr_from_mse(255.0**2 * window["mse"] / n)  # the window's MSE is on [0, 1] values
-                bar.set_postfix(loss=f"{window['loss'] / n:.3f}", bpp=f"{window['bpp'] / n:.3f}", psnr=f"{psnr:.2f}")
+                bar.set_postfix(loss=f"{window['loss'] / n:.3f}", bpp=f"{window['bpp'] / n:.3f}", psnr=f"{psnr:.2f}",
+                                **({"step": self.step} if self.budget_s is not None else {}))
                 for k, v in {
                     "train/loss": window["loss"] / n, "train/bpp": window["bpp"] / n,
                     "train/psnr": psnr, "train/aux_loss": metrics["aux"], "train/lr": self._lr(),
@@ -497,17 +565,17 @@ class Trainer:
                 }.items():
                     self.writer.add_scalar(k, v, self.step)
                 window = {"loss": 0.0, "bpp": 0.0, "mse": 0.0, "n": 0, "model_s": 0.0, "t0": time.perf_counter()}
-            if self.step % lg.val_every == 0 or self.step == o.max_steps:
+            if self.step % lg.val_every == 0 or done:
                 self._log_validation()
-            if self.step % lg.ckpt_every == 0 or self.step == o.max_steps:
+            if self.step % lg.ckpt_every == 0 or done:
                 self.save()
         bar.close()
         self.timing["wall_s"] += time.perf_counter() - t_run
         self.timing["steps"] += self.step - start_step
         model_path = Path(lg.out) / MODEL_NAME
         if self.rank == 0:
-            save_model(self.model.cpu(), model_path, step=self.step, config=self.cfg.source,
-                       train_config=self.cfg.to_dict())
+            save_model(self._eval_model().cpu(), model_path, step=self.step, config=self.cfg.source,
+                       train_config=self.cfg.to_dict(), **self.provenance)
         if self.world > 1:
             dist.barrier()
         return model_path
