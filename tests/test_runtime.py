@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from pacp_codec import cli, runtime
+import pacp_cli.main as cli
+from pacp_codec import runtime
 
 SAMPLE = Path(__file__).resolve().parents[1] / "samples" / "dashcam_000.png"
 
