@@ -121,6 +121,9 @@ def test_bitstream_is_pacps(scripts, codec, sample_image):
     for name in ("MAGIC", "VERSION", "CRC_SIZE", "MAX_STREAMS", "MAX_SIDE", "MAX_PIXELS"):
         assert getattr(decode, name) == getattr(bitstream, name), name
     assert decode.HEADER.format == bitstream._HEADER.format
+    from pacp_codec.image import PNG_COMPRESS_LEVEL
+
+    assert decode.PNG_COMPRESS_LEVEL == PNG_COMPRESS_LEVEL
     from pacp_codec.isolated_coder import DECODE_BASE_S, DECODE_S_PER_SYMBOL, MAX_SYMBOL
 
     assert (decode.MAX_SYMBOL, decode.DECODE_BASE_S, decode.DECODE_S_PER_SYMBOL) == (
@@ -298,6 +301,8 @@ def test_standalone_scripts_write_pacps_bytes_and_pixels(export_dir, codec, samp
     padded), and standalone_decode.py decodes a 480x270 file to codec.decompress's pixels."""
     from PIL import Image
 
+    from pacp_codec.image import save_image
+
     probe = _isolated(["-c", "import importlib.util as u, sys; print([u.find_spec(n) for n in "
                              "('pacp_codec', 'pacp_cli', 'pacp_training', 'pacp_eval', 'pacp_optimizer')]); print(sys.path)"],
                       tmp_path)
@@ -317,6 +322,8 @@ def test_standalone_scripts_write_pacps_bytes_and_pixels(export_dir, codec, samp
     result = _isolated([str(export_dir / "standalone_decode.py"), "full.pacp", "full.png", "--modules", modules], tmp_path)
     assert result.returncode == 0, result.stderr
     assert np.array_equal(np.asarray(Image.open(tmp_path / "full.png")), codec.decompress(data))
+    save_image(codec.decompress(data), tmp_path / "pacp.png")  # and the same file as pacp decode writes
+    assert (tmp_path / "full.png").read_bytes() == (tmp_path / "pacp.png").read_bytes()
 
 
 @pytest.mark.slow

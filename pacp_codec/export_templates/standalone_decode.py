@@ -537,6 +537,10 @@ def decode(export: Export, data: bytes) -> np.ndarray:
     return x[0].clamp(0, 1).mul(255.0).round_().byte().permute(1, 2, 0).contiguous().numpy()
 
 
+#: zlib level of the PNGs written, as pacp decode writes them (the same pixels as Pillow's default, faster).
+PNG_COMPRESS_LEVEL = 1
+
+
 def save_image(array: np.ndarray, path: Path) -> None:
     """Writes an image atomically (a temporary file beside it, then a rename); the format follows the extension."""
     fmt = Image.registered_extensions().get(path.suffix.lower())
@@ -547,7 +551,7 @@ def save_image(array: np.ndarray, path: Path) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
-        Image.fromarray(array).save(tmp, format=fmt)
+        Image.fromarray(array).save(tmp, format=fmt, **({"compress_level": PNG_COMPRESS_LEVEL} if fmt == "PNG" else {}))
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
