@@ -73,6 +73,12 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         self._tables_cache: tuple | None = None
         self._indexes_cache: tuple | None = None
 
+    def __setstate__(self, state: dict) -> None:
+        """A copy or an unpickled bottleneck decodes through an isolated coder too (CompressAI's
+        ``__setstate__`` rebuilds a plain coder from the pickled name)."""
+        super().__setstate__(state)
+        self.entropy_coder = IsolatedEntropyCoder(self.entropy_coder)
+
     def update(self, force: bool = False, update_quantiles: bool = False) -> bool:
         """Refreshes the quantiles if asked; CDF tables are per λ (see :meth:`tables`)."""
         if update_quantiles:

@@ -235,3 +235,13 @@ def test_encoder_refuses_symbols_beyond_the_coders_range():
     for bad in (isolated_coder.MAX_SYMBOL + 1, -isolated_coder.MAX_SYMBOL - 1, np.iinfo(np.int32).min):
         with pytest.raises(ValueError, match="not an image this model can code"):
             coder.encode_with_indexes(np.array([0, bad], dtype=np.int32), [0, 0], [], [], [])
+
+
+def test_a_copied_or_unpickled_bottleneck_keeps_the_isolated_decoder():
+    import copy
+    import pickle
+
+    eb = ScaledEntropyBottleneck(8)
+    for clone in (copy.deepcopy(eb), pickle.loads(pickle.dumps(eb))):
+        assert isinstance(clone.entropy_coder, IsolatedEntropyCoder)
+        assert clone.entropy_coder.name == eb.entropy_coder.name
