@@ -50,6 +50,8 @@ class RandomCrops:
 
     All randomness comes from ``generator``, whose state is saved in training
     checkpoints, so a resumed run draws exactly the crops it would have drawn.
+    With several processes, each draws the whole global batch from the same
+    generator state and cuts only its own part (``keep``).
     """
 
     def __init__(self, images: list[torch.Tensor], crop: int, generator: torch.Generator) -> None:
@@ -60,12 +62,17 @@ class RandomCrops:
     def _randint(self, high: int) -> int:
         return int(torch.randint(high, (1,), generator=self.generator))
 
-    def batch(self, size: int) -> torch.Tensor:
-        out = torch.empty(size, 3, self.crop, self.crop, dtype=torch.uint8)
+    def batch(self, size: int, keep: slice | None = None) -> torch.Tensor:
+        """``size`` crops in [0, 1], (size, 3, crop, crop); with ``keep``, only those crops of them (all
+        ``size`` are drawn, so the generator ends where it would without ``keep``)."""
+        kept = {b: i for i, b in enumerate(range(size)[keep] if keep is not None else range(size))}
+        out = torch.empty(len(kept), 3, self.crop, self.crop, dtype=torch.uint8)
         for b in range(size):
             img = self.images[self._randint(len(self.images))]
             _, h, w = img.shape
             top, left = self._randint(h - self.crop + 1), self._randint(w - self.crop + 1)
-            patch = img[:, top : top + self.crop, left : left + self.crop]
-            out[b] = patch.flip(-1) if self._randint(2) else patch
+            flip = self._randint(2)
+            if b in kept:
+                patch = img[:, top : top + self.crop, left : left + self.crop]
+                out[kept[b]] = patch.flip(-1) if flip else patch
         return out.float().div_(255.0)

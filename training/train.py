@@ -3,8 +3,11 @@
 One model is trained for every λ in the configured range at once: each sample
 of a batch gets its own λ (log-uniform over the range, or one of a discrete
 set), and the loss is the λ-weighted R-D loss of each sample. Runs on one
-process, or on several through ``torchrun`` (gradients are averaged across
-processes with ``torch.distributed``, gloo or NCCL).
+process, or on several through ``torchrun`` (``pacp train --nproc N`` launches
+it): the model is wrapped in ``DistributedDataParallel`` (NCCL on GPUs, gloo on
+CPU), each process trains on its own part of every global batch, and only
+process 0 validates and writes logs, checkpoints and models (docs/training.md,
+"Distributed training").
 
 A config's phases (:mod:`pacp_training.config`) run one after the other,
 each from the model the one before ended with, its model changes made at its
@@ -18,14 +21,17 @@ models and its TensorBoard log.
 from __future__ import annotations
 
 import copy
+import inspect
 import math
 import os
 import random
 import time
+import zlib
 from pathlib import Path
 
 import torch
 import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
@@ -43,6 +49,7 @@ from .revive import revive
 from .surgery import widen
 
 CHECKPOINT_NAME = "checkpoint.pt"
+_DDP_ARGUMENTS = inspect.signature(DistributedDataParallel.__init__).parameters
 MODEL_NAME = "model.safetensors"
 BEST_MODEL_NAME = "best.safetensors"
 
@@ -122,15 +129,28 @@ class Trainer:
         self.provenance: dict = {}
         self._phase_t0 = time.perf_counter()
         self.recipe = cfg
+        #: Processes (torchrun's WORLD_SIZE) and this one's rank among them; 1 and 0 without torchrun.
         self.world = int(os.environ.get("WORLD_SIZE", "1"))
         self.rank = int(os.environ.get("RANK", "0"))
         if budget_s is not None and self.world > 1:
             raise ConfigError("a time budget needs one process: with several, each would stop at its own step")
+        if self.world > 1 and type(self)._forward is not Trainer._forward:
+            # its training pass would not go through DistributedDataParallel: gradients never averaged
+            raise ConfigError(f"{type(self).__name__} trains in one process only (its training pass bypasses "
+                              "DistributedDataParallel)")
+        local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        if torch.cuda.is_available():
+            if local_rank >= torch.cuda.device_count():
+                raise ConfigError(f"process {self.rank} has local rank {local_rank}, but this machine has "
+                                  f"{torch.cuda.device_count()} GPU(s): at most one process per GPU")
+            self.device = torch.device(f"cuda:{local_rank}")
+            torch.cuda.set_device(self.device)
+        else:
+            self.device = torch.device("cpu")
         if self.world > 1 and not dist.is_initialized():
-            dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
-        self.device = torch.device(
-            f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if torch.cuda.is_available() else "cpu"
-        )
+            dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
+        #: The model wrapped in DistributedDataParallel (several processes; None in one), made per phase by _wrap.
+        self.ddp: DistributedDataParallel | None = None
         #: The run's folder, which holds its training checkpoint; each phase's files are in ``cfg.log.out``.
         self.out = Path(cfg.log.out)
         self.phases = cfg.run_phases
@@ -168,8 +188,11 @@ class Trainer:
         self.opt = torch.optim.Adam(main_params, lr=o.lr)
         # None where the quantiles do not train (a fine-tuning that leaves the entropy model as it is)
         self.aux_opt = torch.optim.Adam(aux_params, lr=o.aux_lr) if aux_params else None
-        self.generator = torch.Generator().manual_seed(o.seed * 1000 + self.rank)
-        torch.manual_seed(o.seed * 1000 + self.rank + 1)  # quantisation noise differs per process
+        # The crops and λ of every global batch (world x batch_size samples) come from one generator, the
+        # same on every process (each keeps its part, _draw_batch), so the samples do not depend on the
+        # number of processes; the quantisation noise (torch's global generator) differs per process.
+        self.generator = torch.Generator().manual_seed(o.seed * 1000)
+        torch.manual_seed(self._noise_seed(o.seed))
         self.step = 0
         self.lr_scale = 1.0  # halved by each rollback
         self.rollbacks = 0
@@ -183,6 +206,7 @@ class Trainer:
         if o.revived_rate_ramp and not self.revived_channels:
             raise ConfigError(f"{self._where()}optim.revived_rate_ramp needs --init with a model written by "
                               "`pacp revive` (or --resume of such a run): this run has no revived channels")
+        self._wrap()
         self.snapshot = self._state()
         self._load_images()
         self.val_lmbdas = log_spaced(phase.model.lmbda_min, phase.model.lmbda_max, phase.log.val_lmbdas)
@@ -200,8 +224,10 @@ class Trainer:
         return ([p for n, p in named if not n.endswith(".quantiles")], [p for n, p in named if n.endswith(".quantiles")])
 
     def _forward(self, x: torch.Tensor, lmbda: torch.Tensor, rate_grad: torch.Tensor | None) -> dict:
-        """The training pass of a step: the model's forward in ``optim.quantization``."""
-        return self.model(x, lmbda, self.cfg.optim.quantization, rate_grad=rate_grad)
+        """The training pass of a step: the model's forward in ``optim.quantization`` (through
+        DistributedDataParallel with several processes, which averages the gradients in backward)."""
+        model = self.ddp if self.ddp is not None else self.model
+        return model(x, lmbda, self.cfg.optim.quantization, rate_grad=rate_grad)
 
     def _eval_model(self) -> ModulatedAutoencoder:
         """The model that validation measures and the model files hold: the trained one."""
@@ -260,6 +286,84 @@ class Trainer:
         top, left = max(0, (h - side) // 2), max(0, (w - side) // 2)
         return img[:, top : top + side, left : left + side].contiguous()
 
+    # ----------------------------------------------------------- processes
+    def _noise_seed(self, seed: int, step: int = 0) -> int:
+        """The seed of this process's quantisation noise (torch's global generator): ``seed``, its rank and,
+        for a resume by another number of processes, the step resumed at. Step 0 gives the seed of earlier
+        versions (``seed * 1000 + rank + 1``), so a run in one process draws what it drew then."""
+        base = seed * 1000 + self.rank + 1
+        return base if step == 0 else zlib.crc32(f"{base}:{step}".encode())
+
+    def _wrap(self) -> None:
+        """With several processes, wraps the phase's model in DistributedDataParallel for the parameters of
+        the R-D loss's optimiser.
+
+        * Every one of those gets a gradient from every step (the forward uses all of them at every λ, in
+          either quantisation, through the revived channels' rate ramp too, which scales a gradient and
+          never cuts it), so no ``find_unused_parameters`` (a graph walk per step); a parameter left out
+          would stop the run at the next step with DDP's "expected to have finished reduction" error.
+        * The auxiliary optimiser's parameters (the bottleneck's quantiles) are left out of
+          DDP: the R-D loss does not reach them (the medians it uses are detached), and the auxiliary
+          loss is a backward of its own, outside DDP's forward. Their gradients are averaged by
+          :meth:`_average_grads` (one all-reduce), and they start equal (:meth:`_broadcast`).
+        * No buffer broadcast before each forward (``forward_sync_buffers=False``): no buffer changes in a
+          training step, and every buffer starts equal (DDP broadcasts process 0's parameters and buffers
+          when it wraps the model).
+        """
+        self.ddp = None  # a wrapper of the phase before: its hooks stay idle once its forward is not called
+        if self.world == 1:
+            return
+        in_ddp = {id(p) for g in self.opt.param_groups for p in g["params"]}
+        aux_params = [p for g in self.aux_opt.param_groups for p in g["params"]] if self.aux_opt is not None else []
+        DistributedDataParallel._set_params_and_buffers_to_ignore_for_model(
+            self.model, [n for n, p in self.model.named_parameters() if id(p) not in in_ddp])
+        devices = [self.device.index] if self.device.type == "cuda" else None
+        # PyTorch 2.14 renamed broadcast_buffers (the old name warns); both still sync once when wrapping
+        no_sync = ({"forward_sync_buffers": False} if "forward_sync_buffers" in _DDP_ARGUMENTS
+                   else {"broadcast_buffers": False})
+        self.ddp = DistributedDataParallel(self.model, device_ids=devices, **no_sync)
+        self._broadcast(aux_params)
+
+    def _broadcast(self, params: list) -> None:
+        """Process 0's values of ``params`` on every process."""
+        if self.world > 1 and params:
+            flat = torch.cat([p.detach().reshape(-1) for p in params])
+            dist.broadcast(flat, 0)
+            with torch.no_grad():
+                for p, v in zip(params, flat.split([p.numel() for p in params])):
+                    p.copy_(v.view_as(p))
+
+    def _average_grads(self, params: list) -> None:
+        """The mean over the processes of the gradients of ``params``, in one all-reduce."""
+        params = [p for p in params if p.grad is not None]
+        if self.world == 1 or not params:
+            return
+        flat = torch.cat([p.grad.reshape(-1) for p in params])
+        dist.all_reduce(flat)
+        flat /= self.world
+        for p, g in zip(params, flat.split([p.numel() for p in params])):
+            p.grad.copy_(g.view_as(p.grad))
+
+    def _barrier(self) -> None:
+        """With several processes, waits for all (after process 0's validation and writes)."""
+        if self.world > 1 and self.device.type == "cuda":
+            dist.barrier(device_ids=[self.device.index])
+        elif self.world > 1:
+            dist.barrier()
+
+    def _draw_batch(self, size: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """This process's ``size`` crops and λ of the step's global batch.
+
+        The global batch is ``world x size`` samples drawn from the generator shared by all processes
+        (the same on each); process ``rank`` keeps samples ``rank * size`` to ``(rank + 1) * size - 1``.
+        So the processes train on distinct crops, and ``world`` processes of batch ``b`` see the crops and
+        λ of one process of batch ``world x b``, whatever ``world`` (a resume may change it)."""
+        if self.world == 1:
+            return self.crops.batch(size), self._sample_lmbdas(size)
+        part = slice(self.rank * size, (self.rank + 1) * size)
+        x = self.crops.batch(self.world * size, keep=part)
+        return x, self._sample_lmbdas(self.world * size)[part]
+
     # ----------------------------------------------------------------- state
     def _gather(self, obj):
         if self.world == 1:
@@ -282,8 +386,8 @@ class Trainer:
             "rollbacks": self.rollbacks,
             "loss_ema": self.loss_ema,
             "best": self.best,
-            "generator": self._gather(self.generator.get_state()),
-            "torch_rng": self._gather(torch.get_rng_state()),
+            "generator": self.generator.get_state(),  # the crops and λ: the same on every process
+            "torch_rng": self._gather(torch.get_rng_state()),  # the quantisation noise, per process
             "python_rng": random.getstate(),
             "world_size": self.world,
             "revived_channels": self.revived_channels,
@@ -300,8 +404,13 @@ class Trainer:
         self.loss_ema = state["loss_ema"]
         self.best = state.get("best")  # absent in checkpoints written before best.safetensors
         self.revived_channels = list(state.get("revived_channels", []))
-        self.generator.set_state(state["generator"][self.rank])
-        torch.set_rng_state(state["torch_rng"][self.rank])
+        generator = state["generator"]
+        # a list, one per process, in checkpoints written before the processes shared one (the first is kept)
+        self.generator.set_state(generator[0] if isinstance(generator, list) else generator)
+        if len(state["torch_rng"]) == self.world:
+            torch.set_rng_state(state["torch_rng"][self.rank])
+        else:  # saved by another number of processes: each draws its noise from a stream of its rank and the step
+            torch.manual_seed(self._noise_seed(self.cfg.optim.seed, self.step))
         random.setstate(state["python_rng"])
 
     def _init_model(self, path: str, phase: Phase) -> tuple[ModulatedAutoencoder, list]:
@@ -335,19 +444,23 @@ class Trainer:
                     f"{path}: checkpoint model {state['model_config']} differs from the config's "
                     f"{self.cfg.model.to_dict()}"
                 )
-            if int(state["world_size"]) != self.world:
-                raise CheckpointError(
-                    f"{path}: saved by {state['world_size']} process(es), resumed with {self.world}"
-                )
+            saved_world = int(state["world_size"])
             self._restore(state)
+            if saved_world != self.world and self.rank == 0:
+                b = self.cfg.optim.batch_size
+                tqdm.write(f"{path}: saved by {saved_world} process(es), resumed with {self.world} at step "
+                           f"{self.step}: the global batch is now {self.world} x {b} = {self.world * b} samples, "
+                           "and the quantisation noise is drawn from new streams")
         except (KeyError, TypeError, ValueError) as exc:
             raise CheckpointError(f"{path}: not a pacp training checkpoint ({exc})") from None
 
     def save(self) -> None:
+        """Writes the training checkpoint (process 0; the others wait for it) and keeps it for a rollback."""
         state = self._state()
         self.snapshot = state
         if self.rank == 0:
             save_training_state(state, self.out / CHECKPOINT_NAME)
+        self._barrier()
 
     # ------------------------------------------------------------------ step
     def _lr(self) -> float:
@@ -390,12 +503,6 @@ class Trainer:
         lo, hi = math.log(min(o.lmbdas)), math.log(max(o.lmbdas))
         return torch.exp(lo + (hi - lo) * torch.rand(n, generator=self.generator))
 
-    def _all_reduce_grads(self, params) -> None:
-        for p in params:
-            if p.grad is not None:
-                dist.all_reduce(p.grad)
-                p.grad /= self.world
-
     def _train_step(self, x: torch.Tensor, lmbda: torch.Tensor) -> dict | None:
         """One optimiser step; returns its metrics, or None if the step was rejected."""
         o = self.cfg.optim
@@ -404,10 +511,9 @@ class Trainer:
         out = self._forward(x, lmbda, self._rate_grad())
         losses = rate_distortion_loss(out, x, lmbda, o.distortion)
         self.opt.zero_grad(set_to_none=True)
-        losses["loss"].backward()
+        losses["loss"].backward()  # with several processes, DDP leaves the mean gradient on each
         stats = torch.stack([losses["loss"].detach(), losses["bpp"].detach(), losses["mse"].detach()])
-        if self.world > 1:
-            self._all_reduce_grads(p for g in self.opt.param_groups for p in g["params"])
+        if self.world > 1:  # the global batch's means: every process takes the same decisions below
             dist.all_reduce(stats)
             stats /= self.world
         loss = float(stats[0])
@@ -425,8 +531,9 @@ class Trainer:
             aux = self.model.aux_loss()
             self.aux_opt.zero_grad(set_to_none=True)
             aux.backward()
-            if self.world > 1:
-                self._all_reduce_grads(p for g in self.aux_opt.param_groups for p in g["params"])
+            # The auxiliary loss depends on the quantiles and the (averaged, so equal) density model only,
+            # not on the data: equal on every process up to kernels' non-determinism, which the mean removes.
+            self._average_grads([p for g in self.aux_opt.param_groups for p in g["params"]])
             self.aux_opt.step()
         self.loss_ema = loss if self.loss_ema is None else 0.99 * self.loss_ema + 0.01 * loss
         return {"loss": loss, "bpp": float(stats[1]), "mse": float(stats[2]), "aux": float(aux.detach())}
@@ -443,10 +550,11 @@ class Trainer:
         self._restore(self.snapshot)
         self.rollbacks = rollbacks
         self.lr_scale = lr_scale * 0.5
-        tqdm.write(
-            f"step {bad_step}: loss non-finite or exploding; rolled back to step {self.step}, "
-            f"learning rate scale now {self.lr_scale}"
-        )
+        if self.rank == 0:
+            tqdm.write(
+                f"step {bad_step}: loss non-finite or exploding; rolled back to step {self.step}, "
+                f"learning rate scale now {self.lr_scale}"
+            )
 
     # ------------------------------------------------------------------ loop
     def _log_validation(self) -> None:
@@ -527,8 +635,8 @@ class Trainer:
                        bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}{postfix}]")
         done = self._phase_done(0)
         while not done:
-            x = self.crops.batch(o.batch_size).to(self.device)
-            lmbda = self._sample_lmbdas(o.batch_size).to(self.device)
+            x, lmbda = self._draw_batch(o.batch_size)
+            x, lmbda = x.to(self.device), lmbda.to(self.device)
             t_model = time.perf_counter()
             metrics = self._train_step(x, lmbda)
             model_s = time.perf_counter() - t_model
@@ -566,7 +674,8 @@ class Trainer:
                     self.writer.add_scalar(k, v, self.step)
                 window = {"loss": 0.0, "bpp": 0.0, "mse": 0.0, "n": 0, "model_s": 0.0, "t0": time.perf_counter()}
             if self.step % lg.val_every == 0 or done:
-                self._log_validation()
+                self._log_validation()  # process 0; the others wait
+                self._barrier()
             if self.step % lg.ckpt_every == 0 or done:
                 self.save()
         bar.close()
@@ -576,6 +685,5 @@ class Trainer:
         if self.rank == 0:
             save_model(self._eval_model().cpu(), model_path, step=self.step, config=self.cfg.source,
                        train_config=self.cfg.to_dict(), **self.provenance)
-        if self.world > 1:
-            dist.barrier()
+        self._barrier()
         return model_path
