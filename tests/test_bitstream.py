@@ -106,6 +106,7 @@ def test_payload_with_extra_bytes_is_refused_by_the_reencoding_check(codec, smal
             codec.decompress(bitstream.pack(header, streams))
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_fuzz_damaged_files_never_crash(codec, small_file, data):

@@ -20,6 +20,7 @@ def pacp(*args, cwd=None) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, cwd=cwd)
 
 
+@pytest.mark.slow
 def test_encode_info_decode_round_trip(tmp_path):
     out = tmp_path / "f.pacp"
     enc = pacp("encode", SAMPLE, out, "--lmbda", "0.01")
@@ -58,6 +59,7 @@ def test_encode_info_decode_round_trip(tmp_path):
         ("pacp", ["decode", "{tmp}/input", "{tmp}/o.jpeg2"], "unknown image extension"),
     ],
 )
+@pytest.mark.slow
 def test_user_errors_exit_2_with_one_line(tmp_path, codec, sample_image, make, args, message):
     inp = tmp_path / "input"
     if make == "text":
@@ -76,6 +78,7 @@ def test_user_errors_exit_2_with_one_line(tmp_path, codec, sample_image, make, a
     assert set(tmp_path.iterdir()) == before  # nothing written, not even a temporary file
 
 
+@pytest.mark.slow
 def test_decode_does_not_replace_existing_output_on_error(tmp_path, codec, sample_image):
     target = tmp_path / "keep.png"
     target.write_bytes(b"precious")
@@ -92,6 +95,7 @@ def test_help_lists_commands():
         assert command in proc.stdout
 
 
+@pytest.mark.slow
 def test_closed_stdout_ends_quietly(tmp_path):
     """``pacp info F | head -0``: the reader is gone before the first line, no traceback."""
     out = tmp_path / "f.pacp"

@@ -113,6 +113,7 @@ def test_lambda_outside_range_is_clamped_with_warning(codec, sample_image):
         codec.compress(sample_image, float("nan"))
 
 
+@pytest.mark.slow
 def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, tmp_path):
     """scripts/transform_ceiling.py: its 'rounded' PSNR is that of a real file; a missing folder is a clean error."""
     import importlib.util
@@ -150,6 +151,7 @@ def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, t
     assert bad.returncode == 2 and "--fit-latent" in bad.stderr and "Traceback" not in bad.stderr
 
 
+@pytest.mark.slow
 def test_klt_ceiling_script_rebuilds_blocks_from_their_first_coefficients(tmp_path):
     """scripts/klt_ceiling.py: every coefficient rebuilds the blocks exactly, fewer cost PSNR; bad --keep is a clean error."""
     import importlib.util
@@ -174,6 +176,7 @@ def test_klt_ceiling_script_rebuilds_blocks_from_their_first_coefficients(tmp_pa
     assert bad.returncode == 2 and "--keep" in bad.stderr and "Traceback" not in bad.stderr
 
 
+@pytest.mark.slow
 def test_files_do_not_depend_on_the_transforms_precision(sample_image):
     """bf16 and fp32 codecs read each other's files; x̂ differs by a few 8-bit levels at most."""
     from pacp_codec.codec import Codec

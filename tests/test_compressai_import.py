@@ -53,6 +53,7 @@ supported = pytest.mark.skipif(
 )
 
 
+@pytest.mark.slow
 @supported
 def test_the_codec_writes_and_decodes_the_same_bytes_either_way():
     deferred = json.loads(run_python(CODE_CODE, "deferred", SAMPLE))
@@ -63,6 +64,7 @@ def test_the_codec_writes_and_decodes_the_same_bytes_either_way():
         assert deferred[key] == plain[key], key
 
 
+@pytest.mark.slow
 @supported
 def test_pacp_encode_and_decode_load_neither_torch_geometric_nor_the_rest_of_compressai(tmp_path):
     code = f"""
@@ -89,6 +91,7 @@ print(json.dumps({{"heavy": heavy, "lazy": lazy, "version": compressai.__version
     assert "no attribute 'no_such_module'" in out["missing"]
 
 
+@pytest.mark.slow
 @supported
 def test_another_compressai_version_is_imported_the_usual_way():
     code = """

@@ -51,6 +51,7 @@ def test_too_few_points_or_no_overlap_is_nan_with_a_note():
     assert math.isnan(d["bd_rate"]) and "do not overlap" in d["note"]
 
 
+@pytest.mark.slow
 def test_compare_reports_the_bd_rate_between_two_eval_runs(tmp_path):
     """pacp compare: the same curve at 2^(-1/3) of the rate (+1 dB at 3 dB/doubling) is BD-rate -20.6 %."""
 
@@ -68,6 +69,7 @@ def test_compare_reports_the_bd_rate_between_two_eval_runs(tmp_path):
     assert bad.returncode != 0 and "none.json" in bad.stderr and "Traceback" not in bad.stderr
 
 
+@pytest.mark.slow
 def test_crossovers_finds_where_two_codecs_curves_cross(tmp_path):
     """pacp crossovers: 3 dB per doubling against 6 dB per doubling through (0.8 bpp, 34 dB) cross at 0.8."""
     anchor = [34.0 + 6 * math.log2(r / 0.8) for r in RATES]

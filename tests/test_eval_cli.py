@@ -103,6 +103,7 @@ def test_user_errors_exit_2_with_one_line(tmp_path, capsys, data):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_demo_writes_decoded_images_table_and_report(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out)]) == 0

@@ -63,6 +63,7 @@ def test_the_command_table_names_only_modules_of_the_cli():
         assert (REPO / "cli" / "commands" / f"{name}.py").is_file(), name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("package", ["pacp_codec", "pacp_training", "pacp_eval", "pacp_optimizer"])
 def test_importing_every_module_of_a_package_loads_nothing_above_it(package):
     code = (

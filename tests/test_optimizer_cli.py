@@ -112,6 +112,7 @@ def test_sweep_writes_csv_and_png_beside_the_paper_gains(tmp_path):
     assert (tmp_path / "sweep_noise.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_lp_solver_gives_the_same_allocation(allocation, tmp_path):
     _, doc = allocation
     res = pacp("--scenario", SMALL, "--out", tmp_path, "--solver", "lp")

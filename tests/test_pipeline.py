@@ -83,6 +83,7 @@ def _links(doc: dict) -> list[dict]:
     return [link for m in doc["methods"].values() for link in m["links"]]
 
 
+@pytest.mark.slow
 def test_outputs_parse_and_name_every_field(exact_run):
     out, doc, stdout = exact_run
     assert doc["format"] == "pacp-pipeline/2" and doc["ratios"] == "codec" and doc["mode"] == "exact"
@@ -142,6 +143,7 @@ def test_exact_mode_ratios_stay_in_the_table_and_every_budget_is_filled_to_withi
     assert pacp_lmbdas[1] > pacp_lmbdas[0]  # different λ on different links
 
 
+@pytest.mark.slow
 def test_table_mode_never_exceeds_a_budget(table_run):
     _, doc, _ = table_run
     assert doc["mode"] == "table"

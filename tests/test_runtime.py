@@ -34,6 +34,7 @@ print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 3)
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
 def test_tuned_malloc_keeps_the_codec_from_faulting_in_fresh_pages():
     def faults(mode: str) -> float:
