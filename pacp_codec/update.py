@@ -7,9 +7,14 @@ the decoder; applying it to BASE (:func:`apply_update`) gives a model whose
 weights, model id and so every decoded file are bit for bit those of the
 adapted model.
 
-Quantisation. Each adapted tensor ``t`` has a step ``s_t = rel · rms(BASE_t)``
-(float32; ``rel`` is the update's relative step, :data:`DEFAULT_RELATIVE_STEP`)
-and the adapted weights are exactly ``BASE_t + q_t · s_t`` with integer
+Quantisation. Each adapted tensor ``t`` has a float32 step ``s_t``
+(:func:`quantization_steps`): ``rel · rms(BASE_t)`` for the large tensors (at
+least :data:`LARGE_TENSOR` weights: the four inner convolutions, nine tenths
+of the weights), ``rel`` the update's relative step
+(:data:`DEFAULT_RELATIVE_STEP`); an absolute ``small`` step
+(:data:`DEFAULT_SMALL_STEP`) for every other tensor, where bits are cheap and
+a step relative to the values would be far coarser than what fine-tuning moves
+them by (the entropy model's quantiles have an RMS of 16). The adapted weights are exactly ``BASE_t + q_t · s_t`` with integer
 ``q_t`` (``BASE_t`` itself where ``q_t`` is 0), computed in float32 by :func:`dequantize`, the one formula the
 fine-tuning (which trains on this grid with a straight-through gradient) and
 :func:`apply_update` share. So what is evaluated is what is sent.
@@ -50,8 +55,12 @@ UPDATE_FORMAT = "pacp-update"
 UPDATE_VERSION = 1
 #: What ``pacp finetune`` names the update it writes in its folder.
 UPDATE_NAME = "update.pacpu"
-#: The quantisation step of each adapted tensor, as a fraction of the RMS of its base values.
+#: The quantisation step of each large adapted tensor, as a fraction of the RMS of its base values.
 DEFAULT_RELATIVE_STEP = 0.1
+#: The quantisation step of every other adapted tensor (absolute: ten Adam steps at pacp finetune's 5e-5).
+DEFAULT_SMALL_STEP = 5e-4
+#: Tensors with at least this many weights get the relative step.
+LARGE_TENSOR = 65536
 _FILTERS = [{"id": lzma.FILTER_LZMA2, "preset": 9 | lzma.PRESET_EXTREME}]
 _INT_TYPES = (("int8", np.int8), ("int16", np.int16), ("int32", np.int32))
 
@@ -66,16 +75,19 @@ def adapted_names(model: ModulatedAutoencoder, sets: list[str]) -> list[str]:
     return [name for name, _ in model.named_parameters() if matches(name, sets)]
 
 
-def quantization_steps(base: ModulatedAutoencoder, names: list[str], relative_step: float) -> dict[str, torch.Tensor]:
-    """Per adapted tensor, its float32 step ``relative_step · rms(BASE_t)`` (a 0-d tensor); a tensor
-    of zeros gets ``relative_step · 1e-3``."""
-    if not (math.isfinite(relative_step) and relative_step > 0):
-        raise ConfigError(f"the update's relative step must be a positive number, got {relative_step!r}")
+def quantization_steps(base: ModulatedAutoencoder, names: list[str], relative_step: float = DEFAULT_RELATIVE_STEP,
+                       small_step: float = DEFAULT_SMALL_STEP) -> dict[str, torch.Tensor]:
+    """Per adapted tensor, its float32 step (a 0-d tensor): ``relative_step · rms(BASE_t)`` for a tensor of at
+    least :data:`LARGE_TENSOR` weights (``small_step`` if its RMS is 0), ``small_step`` for any other."""
+    for what, value in (("relative", relative_step), ("small", small_step)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ConfigError(f"the update's {what} step must be a positive number, got {value!r}")
     params = dict(base.named_parameters())
     steps = {}
     for name in names:
         rms = float(params[name].detach().double().pow(2).mean().sqrt())
-        steps[name] = torch.tensor(relative_step * (rms if rms > 0 else 1e-3), dtype=torch.float32)
+        large = params[name].numel() >= LARGE_TENSOR and rms > 0
+        steps[name] = torch.tensor(relative_step * rms if large else small_step, dtype=torch.float32)
     return steps
 
 
@@ -99,7 +111,8 @@ class Update:
     adapted_id: bytes
     config: dict
     sets: list[str]
-    relative_step: float
+    #: how the steps were chosen (:func:`quantization_steps`): {"relative": ..., "small": ...}; informative
+    steps_rule: dict
     #: name -> (q as an int64 tensor of the parameter's shape, its float32 step as a 0-d tensor)
     tensors: dict[str, tuple[torch.Tensor, torch.Tensor]]
     #: the adapted model's λ table as ``{"lmbdas": [...], "bpps": [...]}``
@@ -129,7 +142,7 @@ class Update:
 
 
 def make_update(base: ModulatedAutoencoder, adapted: ModulatedAutoencoder, sets: list[str],
-                steps: dict[str, torch.Tensor], relative_step: float, table: dict | None = None) -> Update:
+                steps: dict[str, torch.Tensor], steps_rule: dict, table: dict | None = None) -> Update:
     """The update from ``base`` to ``adapted``, whose adapted tensors must lie on the grid of ``steps`` and
     whose other weights and buffers must equal the base's; :class:`UpdateError` otherwise."""
     if base.config != adapted.config:
@@ -147,7 +160,7 @@ def make_update(base: ModulatedAutoencoder, adapted: ModulatedAutoencoder, sets:
         if not torch.equal(dequantize(base_state[name], q, steps[name]), value):
             raise UpdateError(f"{name} is not on the update's quantisation grid")
         tensors[name] = (q, steps[name])
-    return Update(model_id(base), model_id(adapted), adapted.config.to_dict(), parse_sets(sets), relative_step,
+    return Update(model_id(base), model_id(adapted), adapted.config.to_dict(), parse_sets(sets), dict(steps_rule),
                   tensors, table)
 
 
@@ -162,7 +175,7 @@ def encode_update(update: Update) -> bytes:
         entries.append({"name": name, "int": kind, "step": float(step)})
         arrays.append(q.numpy().astype(dtype).astype(np.dtype(dtype).newbyteorder("<")).tobytes())
     header = {"format": UPDATE_FORMAT, "version": UPDATE_VERSION, "config": update.config, "sets": update.sets,
-              "relative_step": update.relative_step, "tensors": entries}
+              "steps": update.steps_rule, "tensors": entries}
     if update.table is not None:
         header["table"] = {"lmbdas": list(update.table["lmbdas"]), "bpps": list(update.table["bpps"])}
     if update.info:
@@ -215,7 +228,7 @@ def decode_update(data: bytes, base: ModulatedAutoencoder) -> Update:
         raise
     except (lzma.LZMAError, json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
         raise UpdateError(f"corrupt update ({exc})") from None
-    return Update(base_id, adapted_id, header["config"], header["sets"], header["relative_step"], tensors,
+    return Update(base_id, adapted_id, header["config"], header["sets"], header["steps"], tensors,
                   header.get("table"), header.get("info", {}))
 
 
