@@ -45,6 +45,7 @@ from pacp_codec.lambda_table import default_table_path
 from pacp_codec.models import STRIDE, ModulatedAutoencoder
 from pacp_codec.update import (
     DEFAULT_RELATIVE_STEP,
+    DEFAULT_SMALL_STEP,
     UPDATE_NAME,
     adapted_names,
     apply_update,
@@ -79,11 +80,15 @@ class FineTuneSettings:
     budget_s: float | None = None  # wall-clock seconds of training (the loop; the λ table and coding come after)
     crop: int = 256
     batch_size: int = 4
-    lr: float = 1e-4
-    aux_lr: float = 1e-3
+    lr: float = 5e-5
+    #: the entropy model's densities learn at this rate (on the same schedule): a camera's latents fit
+    #: them far from the base's, and Adam moves each weight by about its learning rate a step
+    entropy_lr: float = 5e-3
+    aux_lr: float = 1e-2  # its quantiles (the auxiliary loss), which follow the densities
     warmup_steps: int = 20  # a fresh Adam's first steps move every weight by about lr: ramp them in
     lr_milestones: list = field(default_factory=lambda: [0.8])  # fractions of the steps or of the budget
-    relative_step: float = DEFAULT_RELATIVE_STEP  # the update's quantisation step, relative to each tensor's RMS
+    relative_step: float = DEFAULT_RELATIVE_STEP  # the update's step for large tensors, relative to their RMS
+    small_step: float = DEFAULT_SMALL_STEP  # the update's (absolute) step for every other tensor
     quantization: str = "mixed"  # the decoder sees the rounded latent (straight-through), as when coding
     precision: str = "fp32"
     seed: int = 0
@@ -150,7 +155,7 @@ class FineTuner(Trainer):
         self.base = base
         self.sets = parse_sets(s.adapt)
         self.names = adapted_names(base, self.sets)
-        self.steps = quantization_steps(base, self.names, s.relative_step)
+        self.steps = quantization_steps(base, self.names, s.relative_step, s.small_step)
         self.frames = frames
         h, w = frames[0].shape[:2]
         if min(h, w) < s.crop:
@@ -173,22 +178,26 @@ class FineTuner(Trainer):
                           phases=[phase])
         super().__init__(cfg, init=str(self.base_path), budget_s=s.budget_s)
         self.provenance = {"base": recorded_path(self.base_path), "base_model_id": model_id(base).hex(),
-                           "adapted_sets": self.sets, "relative_step": s.relative_step, "frames": source}
+                           "adapted_sets": self.sets, "update_steps": {"relative": s.relative_step, "small": s.small_step},
+                           "frames": source}
 
     # ------------------------------------------------------ extension points
     def _parameter_groups(self) -> tuple[list, list]:
         adapted = set(self.names)
-        main, aux = [], []
+        main, entropy, aux = [], [], []
         for name, p in self.model.named_parameters():
             p.requires_grad_(name in adapted)
             if name in adapted:
-                (aux if name.endswith(".quantiles") else main).append(p)
-        if not main:
+                group = aux if name.endswith(".quantiles") else entropy if name.startswith("entropy_bottleneck.") else main
+                group.append(p)
+        if not (main or entropy):
             raise ConfigError(f"the parameter set(s) {', '.join(self.sets)} hold no weight the R-D loss trains")
+        groups = ([{"params": main, "lr_scale": 1.0}] if main else []) + (
+            [{"params": entropy, "lr_scale": self.settings.entropy_lr / self.settings.lr}] if entropy else [])
         device = next(self.model.parameters()).device
         self._base_values = {n: t.detach().to(device) for n, t in self.base.named_parameters() if n in adapted}
         self._steps = {n: t.to(device) for n, t in self.steps.items()}
-        return main, aux
+        return groups, aux
 
     def _forward(self, x: torch.Tensor, lmbda: torch.Tensor, rate_grad: torch.Tensor | None) -> dict:
         params = dict(self.model.named_parameters())
@@ -235,7 +244,8 @@ class FineTuner(Trainer):
 
         t0 = time.perf_counter()
         adapted, _ = load_model(model_path)
-        update = make_update(self.base, adapted, self.sets, self.steps, self.settings.relative_step,
+        update = make_update(self.base, adapted, self.sets, self.steps,
+                             {"relative": self.settings.relative_step, "small": self.settings.small_step},
                              table={"lmbdas": list(table.lmbdas), "bpps": list(table.bpps)})
         update_path = out / UPDATE_NAME
         size = write_update(update_path, update)
