@@ -219,7 +219,8 @@ class Trainer:
     # (pacp_training.finetune.FineTuner); the defaults are plain training.
     def _parameter_groups(self) -> tuple[list, list]:
         """(parameters of the R-D loss's optimiser, of the auxiliary loss's): all but the entropy
-        bottleneck's quantiles, and those."""
+        bottleneck's quantiles, and those. Either may be a list of Adam parameter groups, each dict
+        with an ``lr_scale`` (the group's learning rate over the schedule's, :meth:`_lr`)."""
         named = list(self.model.named_parameters())
         return ([p for n, p in named if not n.endswith(".quantiles")], [p for n, p in named if n.endswith(".quantiles")])
 
@@ -507,7 +508,7 @@ class Trainer:
         """One optimiser step; returns its metrics, or None if the step was rejected."""
         o = self.cfg.optim
         for group in self.opt.param_groups:
-            group["lr"] = self._lr()
+            group["lr"] = self._lr() * group.get("lr_scale", 1.0)
         out = self._forward(x, lmbda, self._rate_grad())
         losses = rate_distortion_loss(out, x, lmbda, o.distortion)
         self.opt.zero_grad(set_to_none=True)
