@@ -37,6 +37,8 @@ COMMANDS = {
     "train": "train the modulated autoencoder from a YAML config",
     "revive": "revive a model's dead latent channels (a step of the default recipe)",
     "frames": "cut frames of a video into PNGs (RSU fine-tuning data)",
+    "finetune": "adapt a model to one camera from a few frames (RSU); write it, its λ table and the coded update",
+    "apply": "apply an RSU update (pacp finetune's update.pacpu) to its base model",
     "optimize": "priority-aware link/rate allocation (Algorithm 2) for a scenario, or the paper's sweeps",
     "pipeline": "scenario → allocation → codec at each link's ratio → decode, on the sample frames: bits, PSNR, fit",
 }

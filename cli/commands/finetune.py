@@ -1,0 +1,83 @@
+"""``pacp finetune --frames SOURCE --num-frames K --out DIR``: adapt a model to one camera, and code the adaptation.
+
+The RSU fine-tuning of the paper's appendix "Fine-tuning Phase"
+(:mod:`pacp_training.finetune`): multi-λ training over the base's λ range on
+random crops of K frames of one camera (a video file, or a folder of frames),
+only the chosen parameter sets adapting, on the update's quantisation grid.
+DIR gets the adapted model (``model.safetensors``, for every ``--checkpoint``),
+its λ table measured on the frames (``model_lut.json``, so ``--ratio`` and
+``--bpp`` work), the update (``update.pacpu``: the quantised, entropy-coded
+difference from BASE, which ``pacp apply`` turns back into the adapted model),
+``finetune.json`` (what was done, its times, the update's size) and the
+TensorBoard log (``tb/``).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from pacp_codec.parameter_sets import PARAMETER_SETS
+from pacp_codec.precision import PRECISION_CHOICES
+
+from ..arguments import add_threads_argument
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--frames", required=True, metavar="SOURCE",
+                   help="the camera's frames: a video file (anything OpenCV reads: mp4, avi, ...) or a folder of images")
+    p.add_argument("--num-frames", type=int, required=True, metavar="K", help="how many frames to adapt on")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for the model, its λ table, the update and the logs")
+    p.add_argument("--checkpoint", metavar="BASE", help="model to adapt (default: the shipped model)")
+    p.add_argument("--start", type=int, default=0, help="first frame (index in the video, or in the folder's name order; default 0)")
+    p.add_argument("--every", type=int, default=1, metavar="N", help="take every N-th frame from --start (default 1)")
+    p.add_argument("--adapt", default="all", metavar="SETS",
+                   help="parameter sets that adapt, one or several joined by commas (default all): "
+                        + "; ".join(f"{name}: {what}" for name, (_, what) in PARAMETER_SETS.items()))
+    p.add_argument("--steps", type=int, help="optimiser steps (default 500 unless --budget-s; with both, whichever ends first)")
+    p.add_argument("--budget-s", type=float, metavar="S",
+                   help="wall-clock budget of the training in seconds (the λ table and the update come after it)")
+    p.add_argument("--crop", type=int, default=256, help="side of the random training crops (multiple of 16; default 256)")
+    p.add_argument("--batch-size", type=int, default=4, help="crops per step (default 4)")
+    p.add_argument("--lr", type=float, default=5e-5, help="Adam's learning rate (default 5e-5, ramped in over 20 steps, "
+                                                          "x0.3 at 80%% of the steps or budget)")
+    p.add_argument("--update-step", type=float, metavar="REL",
+                   help="the update's quantisation step for the large tensors (the four inner convolutions), as a "
+                        "fraction of each one's RMS (default 0.1): larger gives a smaller update and a coarser adaptation")
+    p.add_argument("--small-step", type=float, metavar="S",
+                   help="the update's quantisation step for every other tensor, absolute (default 5e-4)")
+    p.add_argument("--lut-points", type=int, default=16, help="λ grid of the rebuilt λ table (default 16)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the crops, the λ draws and the noise (default 0)")
+    p.add_argument("--precision", choices=PRECISION_CHOICES, default="fp32",
+                   help="arithmetic of the transforms in training (default fp32)")
+    add_threads_argument(p)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pacp_codec.codec import DEFAULT_CHECKPOINT
+    from pacp_codec.errors import ConfigError
+    from pacp_codec.parameter_sets import parse_sets
+    from pacp_codec.update import DEFAULT_RELATIVE_STEP, DEFAULT_SMALL_STEP
+    from pacp_training.finetune import FineTuneSettings, finetune
+
+    if args.steps is not None and args.steps < 1:
+        raise ConfigError(f"--steps must be at least 1, got {args.steps}")
+    if args.lut_points < 2:
+        raise ConfigError(f"--lut-points must be at least 2, got {args.lut_points}")
+    if args.threads < 1:
+        raise ConfigError(f"--threads must be at least 1, got {args.threads}")
+    settings = FineTuneSettings(
+        adapt=parse_sets(args.adapt), steps=args.steps, budget_s=args.budget_s, crop=args.crop,
+        batch_size=args.batch_size, lr=args.lr, seed=args.seed, lut_points=args.lut_points, precision=args.precision,
+        relative_step=DEFAULT_RELATIVE_STEP if args.update_step is None else args.update_step,
+        small_step=DEFAULT_SMALL_STEP if args.small_step is None else args.small_step,
+    )
+    base = args.checkpoint or DEFAULT_CHECKPOINT
+    s = finetune(base, args.frames, args.out, args.num_frames, settings, start=args.start, every=args.every,
+                 threads=args.threads)
+    print(f"adapted {', '.join(s['adapted_sets'])} ({s['adapted_weights']:,} weights, {s['changed_weights']:,} changed) "
+          f"in {s['steps']} steps, {s['train_s']:.1f} s ({s['s_per_step']:.2f} s a step)")
+    print(f"{args.out}/{s['model']}: model {s['adapted_model_id']}, λ table {s['table']} "
+          f"({s['table_bpp'][0]:.4f} to {s['table_bpp'][1]:.4f} bpp on the frames)")
+    print(f"{args.out}/{s['update']}: {s['update_bytes']:,} bytes for base {s['base_model_id']} "
+          f"({8 * s['update_bytes'] / s['frames']['size'][0] / s['frames']['size'][1]:.4f} bits per pixel of one frame)")
+    return 0
