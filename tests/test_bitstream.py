@@ -87,6 +87,7 @@ def bytes_to_image(data, codec):
     return codec.decompress(data)
 
 
+@pytest.mark.slow
 def test_garbage_payload_with_valid_checksum_is_refused(codec, small_file):
     """The header and CRC are valid but the payload is not one the encoder made."""
     header, (first, second) = bitstream.unpack(small_file, 16)

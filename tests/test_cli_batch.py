@@ -49,6 +49,7 @@ def error_line(err: str) -> str:
     return lines[0]
 
 
+@pytest.mark.slow
 def test_many_images_and_a_folder_encode_and_decode_in_one_call_each(tmp_path, capsys, model_loads, fp32_codec):
     a, b = small_images(tmp_path / "in", ["a.png", "b.png"])
     c, d = small_images(tmp_path / "in" / "more", ["c.png", "d.jpg"])

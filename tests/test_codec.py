@@ -91,6 +91,7 @@ def test_same_file_decodes_identically(codec, sample_image):
         assert np.array_equal(codec.decompress(data), first)
 
 
+@pytest.mark.slow
 def test_rate_falls_with_lambda_including_untrained_values(codec, sample_image):
     lo, hi = codec.lmbda_range
     lmbdas = [lo * (hi / lo) ** (i / 7) for i in range(8)]  # mostly between trained values

@@ -152,6 +152,7 @@ class ByteCoder:
         return bytes(symbols)
 
 
+@pytest.mark.slow
 def test_decoder_process_is_reused_for_good_payloads_and_replaced_after_a_bad_one(monkeypatch):
     monkeypatch.setattr(isolated_coder, "DECODE_BASE_S", 1.0)
     coder = IsolatedEntropyCoder(ByteCoder())
@@ -191,6 +192,7 @@ def test_result_of_overlapped_work_is_withheld_when_the_check_fails():
     assert seen == [[104, 105], [104, 105, 0]]  # it ran on the symbols, but its result was not returned
 
 
+@pytest.mark.slow
 def test_streams_decode_in_processes_of_their_own_and_one_bad_stream_ends_them_all(monkeypatch):
     monkeypatch.setattr(isolated_coder, "DECODE_BASE_S", 1.0)
     coder = IsolatedEntropyCoder(ByteCoder())
@@ -212,6 +214,7 @@ def test_streams_decode_in_processes_of_their_own_and_one_bad_stream_ends_them_a
         pids = [worker.pid for worker in coder._workers]
 
 
+@pytest.mark.slow
 def test_a_forked_process_gets_its_own_decoder_and_leaves_the_parents_alone():
     coder = IsolatedEntropyCoder(ByteCoder())
     assert coder.decode_with_indexes(b"ab", [0, 0], [], [], []).tolist() == [97, 98]

@@ -41,6 +41,7 @@ def report(data, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_every_output_is_written_and_parses(report):
     assert sorted(p.name for p in report.iterdir()) == sorted(OUTPUTS)
     rd = json.loads((report / "rd.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-JSON {c}"))

@@ -173,6 +173,7 @@ def _isolated_decode(decode, coded, streams=None):
         decoder.close()
 
 
+@pytest.mark.slow
 def test_isolated_decoder_gives_the_symbols_and_refuses_what_it_cannot_check(scripts, coded, monkeypatch):
     """The scripts' range decoder processes: the latent's symbols for a real file; for a crafted payload, a
     process that dies, one that hangs and one over its memory limit, a one-line Refused and no process left."""

@@ -71,6 +71,7 @@ def test_oversized_images_are_refused_from_the_header(bomb, big, no_decoding):
             load_image(big)
 
 
+@pytest.mark.slow
 def test_refusing_a_bomb_costs_no_memory(bomb):
     """Peak resident memory of a process refusing the bomb grows by well under the 400 MB its pixels take."""
     code = ("import resource, sys\n"
@@ -83,6 +84,7 @@ def test_refusing_a_bomb_costs_no_memory(bomb):
     assert int(proc.stdout) < 50 * 1024, proc.stdout  # KiB
 
 
+@pytest.mark.slow
 def test_encode_refuses_a_bomb_with_one_line(bomb, tmp_path):
     out = tmp_path / "o.pacp"
     proc = subprocess.run([sys.executable, "-m", "pacp_cli", "encode", str(bomb), str(out), "--lmbda", "0.01"],

@@ -21,6 +21,7 @@ def table(codec, small_table):
     return small_table(codec, [SAMPLE_DIR / name for name in SAMPLES[::2]], 5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SAMPLES)
 def test_exact_mode_meets_the_byte_budget_on_the_samples(codec, name):
     image = load_image(f"samples/{name}")

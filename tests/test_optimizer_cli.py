@@ -28,6 +28,7 @@ def allocation(tmp_path_factory):
     return out, json.loads((out / "allocation.json").read_text())
 
 
+@pytest.mark.slow
 def test_outputs_exist_and_parse(allocation):
     out, doc = allocation
     assert (out / "scenario.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -98,6 +99,7 @@ def test_user_errors_exit_2(tmp_path):
     assert pacp("--sweep", "noise", "--seeds", "0", "--scenario", SMALL, "--out", tmp_path / "y").returncode == 2
 
 
+@pytest.mark.slow
 def test_sweep_writes_csv_and_png_beside_the_paper_gains(tmp_path):
     res = pacp("--sweep", "noise", "--seeds", "2", "--scenario", SMALL, "--out", tmp_path)
     assert res.returncode == 0, res.stderr
@@ -144,6 +146,7 @@ def _table(path, r_lo, r_hi):
     return LambdaTable.load(path)
 
 
+@pytest.mark.slow
 def test_lut_gives_every_chosen_link_its_lambda_without_torch(allocation, tmp_path):
     _, plain = allocation
     table = _table(tmp_path / "wide.json", 0.01, 0.99)
@@ -163,6 +166,7 @@ def test_lut_gives_every_chosen_link_its_lambda_without_torch(allocation, tmp_pa
             assert l["lmbda"] is None and l["r_codec"] is None and l["clamped"] is None
 
 
+@pytest.mark.slow
 def test_lut_clamps_and_flags_ratios_the_codec_cannot_produce(tmp_path):
     table = _table(tmp_path / "narrow.json", 0.01, 0.06)  # a learned codec's range: every r of P (≥ r_min = 0.3) is above it
     res = pacp_without_torch("--scenario", SMALL, "--out", tmp_path / "out", "--lut", tmp_path / "narrow.json")
@@ -191,6 +195,7 @@ def test_lut_user_errors_exit_2(tmp_path):
 V2V = ROOT / "configs" / "scenarios" / "v2v_sidelink.yaml"
 
 
+@pytest.mark.slow
 def test_a_codec_coupled_allocation_records_its_reading_and_lambdas_without_torch(tmp_path):
     from pacp_codec.lambda_table import LambdaTable
 

@@ -98,6 +98,7 @@ def test_replace_is_checked_like_a_file():
         scn.replace(channel__power=1)
 
 
+@pytest.mark.slow
 def test_package_never_imports_torch_and_cli_imports_nothing_heavy():
     code = (
         "import sys\n"

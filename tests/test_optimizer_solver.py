@@ -80,6 +80,7 @@ def test_the_variants_make_the_constraints_bind():
     assert tight == {"compute", "energy", "capacity", "subchannels"}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(8))
 def test_lp_and_closed_form_knapsack_agree(seed):
     rng = np.random.default_rng(seed)

@@ -103,6 +103,7 @@ def test_outputs_parse_and_name_every_field(exact_run):
         assert key in doc["units"]
 
 
+@pytest.mark.slow
 def test_every_number_is_measured_on_the_files(exact_run, codec):
     out, doc, _ = exact_run
     images, _ = camera_frames(None, 4 * 2, *CAMERA)
