@@ -1,4 +1,4 @@
-"""Training: config validation, loss decrease, exact resume, divergence guard, torchrun."""
+"""Training: config validation, loss decrease, exact resume, divergence guard, several processes (DDP)."""
 
 from __future__ import annotations
 
@@ -591,18 +591,213 @@ def test_divergence_guard_rolls_back_then_stops(tmp_path, monkeypatch):
     assert trainer.lr_scale == 0.25
 
 
-@pytest.mark.skipif(not hasattr(os, "fork"), reason="torchrun needs a POSIX system")
-def test_torchrun_two_processes(tmp_path):
-    cfg = write_config(tmp_path, log={"out": str(tmp_path / "ddp")}, optim={"max_steps": 4},
+# ------------------------------------------------------------------ several processes (gloo)
+POSIX = pytest.mark.skipif(not hasattr(os, "fork"), reason="torchrun needs a POSIX system")
+#: A 2-phase recipe of 12 steps in all (phase 2 with seeds of its own; each phase wraps the model anew), at a
+#: learning rate low enough that the loss follows the data rather than amplifying the quantisation noise.
+DDP_PHASES = [{"steps": 4}, {"steps": 8, "seed": 1}]
+#: The tolerance on each step's loss between runs that see the same crops and λ: only the quantisation noise
+#: (and summation order) differs. Measured on this recipe: at most 0.1 % between one-process runs that differ
+#: in their noise only, 0.09 % between 2 processes of batch 4 and one of batch 8; a run on other crops (other
+#: seeds) differs by 1-740 %, over 10 % at 11 of its 12 steps.
+DDP_LOSS_RTOL = 0.01
+
+
+def ddp_recipe(tmp_path, name: str, batch: int) -> Path:
+    return write_recipe(tmp_path, DDP_PHASES, name=f"{name}.yaml", data={"val": ""},
+                        optim={"batch_size": batch, "lr": 2.0e-4},
+                        log={"out": str(tmp_path / name), "ckpt_every": 3, "log_every": 1})
+
+
+def torchrun(*args: str, nproc: int = 2) -> subprocess.CompletedProcess:
+    """``torchrun --standalone`` (a free port on localhost, so runs beside each other do not collide)."""
+    return subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={nproc}", *args],
+        capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+
+
+def recorded(trainer: Trainer) -> dict:
+    """Records, per step of ``trainer``, its crops, λ and loss (what tests/ddp_probe.py records per process)."""
+    record = {"x": [], "lmbda": [], "loss": []}
+    step = trainer._train_step
+
+    def recording(x, lmbda):
+        metrics = step(x, lmbda)
+        if metrics is not None:
+            record["x"].append(x.clone())
+            record["lmbda"].append(lmbda.clone())
+            record["loss"].append(metrics["loss"])
+        return metrics
+
+    trainer._train_step = recording
+    return record
+
+
+@pytest.fixture(scope="module")
+def two_processes(tmp_path_factory):
+    """The recipe on 2 processes (gloo) of batch 4 each, through `pacp train` under torchrun, recorded by
+    tests/ddp_probe.py (what each process trained on, its final weights, process 0's checkpoints)."""
+    tmp = tmp_path_factory.mktemp("ddp")
+    cfg = ddp_recipe(tmp, "two", batch=4)
+    proc = torchrun(str(REPO / "tests" / "ddp_probe.py"), str(tmp), "train", "--config", str(cfg), "--threads", "1")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return tmp, [torch.load(tmp / f"rank{r}.pt", weights_only=True) for r in (0, 1)]
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory):
+    """The recipe on one process of batch 8 (in this process), recorded."""
+    tmp = tmp_path_factory.mktemp("one")
+    trainer = Trainer(load_config(ddp_recipe(tmp, "one", batch=8)))
+    record = recorded(trainer)
+    trainer.run()
+    return record
+
+
+@POSIX
+@pytest.mark.slow
+def test_two_processes_keep_identical_parameters_and_train_on_distinct_crops(two_processes):
+    tmp, (r0, r1) = two_processes
+    assert (r0["world"], r0["step"], r1["step"], len(r0["loss"])) == (2, 8, 8, 12)
+    for name, value in r0["state"].items():  # bit for bit, the quantiles (outside DDP) included
+        assert torch.equal(value, r1["state"][name]), name
+    saved = torch.load(tmp / "two" / CHECKPOINT_NAME, weights_only=True)  # written by process 0 only
+    assert (saved["phase"], saved["step"], saved["world_size"], len(saved["torch_rng"])) == (2, 8, 2, 2)
+    assert all(torch.equal(v, r0["state"][k]) for k, v in saved["model"].items())
+    # and they trained: every parameter moved since the checkpoint at step 3 of phase 2
+    before = torch.load(tmp / "checkpoint-3.pt", weights_only=True)["model"]
+    from pacp_codec.models import ModulatedAutoencoder
+    from pacp_training.config import load_config as load
+
+    names = [n for n, _ in ModulatedAutoencoder(load(tmp / "two.yaml").model).named_parameters()]
+    assert any(n.endswith(".quantiles") for n in names)
+    assert all(not torch.equal(before[n], r0["state"][n]) for n in names)
+    assert all(not torch.equal(a, b) for a, b in zip(r0["x"], r1["x"]))  # each process its own crops
+    assert r0["loss"] == r1["loss"]  # the global batch's loss
+
+
+@POSIX
+@pytest.mark.slow
+def test_two_processes_of_batch_4_follow_one_process_of_batch_8(two_processes, one_process, tmp_path):
+    """Same crops and λ per global batch, bit for bit; the loss of every step within DDP_LOSS_RTOL."""
+    _, (r0, r1) = two_processes
+    assert len(one_process["loss"]) == 12
+    for i in range(12):
+        assert torch.equal(torch.cat([r0["x"][i], r1["x"][i]]), one_process["x"][i]), i
+        assert torch.equal(torch.cat([r0["lmbda"][i], r1["lmbda"][i]]), one_process["lmbda"][i]), i
+    gaps = [abs(a - b) / b for a, b in zip(r0["loss"], one_process["loss"])]
+    assert max(gaps) < DDP_LOSS_RTOL, gaps
+    # the tolerance tells runs apart: one process on other crops (other seeds) is far outside it
+    cfg = load_config(ddp_recipe(tmp_path, "other", batch=8))
+    for phase in cfg.phases:
+        phase.optim.seed += 10
+    other = Trainer(cfg)
+    record = recorded(other)
+    other.run()
+    assert max(abs(a - b) / b for a, b in zip(record["loss"], one_process["loss"])) > 10 * DDP_LOSS_RTOL
+
+
+@POSIX
+@pytest.mark.slow
+def test_a_two_process_checkpoint_resumed_by_one_process_continues_from_its_step(two_processes, one_process,
+                                                                                tmp_path, capsys):
+    """Saved at step 3 of phase 2 by 2 processes of batch 4, resumed by one of batch 8: it goes on from that
+    step, on the crops and λ the uninterrupted runs trained on (the generator is shared by the processes)."""
+    tmp, (r0, _) = two_processes
+    resumed = Trainer(load_config(ddp_recipe(tmp_path, "resumed", batch=8)), resume=str(tmp / "checkpoint-3.pt"))
+    assert (resumed.cfg.number, resumed.step, resumed.opt.state_dict()["state"][0]["step"]) == (2, 3, 3)
+    assert "saved by 2 process(es), resumed with 1 at step 3" in capsys.readouterr().out
+    record = recorded(resumed)
+    resumed.run()
+    assert resumed.step == 8 and len(record["loss"]) == 5
+    for i, j in enumerate(range(7, 12)):  # global steps 8 to 12 (phase 2's steps 4 to 8)
+        assert torch.equal(record["x"][i], one_process["x"][j]) and torch.equal(record["lmbda"][i], one_process["lmbda"][j])
+        for reference in (one_process["loss"][j], r0["loss"][j]):
+            assert abs(record["loss"][i] - reference) / reference < DDP_LOSS_RTOL, (i, record["loss"][i], reference)
+    saved = torch.load(tmp_path / "resumed" / CHECKPOINT_NAME, weights_only=True)
+    assert (saved["phase"], saved["step"], saved["world_size"]) == (2, 8, 1)
+
+
+@POSIX
+@pytest.mark.slow
+def test_pacp_train_nproc_resumes_a_one_process_run_on_two(tmp_path):
+    """`pacp train --nproc 2` (torchrun's agent in the command) continues a checkpoint of one process from its step;
+    only process 0 writes (one TensorBoard log)."""
+    cfg = write_config(tmp_path, log={"out": str(tmp_path / "one"), "ckpt_every": 2}, optim={"max_steps": 2},
                        data={"val": ""})
+    Trainer(load_config(cfg)).run()
     proc = subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
-         "-m", "pacp_cli", "train", "--config", str(cfg), "--threads", "1"],
+        [sys.executable, "-m", "pacp_cli", "train", "--nproc", "2", "--config", str(cfg), "--out", str(tmp_path / "two"),
+         "--resume", str(tmp_path / "one" / CHECKPOINT_NAME), "--max-steps", "4", "--threads", "1"],
         capture_output=True, text=True, timeout=300,
     )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "saved by 1 process(es), resumed with 2 at step 2" in proc.stdout
+    assert proc.stdout.count("model written to") == 1
+    state = torch.load(tmp_path / "two" / CHECKPOINT_NAME, weights_only=True)
+    assert (state["step"], state["world_size"], len(state["torch_rng"])) == (4, 2, 2)
+    assert len(list((tmp_path / "two" / "tb").glob("events.*"))) == 1
+
+
+@POSIX
+def test_torchrun_two_processes(tmp_path):
+    """The same entry point under a plain torchrun."""
+    cfg = write_config(tmp_path, log={"out": str(tmp_path / "ddp")}, optim={"max_steps": 4},
+                       data={"val": ""})
+    proc = torchrun("-m", "pacp_cli", "train", "--config", str(cfg), "--threads", "1")
     assert proc.returncode == 0, proc.stderr[-2000:]
     state = torch.load(tmp_path / "ddp" / CHECKPOINT_NAME, weights_only=True)
-    assert state["step"] == 4 and state["world_size"] == 2 and len(state["generator"]) == 2
+    assert state["step"] == 4 and state["world_size"] == 2 and len(state["torch_rng"]) == 2
+    assert isinstance(state["generator"], torch.Tensor)  # one for all processes
+
+
+@pytest.mark.parametrize("quantization", ["noise", "mixed"])
+def test_every_parameter_of_the_rd_loss_gets_a_gradient_at_every_step(tmp_path, quantization):
+    """Why DDP needs no find_unused_parameters: the R-D loss reaches every parameter of its optimiser, even with
+    every channel's rate gradient ramped to 0; it reaches no quantile (those are averaged apart)."""
+    trainer = Trainer(load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")},
+                                               optim={"quantization": quantization})))
+    x, lmbda = trainer._draw_batch(4)
+    for rate_grad in (None, torch.zeros(trainer.cfg.model.M)):
+        trainer.model.zero_grad(set_to_none=True)
+        out = trainer._forward(x, lmbda, rate_grad)
+        rate_distortion_loss(out, x, lmbda)["loss"].backward()
+        assert all(p.grad is not None for g in trainer.opt.param_groups for p in g["params"])
+        assert all(p.grad is None for g in trainer.aux_opt.param_groups for p in g["params"])
+
+
+def test_the_processes_parts_of_a_global_batch_are_one_process_batch(tmp_path):
+    cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")}))
+    one = Trainer(cfg)
+    x, lmbda = one._draw_batch(6)
+    parts = []
+    for rank in range(3):
+        trainer = Trainer(cfg)
+        trainer.world, trainer.rank = 3, rank  # as torchrun's 3 processes would have it, without them
+        parts.append(trainer._draw_batch(2))
+        assert trainer.generator.get_state().equal(one.generator.get_state())
+    assert torch.equal(torch.cat([p[0] for p in parts]), x) and torch.equal(torch.cat([p[1] for p in parts]), lmbda)
+
+
+def test_nproc_and_torchrun_errors(tmp_path, capsys, monkeypatch):
+    from pacp_cli.main import main
+
+    cfg = str(write_config(tmp_path))
+    assert main(["train", "--config", cfg, "--nproc", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "pacp train: error: --nproc must be a positive number of processes, got 0"
+    assert main(["train", "--config", cfg, "--nproc", "2", "--resume", str(tmp_path / "none.pt")]) == 2
+    assert capsys.readouterr().err.strip() == f"pacp train: error: --resume {tmp_path / 'none.pt'}: no such file"
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    assert main(["train", "--config", cfg, "--nproc", "2"]) == 2
+    assert "under torchrun" in capsys.readouterr().err
+
+    class OwnPass(Trainer):  # a training pass that bypasses DDP would never average its gradients
+        def _forward(self, x, lmbda, rate_grad):
+            return self.model(x, lmbda)
+
+    with pytest.raises(ConfigError, match="trains in one process only"):
+        OwnPass(load_config(cfg))
 
 
 def test_frames_then_fine_tune_from_weights(tmp_path):
