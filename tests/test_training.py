@@ -741,6 +741,7 @@ def test_pacp_train_nproc_resumes_a_one_process_run_on_two(tmp_path):
 
 
 @POSIX
+@pytest.mark.slow
 def test_torchrun_two_processes(tmp_path):
     """The same entry point under a plain torchrun."""
     cfg = write_config(tmp_path, log={"out": str(tmp_path / "ddp")}, optim={"max_steps": 4},
