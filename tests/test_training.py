@@ -79,6 +79,7 @@ def test_empty_data_folder_is_an_error(tmp_path):
         Trainer(cfg)
 
 
+@pytest.mark.slow
 def test_cli_reports_config_error_without_traceback(tmp_path):
     bad = write_config(tmp_path, optim={"max_stepz": 3})
     proc = subprocess.run(
@@ -209,6 +210,7 @@ def test_phases_give_the_steps_and_a_phase_range_must_lie_within_them(tmp_path):
         load_config(write_config(tmp_path), phases="2")
 
 
+@pytest.mark.slow
 def test_print_config_shows_the_resolved_recipe(tmp_path):
     path = write_recipe(tmp_path, [{"steps": 2, "precision": "bf16"}, {"steps": 3, "seed": 4, "widen": {"N": 24}}])
     proc = subprocess.run(
@@ -238,6 +240,7 @@ TINY_RECIPE = [
 ]
 
 
+@pytest.mark.slow
 def test_phases_run_in_order_with_their_settings_and_model_changes(tmp_path, monkeypatch):
     """Each phase trains with its own settings from the model the one before ended with, changed as
     the phase says at its start; each writes its model; part of the recipe run with --init from a
@@ -330,6 +333,7 @@ def test_a_revive_phase_revives_the_dead_channels_and_ramps_their_rate_in(tmp_pa
     assert (state["phase"], state["revived_channels"]) == (2, dead.tolist())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("crash_at", [5, 7], ids=["at-the-phase-boundary", "mid-phase"])
 def test_resume_mid_recipe_continues_exactly(tmp_path, monkeypatch, crash_at):
     """A recipe run killed after a checkpoint and resumed ends as an uninterrupted one: from the checkpoint
@@ -387,6 +391,7 @@ def _fixed_batch_loss(trainer: Trainer, lmbda: float = 0.01) -> float:
     return loss
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
 def test_training_lowers_the_loss(tmp_path, precision):
     cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")},
@@ -401,6 +406,7 @@ def test_training_lowers_the_loss(tmp_path, precision):
     assert any((tmp_path / "run" / "tb").iterdir())
 
 
+@pytest.mark.slow
 def test_ms_ssim_config_trains_and_validates_on_images_large_enough(tmp_path):
     """configs/msssim.yaml's loss, on a tiny model: the loss falls, validation skips an image too
     small for 5 MS-SSIM scales (whose NaN would stop any model becoming best.safetensors)."""
@@ -850,6 +856,7 @@ def test_frames_then_fine_tune_from_weights(tmp_path):
         Trainer(other, init=str(tmp_path / "base.safetensors"))
 
 
+@pytest.mark.slow
 def test_revive_gives_dead_channels_bits_without_changing_the_decoded_image(tmp_path):
     """pacp revive: dead latent channels get bits again, x̂ stays; no dead channel or a
     missing folder is a clean error; --centre moves only the dead channels' bias, to mean zero."""
