@@ -1,0 +1,218 @@
+"""RSU fine-tuning (``pacp finetune``, ``pacp apply``): the loss falls, the update reproduces the adapted model bit
+for bit, only the chosen parameters change, a foreign base is refused, bad frames and budgets get clear errors.
+
+A tiny model (configs/smoke.yaml's architecture) on two bundled dash-camera frames: each run takes a second or two.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pacp_codec.checkpoint import load_model, model_id, save_model
+from pacp_codec.codec import Codec
+from pacp_codec.errors import ConfigError, ImageError
+from pacp_codec.image import load_image, save_image
+from pacp_codec.lambda_table import LambdaTable, default_table_path
+from pacp_codec.models import MAEConfig, ModulatedAutoencoder
+from pacp_codec.update import UPDATE_NAME, UpdateError, apply_update, decode_update, read_update
+from pacp_training.finetune import SUMMARY_NAME, FineTuner, FineTuneSettings, finetune, load_frames
+from pacp_training.losses import rate_distortion_loss
+
+REPO = Path(__file__).resolve().parents[1]
+FRAMES = [REPO / "samples" / "dashcam_000.png", REPO / "samples" / "dashcam_060.png"]
+TINY = MAEConfig(N=16, M=24, hidden=16, lmbda_min=0.0018, lmbda_max=0.0932)
+
+
+def tiny_settings(**kw) -> FineTuneSettings:
+    return FineTuneSettings(**({"steps": 30, "crop": 64, "lr": 1e-3, "relative_step": 0.02, "lut_points": 3,
+                                "warmup_steps": 0} | kw))
+
+
+@pytest.fixture(scope="module")
+def base_file(tmp_path_factory) -> Path:
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("base") / "base.safetensors"
+    save_model(ModulatedAutoencoder(TINY), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def frames_dir(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("frames")
+    for f in FRAMES:
+        save_image(load_image(f), folder / f.name)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def tuned(base_file, frames_dir, tmp_path_factory) -> Path:
+    """An "all" fine-tuning of the tiny base: 30 steps on the two frames."""
+    out = tmp_path_factory.mktemp("tuned") / "run"
+    finetune(base_file, frames_dir, out, 2, tiny_settings())
+    return out
+
+
+def fixed_loss(model: ModulatedAutoencoder, lmbda: float = 0.01) -> float:
+    """The R-D loss (rounded latent) on fixed 64x64 crops of the frames."""
+    crops = [torch.from_numpy(load_image(f)[y : y + 64, x : x + 64].copy()).permute(2, 0, 1)
+             for f in FRAMES for y, x in ((0, 0), (100, 200), (200, 400))]
+    x = torch.stack(crops).float() / 255
+    lmbdas = torch.full((len(crops),), lmbda)
+    with torch.no_grad():
+        return float(rate_distortion_loss(model.eval()(x, lmbdas), x, lmbdas)["loss"])
+
+
+def test_a_few_steps_lower_the_loss_on_the_frames_and_write_every_output(tuned, base_file):
+    base, _ = load_model(base_file)
+    adapted, provenance = load_model(tuned / "model.safetensors")
+    assert fixed_loss(adapted) < 0.8 * fixed_loss(base)
+    summary = json.loads((tuned / SUMMARY_NAME).read_text())
+    assert summary["steps"] == 30 and summary["base_model_id"] == model_id(base).hex()
+    assert summary["adapted_model_id"] == model_id(adapted).hex() == summary["applied_model_id"]
+    assert 0 < summary["changed_weights"] <= summary["adapted_weights"] == sum(p.numel() for p in base.parameters())
+    assert summary["update_bytes"] == (tuned / UPDATE_NAME).stat().st_size
+    assert provenance["base_model_id"] == model_id(base).hex() and provenance["adapted_sets"] == ["all"]
+    table = LambdaTable.load(default_table_path(tuned / "model.safetensors"))
+    table.check_model(model_id(adapted).hex())
+    assert table.info["calibration"]["images"] == [f.name for f in FRAMES]
+    assert any((tuned / "tb").iterdir())
+    assert not (tuned / "checkpoint.pt").exists()
+
+
+def test_the_update_applied_to_the_base_decodes_bit_for_bit(tuned, base_file, tmp_path):
+    from pacp_cli.main import main
+
+    base, _ = load_model(base_file)
+    data = read_update(tuned / UPDATE_NAME)
+    applied = apply_update(base, data)
+    adapted, _ = load_model(tuned / "model.safetensors")
+    for name, value in adapted.state_dict().items():
+        assert value.numpy().tobytes() == applied.state_dict()[name].numpy().tobytes(), name
+    image = load_image(FRAMES[1])[:96, :128].copy()
+    a, b = Codec(adapted), Codec(applied)
+    for lmbda in (0.002, 0.05):
+        coded = a.compress(image, lmbda)
+        assert b.compress(image, lmbda) == coded
+        assert np.array_equal(b.decompress(coded), a.decompress(coded))
+
+    # the CLI verb: the same model, its λ table beside it; --bpp works with --checkpoint
+    out = tmp_path / "applied.safetensors"
+    assert main(["apply", str(tuned / UPDATE_NAME), "--out", str(out), "--checkpoint", str(base_file)]) == 0
+    assert model_id(load_model(out)[0]) == model_id(adapted)
+    table = LambdaTable.load(default_table_path(out))
+    assert table.bpps == LambdaTable.load(default_table_path(tuned / "model.safetensors")).bpps
+    save_image(image, tmp_path / "frame.png")
+    assert main(["encode", str(tmp_path / "frame.png"), str(tmp_path / "f.pacp"), "--checkpoint", str(out),
+                 "--bpp", str(table.bpp_range[0] * 1.2)]) == 0
+    assert Codec(adapted).decompress((tmp_path / "f.pacp").read_bytes()).shape == image.shape
+
+
+def test_an_update_for_another_base_or_a_corrupt_one_is_refused(tuned, base_file, tmp_path, capsys):
+    from pacp_cli.main import main
+
+    torch.manual_seed(1)
+    other = ModulatedAutoencoder(TINY)
+    data = read_update(tuned / UPDATE_NAME)
+    with pytest.raises(UpdateError, match="made for base model .* this base is"):
+        apply_update(other, data)
+    save_model(other, tmp_path / "other.safetensors")
+    assert main(["apply", str(tuned / UPDATE_NAME), "--out", str(tmp_path / "x.safetensors"),
+                 "--checkpoint", str(tmp_path / "other.safetensors")]) == 2
+    assert "made for base model" in capsys.readouterr().err and not (tmp_path / "x.safetensors").exists()
+    base, _ = load_model(base_file)
+    corrupt = bytearray(data)
+    corrupt[-5] ^= 0xFF
+    with pytest.raises(UpdateError):
+        apply_update(base, bytes(corrupt))
+    with pytest.raises(UpdateError, match="not a pacp update"):
+        decode_update(b"not an update at all, no", base)
+
+
+def test_adapting_only_the_decoder_leaves_the_encoder_and_entropy_model_bit_identical(base_file, frames_dir, tmp_path):
+    out = tmp_path / "dec"
+    summary = finetune(base_file, frames_dir, out, 2, tiny_settings(adapt=["decoder"], steps=8))
+    base, _ = load_model(base_file)
+    adapted, _ = load_model(out / "model.safetensors")
+    decoder = ("g_s.", "igdn.", "demodulation.")
+    changed = []
+    for name, value in adapted.state_dict().items():
+        same = value.numpy().tobytes() == base.state_dict()[name].numpy().tobytes()
+        if not name.startswith(decoder):
+            assert same, name
+        elif not same:
+            changed.append(name)
+    assert changed and summary["changed_weights"] > 0
+    update = decode_update(read_update(out / UPDATE_NAME), base)
+    assert update.sets == ["decoder"] and all(n.startswith(decoder) for n in update.tensors)
+    # the encoder side is untouched: the same latent, so the same file size at every λ
+    image = load_image(FRAMES[0])[:64, :64].copy()
+    assert len(Codec(adapted).compress(image, 0.01)) == len(Codec(base).compress(image, 0.01))
+
+
+def test_a_time_budget_ends_the_training_and_one_too_short_for_a_step_is_an_error(base_file, tmp_path):
+    frames, _ = load_frames(REPO / "samples", 2, start=2)
+    tuner = FineTuner(base_file, frames, tmp_path / "b", tiny_settings(steps=None, budget_s=1.5))
+    tuner.run()
+    assert 1 <= tuner.step < 10**6 and tuner.timing["wall_s"] < 1.5 + 5
+    with pytest.raises(ConfigError, match="too short for one training step"):
+        FineTuner(base_file, frames, tmp_path / "c", tiny_settings(steps=None, budget_s=1e-4)).run()
+
+
+def test_unreadable_or_short_videos_and_mixed_frame_sizes_are_clear_errors(tmp_path):
+    import cv2
+
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"\x00\x01 not a video" * 100)
+    with pytest.raises(ImageError, match="not a video OpenCV can read"):
+        load_frames(bad, 8)
+    with pytest.raises(ImageError, match="no such video file or folder"):
+        load_frames(tmp_path / "missing", 8)
+    short = tmp_path / "short.avi"
+    writer = cv2.VideoWriter(str(short), cv2.VideoWriter_fourcc(*"MJPG"), 10, (96, 80))
+    for i in range(3):
+        writer.write(np.full((80, 96, 3), 40 * i, np.uint8))
+    writer.release()
+    assert len(load_frames(short, 3)[0]) == 3
+    with pytest.raises(ImageError, match="fewer than needed"):
+        load_frames(short, 8)
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    save_image(np.zeros((80, 96, 3), np.uint8), mixed / "a.png")
+    save_image(np.zeros((64, 96, 3), np.uint8), mixed / "b.png")
+    with pytest.raises(ImageError, match="frames of different sizes"):
+        load_frames(mixed, 2)
+    with pytest.raises(ImageError, match="fewer than the 3 asked for"):
+        load_frames(mixed, 3)
+
+
+def test_cli_errors_are_one_line_exit_2_and_write_nothing(tmp_path, capsys):
+    from pacp_cli.main import main
+
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"garbage" * 50)
+    cases = [
+        (["--frames", str(REPO / "samples"), "--num-frames", "2", "--adapt", "decoder,wheels"], "unknown parameter set"),
+        (["--frames", str(REPO / "samples"), "--num-frames", "9"], "fewer than the 9 asked for"),
+        (["--frames", str(bad), "--num-frames", "8"], "not a video OpenCV can read"),
+    ]
+    for extra, message in cases:
+        assert main(["finetune", "--out", str(tmp_path / "o"), *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("pacp finetune: error: ") and message in err and err.count("\n") == 1
+        assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_the_command_reports_an_unreadable_video_without_traceback(tmp_path):
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"garbage" * 50)
+    proc = subprocess.run([sys.executable, "-m", "pacp_cli", "finetune", "--frames", str(bad), "--num-frames", "8",
+                           "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 2 and "not a video OpenCV can read" in proc.stderr and "Traceback" not in proc.stderr
