@@ -162,7 +162,8 @@ def test_a_time_budget_ends_the_training_and_one_too_short_for_a_step_is_an_erro
     tuner.run()
     assert 1 <= tuner.step < 10**6 and tuner.timing["wall_s"] < 1.5 + 5
     with pytest.raises(ConfigError, match="too short for one training step"):
-        FineTuner(base_file, frames, tmp_path / "c", tiny_settings(steps=None, budget_s=1e-4)).run()
+        finetune(base_file, REPO / "samples", tmp_path / "c", 2, tiny_settings(steps=None, budget_s=1e-4), start=2)
+    assert not (tmp_path / "c").exists()
 
 
 def test_unreadable_or_short_videos_and_mixed_frame_sizes_are_clear_errors(tmp_path):

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -282,11 +283,16 @@ def finetune(base_path: str | os.PathLike, source: str | os.PathLike, out: str |
     previous = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)
+    created = not out.exists()
     try:
         described = f"{recorded_path(source)}: {', '.join(names) if len(names) <= 4 else names[0] + ' ... ' + names[-1]}"
         tuner = FineTuner(base_path, frames, out, settings, source=described)
         out.mkdir(parents=True, exist_ok=True)
         model_path = tuner.run()
         return tuner.finish(model_path, names, threads)
+    except BaseException:
+        if created and out.is_dir():  # a folder this call made (its TensorBoard log at most): leave nothing behind
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     finally:
         torch.set_num_threads(previous)
