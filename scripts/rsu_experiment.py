@@ -30,7 +30,6 @@ import math
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -385,5 +384,4 @@ if __name__ == "__main__":
     sys.path.insert(0, str(REPO))
     from pacp_cli.main import run_guarded
 
-    with warnings.catch_warnings():
-        sys.exit(run_guarded("rsu_experiment", main))
+    sys.exit(run_guarded("rsu_experiment", main))
