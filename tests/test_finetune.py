@@ -156,6 +156,7 @@ def test_adapting_only_the_decoder_leaves_the_encoder_and_entropy_model_bit_iden
     assert len(Codec(adapted).compress(image, 0.01)) == len(Codec(base).compress(image, 0.01))
 
 
+@pytest.mark.slow
 def test_a_time_budget_ends_the_training_and_one_too_short_for_a_step_is_an_error(base_file, tmp_path):
     frames, _ = load_frames(REPO / "samples", 2, start=2)
     tuner = FineTuner(base_file, frames, tmp_path / "b", tiny_settings(steps=None, budget_s=1.5))
