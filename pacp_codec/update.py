@@ -259,8 +259,7 @@ def apply_update(base: ModulatedAutoencoder, update: Update | bytes) -> Modulate
 
 
 def fresh_copy(model: ModulatedAutoencoder) -> ModulatedAutoencoder:
-    """A new model with ``model``'s weights (float32, on the CPU). Not ``copy.deepcopy``: CompressAI's entropy
-    models pickle their coder by name, so a deep copy would lose :class:`~pacp_codec.entropy.IsolatedEntropyCoder`."""
+    """A new model with ``model``'s weights, detached, on the CPU, whatever device and training state ``model`` is in."""
     with torch.random.fork_rng(devices=[]):  # the throw-away initial weights draw nothing from the caller's generator
         copied = ModulatedAutoencoder(model.config)
     copied.load_state_dict({k: v.detach().cpu() for k, v in model.state_dict().items()})
