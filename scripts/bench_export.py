@@ -33,19 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-KODIM01 = REPO.parent / "shared" / "data" / "kodak" / "kodim01.png"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_codec import KODIM01, REPO, median_time  # noqa: E402  (the codec benchmark's test image and timer)
+
 warnings.filterwarnings("ignore")
-
-
-def median_time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def load_768x512(path: str | None) -> tuple[np.ndarray, str]:
