@@ -87,7 +87,8 @@ def _tracked_files() -> list[Path]:
 
 
 def test_machine_path_pattern():
-    for text in ('"/work/main/x"', "--out /tmp/ev", "`/home/a/b`", '"C:\\\\Users\\\\a"', "D:/data"):
+    folders = ("work", "home", "tmp", "root", "Users", "mnt", "media", "scratch", "private")
+    for text in [f'"/{f}/a/x"' for f in folders] + [f"--out /{folders[2]}/ev", '"C:\\\\a\\\\b"', "D:/data"]:
         assert MACHINE_PATH.search(text), text
     for text in ("../shared/data/kodak", "runs/v2s27", "https://github.com/tmp/x", "shared/data/tmp/x", "a:b", "/usr/bin/env"):
         assert not MACHINE_PATH.search(text), text
