@@ -32,6 +32,7 @@ import json
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -210,8 +211,8 @@ def bench_training(config: Path, train_data: str | None, steps: int, precision: 
     from pacp_training.config import load_config
     from pacp_training.train import Trainer
 
-    overrides = {"optim.max_steps": steps, "log.out": "/tmp/pacp_bench_train", "data.val": "",
-                 "optim.precision": precision}
+    overrides = {"optim.max_steps": steps, "log.out": tempfile.mkdtemp(prefix="pacp_bench_train_"), "data.val": "",
+                 "optim.precision": precision, "optim.warmup_steps": 0}
     if train_data:
         overrides["data.train"] = train_data
     last = len(load_config(config).phases)
@@ -221,8 +222,9 @@ def bench_training(config: Path, train_data: str | None, steps: int, precision: 
     t = trainer.timing
     return {
         "train_steps": t["steps"], "train_steps_per_s": t["steps"] / t["wall_s"],
-        "train_overhead_share": 1 - t["model_s"] / t["wall_s"], "batch": cfg.optim.batch_size,
-        "crop": cfg.data.crop, "precision": precision, "config": str(config), "phase": last, "N": cfg.model.N,
+        "train_overhead_share": 1 - t["model_s"] / t["wall_s"], "batch": cfg.run_phases[0].optim.batch_size,
+        "crop": cfg.run_phases[0].data.crop, "precision": precision, "config": str(config), "phase": last,
+        "N": trainer.model.config.N,
     }
 
 

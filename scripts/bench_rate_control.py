@@ -8,7 +8,7 @@ and worst relative error |achieved - requested| / requested on bpp, how many
 exact-mode files met the 2 % budget, and the time per image of each mode.
 
     python scripts/bench_rate_control.py --data ../shared/data/kodak
-    python scripts/bench_rate_control.py --data samples --lut /tmp/lut.json --limit 2   # a quick check
+    python scripts/bench_rate_control.py --data samples --lut out/lut.json --limit 2   # a quick check
 
 Without ``--lut`` the table beside the checkpoint is used. Use a data set the
 table was not calibrated on (the shipped table: CID22 val; benchmark: Kodak).

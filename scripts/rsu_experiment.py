@@ -19,7 +19,7 @@ continues where it stopped; ``--out`` gets ``experiment.json``, and the tables
 are printed as Markdown.
 
     nohup .venv/bin/python scripts/rsu_experiment.py > runs/rsu_experiment.log 2>&1 &
-    python scripts/rsu_experiment.py --quick --work /tmp/rsuq --out /tmp/rsuq/out   # a smoke run (minutes)
+    python scripts/rsu_experiment.py --quick --work runs/rsuq --out runs/rsuq/out   # a smoke run (minutes)
 """
 
 from __future__ import annotations
