@@ -4,7 +4,7 @@
     .venv/bin/python scripts/bench_export.py [--export DIR] [--image IMG] [--repeats N] [--threads N]
 
 One 768x512 image (default: Kodak kodim01 when ../shared/data is present,
-else a bundled sample tiled to 768x512) is encoded and decoded, median of
+else a bundled sample resized to 768x512, as in bench_codec.py) is encoded and decoded, median of
 ``--repeats`` runs after a warm-up, by
 
 * ``eager``: :class:`~pacp_codec.codec.Codec` in fp32 (what ``pacp encode/decode
@@ -34,21 +34,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_codec import KODIM01, REPO, median_time  # noqa: E402  (the codec benchmark's test image and timer)
+from bench_codec import KODIM01, REPO, load_768x512, median_time  # noqa: E402  (the codec benchmark's test image and timer)
 
 warnings.filterwarnings("ignore")
-
-
-def load_768x512(path: str | None) -> tuple[np.ndarray, str]:
-    from pacp_codec.image import load_image
-
-    if path:
-        return load_image(path), path
-    if KODIM01.is_file():
-        return load_image(KODIM01), "shared/data/kodak/kodim01.png"
-    tile = load_image(REPO / "samples" / "dashcam_000.png")
-    reps = (-(-512 // tile.shape[0]), -(-768 // tile.shape[1]), 1)
-    return np.ascontiguousarray(np.tile(tile, reps)[:512, :768]), "samples/dashcam_000.png tiled to 768x512"
 
 
 def folder_sizes(folder: Path) -> dict[str, int]:
@@ -107,7 +95,7 @@ def main() -> int:
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--export", help="an export folder (default: export the shipped model to a temporary folder)")
-    p.add_argument("--image", help="the image (default: kodim01, else a sample tiled to 768x512)")
+    p.add_argument("--image", help="the image (default: kodim01, else a sample resized to 768x512)")
     p.add_argument("--lmbda", type=float, default=0.01)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--threads", type=int, default=1, help="PyTorch threads (default 1)")
@@ -115,7 +103,8 @@ def main() -> int:
                    help="also time each command as a fresh process, median of N runs (default 3; 0: not)")
     args = p.parse_args()
 
-    image, name = load_768x512(args.image)
+    image = load_768x512(args.image)
+    name = args.image or ("shared/data/kodak/kodim01.png" if KODIM01.is_file() else "samples/dashcam_000.png resized to 768x512")
     h, w = image.shape[:2]
     print(f"image: {name} ({w}x{h}), λ={args.lmbda:g}, {args.threads} PyTorch thread(s), median of {args.repeats} runs; "
           f"torch {torch.__version__}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")

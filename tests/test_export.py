@@ -31,6 +31,11 @@ REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.filterwarnings(r"ignore:`torch\.jit\.\w+` is deprecated:FutureWarning")
 
 
+
+def recrc(d: bytes) -> bytes:
+    """``d`` with its CRC-32 trailer recomputed, so that a damaged header passes the checksum."""
+    return d[:-4] + struct.pack(">I", zlib.crc32(d[:-4]))
+
 def _jit_roundtrip(module):
     buffer = io.BytesIO()
     torch.jit.save(torch.jit.script(module), buffer)
@@ -133,9 +138,6 @@ def test_bitstream_is_pacps(scripts, codec, sample_image):
     fields = (header.model_id, header.lmbda, header.height, header.width, header.pad_bottom, header.pad_right)
     assert decode.unpack(data, bitstream.STRIDE) == (fields, streams)
     assert decode.pack(*fields, streams) == data
-
-    def recrc(d: bytes) -> bytes:
-        return d[:-4] + struct.pack(">I", zlib.crc32(d[:-4]))
 
     damaged = [b"", data[:3], b"JUNK" + data[4:], data[:20], data[:-1], data + b"\0", data[:-1] + b"\1",
                recrc(data[:4] + b"\x07" + data[5:]), recrc(data[:5] + b"\x01" + data[6:]),
@@ -335,9 +337,6 @@ def test_standalone_decoder_refuses_damaged_and_foreign_files(export_dir, codec,
     from pacp_codec.codec import Codec
 
     data = codec.compress(sample_image[:48, :64], 0.01)
-
-    def recrc(d: bytes) -> bytes:
-        return d[:-4] + struct.pack(">I", zlib.crc32(d[:-4]))
 
     header, streams = bitstream.unpack(data, bitstream.STRIDE)
     rng = np.random.default_rng(3)
