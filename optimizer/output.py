@@ -63,6 +63,7 @@ LUT_UNITS = {
     "lmbda": "1 (the codec's R-D trade-off λ = G(r_codec) from the λ table)",
     "r_codec": "1 (compressed bits / raw 8-bit RGB bits = bpp / 24: the ratio the codec aims at)",
     "clamped": "bool (r outside the table's ratio range; r_codec is the nearest end)",
+    "psnr_predicted": "dB (mean PSNR of the table's calibration images at r_codec; null for a table without PSNR)",
     "lut.bpp_range": "bits per pixel",
 }
 
@@ -137,7 +138,8 @@ def _chosen(problem: Problem, alloc: Allocation) -> list:
 
 
 def codec_rates(table: LambdaTable, r: np.ndarray) -> list[dict]:
-    """Per link: the λ the codec uses for ratio ``r`` (G(r) of the table), the ratio it aims at, and whether r was clamped.
+    """Per link: the λ the codec uses for ratio ``r`` (G(r) of the table), the ratio it aims at, whether r was
+    clamped, and the mean PSNR the table predicts at that ratio (None for a table without PSNR).
 
     The optimiser's r (compressed / raw size of the sender's data) and the
     codec's (bpp / 24 of an 8-bit RGB image) are the same quantity. A ratio
@@ -151,10 +153,12 @@ def codec_rates(table: LambdaTable, r: np.ndarray) -> list[dict]:
         warnings.simplefilter("ignore", RateTargetWarning)
         for ratio in r:
             if not math.isfinite(ratio):
-                out.append({"lmbda": None, "r_codec": None, "clamped": None})
+                out.append({"lmbda": None, "r_codec": None, "clamped": None, "psnr_predicted": None})
                 continue
             bpp, clamped = table.clamp_bpp(bpp_from_ratio(float(ratio)))
-            out.append({"lmbda": json_number(table.lmbda_for_bpp(bpp), 12), "r_codec": json_number(ratio_from_bpp(bpp)), "clamped": clamped})
+            quality = table.psnr_for_bpp(bpp)
+            out.append({"lmbda": json_number(table.lmbda_for_bpp(bpp), 12), "r_codec": json_number(ratio_from_bpp(bpp)),
+                        "clamped": clamped, "psnr_predicted": None if quality is None else json_number(quality, 4)})
     return out
 
 
@@ -168,7 +172,8 @@ def lut_summary(table: LambdaTable, links: list[dict]) -> dict:
         "selected_links": len(flags), "clamped_links": sum(flags),
         "definition": "r = compressed bits / raw bits; for the codec raw = 24 bits per pixel of 8-bit RGB, so r = bpp / 24; "
                       "lmbda = G(r_codec), interpolated in (log λ, log bpp); a ratio outside ratio_range is clamped to its "
-                      "nearest end (clamped = true). Encode with the model model_id: λ is meaningless for another model",
+                      "nearest end (clamped = true); psnr_predicted: the mean PSNR (dB) of the table's calibration images at r_codec. "
+                      "Encode with the model model_id: λ is meaningless for another model",
     }
 
 

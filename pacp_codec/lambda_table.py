@@ -13,10 +13,20 @@ Definitions, the same everywhere in the project:
   = bpp / 24 (:func:`ratio_from_bpp`, :func:`bpp_from_ratio`).
 
 The table stores, for a grid of λ over the model's trained range, the mean bpp
-over the calibration images. It is kept strictly increasing (a measured point
-that does not raise the rate is dropped, with a warning, when the table is
-built) and is interpolated piecewise linearly in (log λ, log bpp), so both
-directions - λ → bpp and bpp (or r) → λ - are exact inverses of each other.
+and the mean PSNR of the decoded files over the calibration images, and is
+interpolated piecewise linearly in (log λ, log bpp), so both directions - λ →
+bpp and bpp (or r) → λ - are exact inverses of each other.
+
+It offers only the rates that buy quality (:func:`efficient_points`, applied
+when the table is built): a measured point is left out when it does not raise
+the rate, when it does not raise the PSNR, when it lies under the upper
+concave hull of (bpp, PSNR) (a mix of its neighbours gives more quality at its
+rate: the convex part of the R-D curve, in distortion terms), and from the
+first step up the hull that buys less than ``min_gain`` dB per bpp
+(:data:`MIN_GAIN_DB_PER_BPP`, 1 dB: 0.1 dB for 0.1 bpp more) to the top. The
+table's ends are therefore the range that rate control (``--ratio``,
+``--bpp``, frame budgets) and the optimiser's codec-coupled ratios use; an
+explicit λ may still be anything in the model's trained range.
 
 Rate targeting with the table (one encode at λ = G(r), or a per-image search
 of λ) is :mod:`pacp_codec.rate_control`; this module is what the optimiser
@@ -38,6 +48,9 @@ from .fileio import atomic_write_text
 
 #: Raw bits per pixel of an 8-bit RGB image: the denominator of the compression ratio.
 RAW_BITS_PER_PIXEL = 24
+#: A step up the table must buy at least this much PSNR per bpp (dB/bpp); the steps above the first
+#: that buys less are cut (:func:`efficient_points`).
+MIN_GAIN_DB_PER_BPP = 1.0
 LUT_FORMAT = "pacp-lut"
 LUT_VERSION = 1
 
@@ -92,26 +105,91 @@ def _interp(x: float, xs: list[float], ys: list[float]) -> float:
 
 
 @dataclass(frozen=True)
+class MeasuredPoint:
+    """One λ of a table's grid as measured: mean bpp and mean PSNR (dB) over the calibration images."""
+
+    lmbda: float
+    bpp: float
+    psnr: float
+
+
+def efficient_points(measured: list[MeasuredPoint], min_gain: float | None = MIN_GAIN_DB_PER_BPP
+                     ) -> tuple[list[MeasuredPoint], list[tuple[MeasuredPoint, str]]]:
+    """The points of ``measured`` (in increasing λ) a table offers, and the others with the reason each was left out.
+
+    In order: a point that does not raise the rate or the PSNR over the last
+    kept one; a point under the upper concave hull of (bpp, PSNR); then, up the
+    hull, the first point whose step from the one before buys less than
+    ``min_gain`` dB per bpp, and every point after it (the hull's steps buy less
+    and less). ``min_gain = 0`` keeps every step that buys quality;
+    ``min_gain = None`` judges the rate alone (every point that raises it),
+    for a model whose quality is not yet worth judging.
+    """
+    if min_gain is not None and (min_gain < 0 or not math.isfinite(min_gain)):
+        raise ValueError(f"min_gain must be a finite number >= 0 dB per bpp, got {min_gain!r}")
+    kept: list[MeasuredPoint] = []
+    dropped: list[tuple[MeasuredPoint, str]] = []
+    for p in sorted(measured, key=lambda p: p.lmbda):
+        if kept and p.bpp <= kept[-1].bpp:
+            dropped.append((p, f"rate does not rise (λ={kept[-1].lmbda:.4g} gives {kept[-1].bpp:.4f} bpp)"))
+        elif min_gain is None:
+            kept.append(p)
+        elif kept and p.psnr <= kept[-1].psnr:
+            dropped.append((p, f"PSNR does not rise (λ={kept[-1].lmbda:.4g} gives {kept[-1].psnr:.3f} dB)"))
+        else:
+            kept.append(p)
+    if min_gain is None:
+        return kept, dropped
+    hull: list[MeasuredPoint] = []
+    for p in kept:  # monotone chain: pop the last point while it lies on or under the chord to p
+        while len(hull) >= 2 and _gain(hull[-2], p) >= _gain(hull[-2], hull[-1]):
+            q = hull.pop()
+            dropped.append((q, f"under the R-D hull (λ={hull[-1].lmbda:.4g} and λ={p.lmbda:.4g} mixed give more PSNR at its rate)"))
+        hull.append(p)
+    for i in range(1, len(hull)):
+        gain = _gain(hull[i - 1], hull[i])
+        if gain < min_gain:
+            dropped.append((hull[i], f"the step up from {hull[i - 1].bpp:.4f} bpp buys {gain:.3f} dB per bpp, "
+                                     f"less than {min_gain:g}"))
+            dropped += [(q, f"above the cut at λ={hull[i].lmbda:.4g}") for q in hull[i + 1:]]
+            hull = hull[:i]
+            break
+    dropped.sort(key=lambda d: d[0].lmbda)
+    return hull, dropped
+
+
+def _gain(a: MeasuredPoint, b: MeasuredPoint) -> float:
+    """PSNR bought per bpp from ``a`` to ``b`` (dB/bpp)."""
+    return (b.psnr - a.psnr) / (b.bpp - a.bpp)
+
+
+@dataclass(frozen=True)
 class LambdaTable:
     """G(r): a strictly increasing table of (λ, mean bpp) for one model, interpolated in log-log.
 
     ``model_id`` is the hex identity of the model it was measured with
-    (:func:`pacp_codec.checkpoint.model_id`); ``info`` records how it was measured.
+    (:func:`pacp_codec.checkpoint.model_id`); ``psnrs`` the mean PSNR (dB) at
+    each point, when it was measured; ``info`` records how it was measured.
     """
 
     model_id: str
     lmbdas: tuple[float, ...]
     bpps: tuple[float, ...]
+    psnrs: tuple[float, ...] | None = None
     info: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         if len(self.lmbdas) != len(self.bpps) or len(self.lmbdas) < 2:
             raise LutError(f"a λ table needs at least 2 (λ, bpp) points, got {len(self.lmbdas)} λ and {len(self.bpps)} bpp")
+        if self.psnrs is not None and len(self.psnrs) != len(self.lmbdas):
+            raise LutError(f"λ table: {len(self.psnrs)} PSNR values for {len(self.lmbdas)} points")
         for name, values in (("λ", self.lmbdas), ("bpp", self.bpps)):
             if not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in values):
                 raise LutError(f"λ table: every {name} must be a positive number")
             if any(b <= a for a, b in zip(values, values[1:])):
                 raise LutError(f"λ table: {name} values must be strictly increasing")
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in self.psnrs or ()):
+            raise LutError("λ table: every PSNR must be a finite number")
         object.__setattr__(self, "_log_l", [math.log(v) for v in self.lmbdas])
         object.__setattr__(self, "_log_b", [math.log(v) for v in self.bpps])
 
@@ -142,6 +220,14 @@ class LambdaTable:
         """Compression ratio r = bpp / 24 the table predicts at ``lmbda``."""
         return ratio_from_bpp(self.bpp_for_lmbda(lmbda))
 
+    def psnr_for_bpp(self, bpp: float) -> float | None:
+        """Mean PSNR (dB) the table predicts at ``bpp`` (linear in log bpp; clamped to the table's range,
+        silently), or None for a table without PSNR."""
+        if self.psnrs is None:
+            return None
+        lo, hi = self.bpp_range
+        return _interp(math.log(min(max(positive(bpp, "bpp"), lo), hi)), self._log_b, list(self.psnrs))
+
     def clamp_bpp(self, bpp: float) -> tuple[float, bool]:
         """``bpp`` clamped to the table's range, and whether it had to be (with a warning that says so)."""
         bpp = positive(bpp, "target bpp")
@@ -150,7 +236,7 @@ class LambdaTable:
         if _inside(bpp, lo, hi):
             return clamped, False
         warnings.warn(
-            f"target {bpp:.4g} bpp (r={ratio_from_bpp(bpp):.4g}) is outside the model's range "
+            f"target {bpp:.4g} bpp (r={ratio_from_bpp(bpp):.4g}) is outside the range the model's λ table offers "
             f"[{lo:.4g}, {hi:.4g}] bpp (r in [{ratio_from_bpp(lo):.4g}, {ratio_from_bpp(hi):.4g}]); "
             f"clamped to {clamped:.4g} bpp",
             RateTargetWarning, stacklevel=3,
@@ -182,8 +268,11 @@ class LambdaTable:
             "version": LUT_VERSION,
             "model_id": self.model_id,
             "definition": "bpp = 8 * bytes of the whole .pacp file / (H * W); compression ratio r = bpp / 24; "
-                          "bpp is the mean over the calibration images; interpolation is linear in (log λ, log bpp)",
-            "points": [{"lmbda": l, "bpp": b, "ratio": ratio_from_bpp(b)} for l, b in zip(self.lmbdas, self.bpps)],
+                          "bpp and PSNR (RGB, peak 255, of the decoded file) are means over the calibration images; "
+                          "interpolation is linear in (log λ, log bpp); the points are the rates that buy quality "
+                          "(see 'cut')",
+            "points": [{"lmbda": l, "bpp": b, "ratio": ratio_from_bpp(b)} | ({} if q is None else {"psnr": q})
+                       for l, b, q in zip(self.lmbdas, self.bpps, self.psnrs or [None] * len(self.lmbdas))],
             **info,
         }
 
@@ -214,5 +303,6 @@ class LambdaTable:
             model_id=str(data["model_id"]),
             lmbdas=tuple(float(p["lmbda"]) for p in points),
             bpps=tuple(float(p["bpp"]) for p in points),
+            psnrs=tuple(float(p["psnr"]) for p in points) if all("psnr" in p for p in points) else None,
             info={k: v for k, v in data.items() if k not in skip} | {"path": str(path)},
         )

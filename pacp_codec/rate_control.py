@@ -8,18 +8,20 @@ of :mod:`pacp_codec.lambda_table`.
   images like the calibration set.
 * **exact mode** (``exact=True``): a per-image bisection on the continuous λ,
   in log λ, that stops as soon as the file is within ``tolerance`` (2 %) of
-  the byte budget ``bpp · H · W / 8``; when no λ of the model's range gets
-  there it returns the closest size it found and says so.
+  the byte budget ``bpp · H · W / 8``; when no λ of the range gets there it
+  returns the closest size it found and says so.
 * **a budget never to exceed** (:func:`compress_to_budget`, what ``pacp
   pipeline`` uses: a frame must fit its link): exact mode takes the largest λ
   whose file is at most the budget, within 3 % under it; table mode encodes at
   G(r) and, when that file is over the budget, corrects from the measured size
   until it fits.
 
-A target outside the range (of the table in table mode, of what the model can
-produce for the image in exact mode) is clamped to the nearest achievable point
-and reported by a :class:`~pacp_codec.lambda_table.RateTargetWarning`, never
-silently. :func:`build_table` measures a model's table (``pacp lut``).
+No search goes above the top of the model's table (:func:`search_range`), the
+last rate that buys quality; only without a table (exact mode) does it use the
+model's whole trained range. A target outside the range (of the table in
+table mode, of what the range can produce for the image in exact mode) is
+clamped to the nearest achievable point and reported by a
+:class:`~pacp_codec.lambda_table.RateTargetWarning`, never silently. :func:`build_table` measures a model's table (``pacp lut``).
 """
 
 from __future__ import annotations
@@ -33,14 +35,18 @@ from dataclasses import dataclass
 from .bitstream import bits_per_pixel
 from .codec import Codec
 from .lambda_table import (
+    MIN_GAIN_DB_PER_BPP,
     LambdaTable,
     LutError,
+    MeasuredPoint,
     RateTargetWarning,
     bpp_from_ratio,
     default_table_path,
+    efficient_points,
     positive,
     ratio_from_bpp,
 )
+from .metrics import psnr
 
 #: Exact mode's default tolerance on the byte budget (relative).
 EXACT_TOLERANCE = 0.02
@@ -50,13 +56,18 @@ EXACT_MAX_ENCODES = 16
 EXACT_FIRST_STEP = 0.25
 
 
-def build_table(codec: Codec, images, lmbdas: list[float], progress=None, **info) -> LambdaTable:
-    """Measures mean real bpp over ``images`` at each λ and returns the monotone table.
+def build_table(codec: Codec, images, lmbdas: list[float], progress=None, min_gain: float | None = MIN_GAIN_DB_PER_BPP,
+                **info) -> LambdaTable:
+    """Measures mean real bpp and PSNR over ``images`` at each λ and returns the table of the rates that buy quality.
 
-    ``images`` are (H, W, 3) uint8 arrays; ``progress`` (optional) is called once
-    per encode. Points whose rate does not exceed the previous kept point are
-    dropped with a warning (the interim or an under-trained model may be
-    non-monotone); ``info`` is stored in the table (e.g. the calibration folder).
+    ``images`` are (H, W, 3) uint8 arrays; each is encoded at every λ and the
+    file decoded for its PSNR; ``progress`` (optional) is called once per
+    image and λ. :func:`~pacp_codec.lambda_table.efficient_points` with
+    ``min_gain`` (dB per bpp) decides which points the table offers; the others
+    are listed in its ``cut`` with the reason, and a point left out for not
+    raising the rate or the PSNR is also warned about (an under-trained model
+    may be non-monotone). ``info`` is stored in the table (e.g. the calibration
+    folder).
     """
     images = list(images)
     if not images:
@@ -66,31 +77,47 @@ def build_table(codec: Codec, images, lmbdas: list[float], progress=None, **info
         raise LutError("a λ table needs at least 2 distinct λ")
     measured = []
     for lmbda in lmbdas:
-        total = 0.0
+        rate = quality = 0.0
         for image in images:
-            total += bits_per_pixel(codec.compress(image, lmbda), *image.shape[:2])
+            data = codec.compress(image, lmbda)
+            rate += bits_per_pixel(data, *image.shape[:2])
+            quality += psnr(image, codec.decompress(data))
             if progress is not None:
                 progress()
-        measured.append((lmbda, total / len(images)))
-    kept, dropped = [measured[0]], []
-    for lmbda, bpp in measured[1:]:
-        (kept if bpp > kept[-1][1] else dropped).append((lmbda, bpp))
-    if dropped:
-        warnings.warn(
-            "rate does not increase with λ at " + ", ".join(f"λ={l:.4g} ({b:.4f} bpp)" for l, b in dropped)
-            + "; those points are left out of the table", stacklevel=2,
-        )
+        measured.append(MeasuredPoint(lmbda, rate / len(images), quality / len(images)))
+    kept, dropped = efficient_points(measured, min_gain)
+    if len(kept) < 2:
+        raise LutError(f"only {len(kept)} of the {len(measured)} measured λ raise the rate and buy quality "
+                       f"({', '.join(f'{p.bpp:.4f} bpp / {p.psnr:.2f} dB' for p in measured)}): no λ table for this model")
+    not_monotone = [(p, why) for p, why in dropped if "does not rise" in why]
+    if not_monotone:
+        warnings.warn("points left out of the λ table as the model is not monotone there: "
+                      + "; ".join(f"λ={p.lmbda:.4g} ({p.bpp:.4f} bpp, {p.psnr:.3f} dB): {why}" for p, why in not_monotone),
+                      stacklevel=2)
     return LambdaTable(
         model_id=codec.model_id.hex(),
-        lmbdas=tuple(l for l, _ in kept),
-        bpps=tuple(b for _, b in kept),
+        lmbdas=tuple(p.lmbda for p in kept),
+        bpps=tuple(p.bpp for p in kept),
+        psnrs=tuple(p.psnr for p in kept),
         info={
             "lmbda_range": list(codec.lmbda_range),
             "calibration_images": len(images),
-            "measured": [{"lmbda": l, "bpp": b} for l, b in measured],
+            "measured": [{"lmbda": p.lmbda, "bpp": p.bpp, "psnr": p.psnr} for p in measured],
+            "cut": {"min_gain_db_per_bpp": min_gain,
+                    "left_out": [{"lmbda": p.lmbda, "bpp": p.bpp, "psnr": p.psnr, "why": why} for p, why in dropped]},
             **info,
         },
     )
+
+
+def search_range(codec: Codec, table: LambdaTable | None) -> tuple[float, float]:
+    """The λ range a rate search may use, as float32 values the codec accepts: from the model's smallest λ
+    (a smaller file always helps a budget) to the table's top, the last rate that buys quality; without a
+    table, the model's whole trained range."""
+    lo, hi = codec.lmbda_range
+    if table is not None:
+        hi = min(hi, table.lmbda_range[1])
+    return codec.check_lmbda(lo), codec.check_lmbda(hi)
 
 
 @dataclass(frozen=True)
@@ -131,20 +158,21 @@ class RateResult:
         return f"exact mode: {head}, {verdict} after {self.encodes} encode{'s' if self.encodes > 1 else ''}"
 
 
-def _exact_search(codec: Codec, image, budget: float, tolerance: float, first_lmbda: float | None) -> tuple[bytes, float, int, bool]:
+def _exact_search(codec: Codec, image, budget: float, tolerance: float, lmbda_range: tuple[float, float],
+                  first_lmbda: float | None) -> tuple[bytes, float, int, bool]:
     """Bracketing bisection on log λ for a file within ``tolerance`` of ``budget`` bytes.
 
     Returns (data, λ, encodes, within tolerance). The model's rate rises with
     λ. The first probe is the table's guess when there is one (else the middle
     of the range in log λ); from there the search steps towards the budget,
     doubling the step (first :data:`EXACT_FIRST_STEP` in log λ after a table
-    guess, a quarter of the range otherwise) and stopping at the ends of the
-    model's range, until two probes bracket the budget; it then bisects the
+    guess, a quarter of the range otherwise) and stopping at the ends of
+    ``lmbda_range``, until two probes bracket the budget; it then bisects the
     bracket in log λ. If an end of the range is reached without bracketing the
     budget, that end is the closest achievable size. At most
     :data:`EXACT_MAX_ENCODES` encodes; the closest size found is returned.
     """
-    lo_l, hi_l = (codec.check_lmbda(v) for v in codec.lmbda_range)
+    lo_l, hi_l = lmbda_range
     lo, hi = math.log(lo_l), math.log(hi_l)
     tried: dict[float, bytes] = {}
     small, large = -math.inf, math.inf  # log λ of the largest too-small and the smallest too-large file
@@ -175,7 +203,7 @@ def _exact_search(codec: Codec, image, budget: float, tolerance: float, first_lm
     while not (math.isfinite(small) and math.isfinite(large)) and len(tried) < EXACT_MAX_ENCODES:
         x = min(x + step, hi) if math.isinf(large) else max(x - step, lo)
         if (x == hi and small == hi) or (x == lo and large == lo):
-            return closest()  # the budget lies beyond this end of the model's range
+            return closest()  # the budget lies beyond this end of the range
         step *= 2
         if probe(x):
             return closest()
@@ -251,12 +279,12 @@ def compress_to_rate(
             warnings.simplefilter("ignore", RateTargetWarning)  # exact mode judges reachability itself
             first = table.lmbda_for_bpp(target)
     budget = target * h * w / 8
-    data, lmbda, encodes, met = _exact_search(codec, array, budget, tolerance, first)
+    data, lmbda, encodes, met = _exact_search(codec, array, budget, tolerance, search_range(codec, table), first)
     result = RateResult(data, lmbda, target, bits_per_pixel(data, h, w), "exact", encodes,
                         time.perf_counter() - start, not met, met, tolerance)
     if not met:
         warnings.warn(
-            f"{w}x{h} image: no λ in the model's range gives {budget:.0f} bytes ({target:.4g} bpp) within "
+            f"{w}x{h} image: no λ in the {'table' if table is not None else 'model'}'s range gives {budget:.0f} bytes ({target:.4g} bpp) within "
             f"{tolerance:.0%}; closest achievable is {len(data)} bytes ({result.bpp:.4g} bpp, "
             f"{result.relative_error:+.1%}) at λ={lmbda:.4g}",
             RateTargetWarning, stacklevel=2,
@@ -313,15 +341,15 @@ def compress_to_budget(
 ) -> BudgetResult:
     """Compresses ``image`` into a file of at most ``budget_bytes`` bytes, never more when the model can help it.
 
-    * **exact** (default): the largest λ of the model's range whose file fits, searched in log λ from the
+    * **exact** (default): the largest λ of the range (:func:`search_range`) whose file fits, searched in log λ from the
       table's guess (when there is a table) by bracketing and bisection; it stops as soon as a fitting file is
-      within ``tolerance`` (3 %) under the budget. When the model's top λ still fits, that is the answer (the
+      within ``tolerance`` (3 %) under the budget. When the range's top λ still fits, that is the answer (the
       budget is more than the image needs at the top quality: :attr:`BudgetResult.reached` is False).
     * **table**: one encode at λ = G(budget's bpp) of the table; if that file is over the budget, a correction
       step from the measured size (the target scaled by budget / size, and by a 2 % margin) and another encode,
       repeated until the file fits. A first file under the budget is kept as it is, however far under.
 
-    Either way a file larger than the budget comes back only when the model's smallest λ is still too large
+    Either way a file larger than the budget comes back only when the range's smallest λ is still too large
     (:attr:`BudgetResult.fits` is False); the caller decides what that means.
     """
     budget_bytes = int(budget_bytes)
@@ -332,7 +360,7 @@ def compress_to_budget(
     array = codec.as_array(image)
     h, w = array.shape[:2]
     table = load_table_for(codec, lut, required=not exact)
-    lo_l, hi_l = (codec.check_lmbda(v) for v in codec.lmbda_range)
+    lo_l, hi_l = search_range(codec, table)
     target = budget_bytes * 8 / (h * w)
     start = time.perf_counter()
     tried: dict[float, bytes] = {}

@@ -115,8 +115,8 @@ class Update:
     steps_rule: dict
     #: name -> (q as an int64 tensor of the parameter's shape, its float32 step as a 0-d tensor)
     tensors: dict[str, tuple[torch.Tensor, torch.Tensor]]
-    #: the adapted model's λ table as ``{"lmbdas": [...], "bpps": [...]}``
-    #: (:class:`pacp_codec.lambda_table.LambdaTable`'s points), or None
+    #: the adapted model's λ table as ``{"lmbdas": [...], "bpps": [...], "psnrs": [...]}`` (``psnrs``
+    #: optional; :class:`pacp_codec.lambda_table.LambdaTable`'s points), or None
     table: dict | None = None
     info: dict = field(default_factory=dict)
 
@@ -177,7 +177,7 @@ def encode_update(update: Update) -> bytes:
     header = {"format": UPDATE_FORMAT, "version": UPDATE_VERSION, "config": update.config, "sets": update.sets,
               "steps": update.steps_rule, "tensors": entries}
     if update.table is not None:
-        header["table"] = {"lmbdas": list(update.table["lmbdas"]), "bpps": list(update.table["bpps"])}
+        header["table"] = {key: list(update.table[key]) for key in ("lmbdas", "bpps", "psnrs") if key in update.table}
     if update.info:
         header["info"] = update.info
     payload = json.dumps(header, separators=(",", ":"), ensure_ascii=False).encode("utf-8") + b"\n" + b"".join(arrays)

@@ -5,14 +5,16 @@
 
 A codec-coupled scenario (``compression: {ratios: codec, table: ...}``) takes r_min and r_max from its
 table, so every ratio the optimiser decides must be one the codec produces *for the sender's frames*. The
-shipped table is a mean over CID22 photographs; dash-camera frames compress further (the clip's frames top
-out near 1.19 bpp at the model's largest λ, CID22's mean at 1.51), so its top ratio is out of their reach.
-This script measures the table on ``--frames`` frames spaced evenly over the video, fitted to the camera
-size as ``pacp pipeline`` fits them (:func:`pacp_eval.camera.fit_to_camera`), on the model's λ grid of
-``--points`` points less ``--trim`` points at each end: the table's mean rates then stop short of the
-model's own ends, so a frame a little harder or easier than the mean still reaches both ends of the
-table's range (the clip's frames lie within -2 % / +5 % of their mean at every λ). It prints each end's
-margin: the least and the most any calibration frame reaches at the model's smallest and largest λ.
+shipped table is a mean over CID22 photographs; dash-camera frames compress further, so its ratios are
+not theirs. This script measures the table on ``--frames`` frames spaced evenly over the video, fitted to
+the camera size as ``pacp pipeline`` fits them (:func:`pacp_eval.camera.fit_to_camera`), on the model's
+λ grid of ``--points`` points less ``--trim`` points at the bottom: the table's smallest mean rate then
+lies above what every frame takes at the model's smallest λ, so every frame fits a budget at r_min (the
+clip's frames lie within -2 % / +5 % of their mean at every λ). The top is where the table's cut puts it
+(the last step that buys ``--min-gain`` dB per bpp, :func:`pacp_codec.lambda_table.efficient_points`);
+rate control never goes above that λ, so a frame easier than the mean sends less than a budget at r_max.
+It prints both ends' margins: what the calibration frames take at the model's smallest λ and at the
+table's top λ.
 
 The table is stamped with the model's id; rebuild it when the shipped model changes (the scenario then
 refuses to load with another model's table, and tests/test_optimizer_codec.py fails).
@@ -26,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP
+
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -33,7 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", default="960x540", help="camera size WIDTHxHEIGHT (default 960x540)")
     p.add_argument("--frames", type=int, default=16, help="calibration frames, spaced evenly (default 16)")
     p.add_argument("--points", type=int, default=16, help="λ grid over the model's range (default 16)")
-    p.add_argument("--trim", type=int, default=1, help="grid points left out at each end (default 1)")
+    p.add_argument("--trim", type=int, default=1, help="grid points left out at the bottom (default 1)")
+    p.add_argument("--min-gain", type=float, default=MIN_GAIN_DB_PER_BPP,
+                   help=f"the table's cut, dB per bpp (default {MIN_GAIN_DB_PER_BPP:g})")
     p.add_argument("--checkpoint", help="model (default: the shipped one)")
     p.add_argument("--out", required=True, help="the table to write (JSON)")
     args = p.parse_args(argv)
@@ -49,16 +55,16 @@ def main(argv: list[str] | None = None) -> int:
     codec = Codec.from_checkpoint(args.checkpoint)
     images, names = camera_frames(args.video, args.frames, width, height)
     grid = [float(v) for v in np.geomspace(*codec.lmbda_range, args.points)]
-    lmbdas = grid[args.trim : len(grid) - args.trim] if args.trim else grid
+    lmbdas = grid[args.trim:]
     with torch_threads(1):
         table = build_table(
-            codec, images, lmbdas,
+            codec, images, lmbdas, min_gain=args.min_gain,
             calibration={"data": recorded_path(args.video), "images": names, "size": [width, height],
-                         "grid": f"{args.points} log-spaced λ over the model's range, {args.trim} left out at each end"},
+                         "grid": f"{args.points} log-spaced λ over the model's range, {args.trim} left out at the bottom"},
             checkpoint=recorded_path(codec.checkpoint_path),
         )
         ends = {}
-        for name, lmbda in (("smallest", codec.lmbda_range[0]), ("largest", codec.lmbda_range[1])):
+        for name, lmbda in (("smallest", codec.lmbda_range[0]), ("top", table.lmbda_range[1])):
             ends[name] = [bits_per_pixel(codec.compress(im, lmbda), height, width) for im in images]
     table.save(args.out)
     lo, hi = table.bpp_range
@@ -67,11 +73,13 @@ def main(argv: list[str] | None = None) -> int:
           f"{width}x{height}, model {table.model_id}")
     print(f"at the model's smallest λ the frames take {min(ends['smallest']):.4f}-{max(ends['smallest']):.4f} bpp "
           f"(the table's bottom {lo:.4f}: every frame reaches it if the largest is below)")
-    print(f"at the model's largest λ the frames take {min(ends['largest']):.4f}-{max(ends['largest']):.4f} bpp "
-          f"(the table's top {hi:.4f}: every frame reaches it if the smallest is above)")
-    ok = max(ends["smallest"]) < lo and min(ends["largest"]) > hi
+    print(f"at the table's top λ the frames take {min(ends['top']):.4f}-{max(ends['top']):.4f} bpp "
+          f"(the table's top {hi:.4f}: a frame under it sends less than a budget at r_max)")
+    for point in table.info["cut"]["left_out"]:
+        print(f"  left out λ={point['lmbda']:.4g} ({point['bpp']:.4f} bpp, {point['psnr']:.2f} dB): {point['why']}")
+    ok = max(ends["smallest"]) < lo
     if not ok:
-        print("warning: some frame cannot reach an end of the table; use a larger --trim", file=sys.stderr)
+        print("warning: some frame cannot fit a budget at the table's bottom; use a larger --trim", file=sys.stderr)
     return 0 if ok else 1
 
 

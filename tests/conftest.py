@@ -65,7 +65,7 @@ def small_table():
     def build(codec, paths, points: int):
         images = [load_image(p)[:96, :96].copy() for p in paths]
         with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", "rate does not increase with")  # an under-trained model may be non-monotone
+            warnings.filterwarnings("ignore", "points left out of the λ table")  # an under-trained model may be non-monotone
             return build_table(codec, images, list(np.geomspace(*codec.lmbda_range, points)))
 
     return build

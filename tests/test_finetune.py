@@ -31,8 +31,9 @@ TINY = MAEConfig(N=16, M=24, hidden=16, lmbda_min=0.0018, lmbda_max=0.0932)
 
 
 def tiny_settings(**kw) -> FineTuneSettings:
+    """Settings for the tiny random base, whose quality does not rise with λ: its tables judge the rate alone."""
     return FineTuneSettings(**({"steps": 30, "crop": 64, "lr": 1e-3, "relative_step": 0.02, "lut_points": 3,
-                                "warmup_steps": 0} | kw))
+                                "lut_min_gain": None, "warmup_steps": 0} | kw))
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +108,8 @@ def test_the_update_applied_to_the_base_decodes_bit_for_bit(tuned, base_file, tm
     assert main(["apply", str(tuned / UPDATE_NAME), "--out", str(out), "--checkpoint", str(base_file)]) == 0
     assert model_id(load_model(out)[0]) == model_id(adapted)
     table = LambdaTable.load(default_table_path(out))
-    assert table.bpps == LambdaTable.load(default_table_path(tuned / "model.safetensors")).bpps
+    tuned_table = LambdaTable.load(default_table_path(tuned / "model.safetensors"))
+    assert table.bpps == tuned_table.bpps and table.psnrs == tuned_table.psnrs and table.psnrs is not None
     save_image(image, tmp_path / "frame.png")
     assert main(["encode", str(tmp_path / "frame.png"), str(tmp_path / "f.pacp"), "--checkpoint", str(out),
                  "--bpp", str(table.bpp_range[0] * 1.2)]) == 0

@@ -13,8 +13,10 @@ from PIL import Image
 from pacp_cli.main import main
 from pacp_codec.image import load_image
 from pacp_codec.lambda_table import (
-    LambdaTable, LutError, RateTargetWarning, bpp_from_ratio, default_table_path, ratio_from_bpp,
+    LambdaTable, LutError, MeasuredPoint, RateTargetWarning, bpp_from_ratio, default_table_path, efficient_points,
+    ratio_from_bpp,
 )
+from pacp_codec.metrics import psnr
 from pacp_codec.rate_control import build_table, load_table_for
 
 SYNTHETIC = LambdaTable("0123456789abcdef", (0.002, 0.008, 0.03, 0.09), (0.15, 0.35, 0.8, 1.6))
@@ -58,7 +60,7 @@ def test_the_ends_of_the_table_are_inside_it():
 
 
 def test_out_of_range_target_clamps_with_a_warning():
-    with pytest.warns(RateTargetWarning, match=r"outside the model's range .* clamped to 1\.6 bpp"):
+    with pytest.warns(RateTargetWarning, match=r"outside the range the model's λ table offers .* clamped to 1\.6 bpp"):
         assert SYNTHETIC.lmbda_for_bpp(5.0) == pytest.approx(0.09)
     with pytest.warns(RateTargetWarning, match="clamped to 0.15 bpp"):
         assert SYNTHETIC.lmbda_for_ratio(0.001) == pytest.approx(0.002)
@@ -72,7 +74,7 @@ def test_non_monotone_table_is_refused():
 
 
 # an under-trained model may be non-monotone: build_table then drops points with a warning
-@pytest.mark.filterwarnings("ignore:rate does not increase with")
+@pytest.mark.filterwarnings("ignore:points left out of the λ table")
 def test_built_table_is_monotone_and_matches_real_encodes(codec, small_images, tmp_path):
     lmbdas = list(np.geomspace(*codec.lmbda_range, 5))
     table = build_table(codec, small_images, lmbdas, note="test")
@@ -88,6 +90,64 @@ def test_built_table_is_monotone_and_matches_real_encodes(codec, small_images, t
     loaded = LambdaTable.load(path)
     assert loaded == table and loaded.info["note"] == "test"
     assert loaded.lmbda_for_bpp(loaded.bpp_for_lmbda(0.01)) == pytest.approx(0.01, rel=1e-9)
+
+
+@pytest.mark.filterwarnings("ignore:points left out of the λ table")
+def test_built_table_offers_the_measured_points_that_buy_quality(codec, small_images):
+    lmbdas = list(np.geomspace(*codec.lmbda_range, 6))
+    table = build_table(codec, small_images, lmbdas, min_gain=2.0)
+    measured = table.info["measured"]
+    left_out = table.info["cut"]["left_out"]
+    assert [m["lmbda"] for m in measured] == pytest.approx(sorted(codec.check_lmbda(l) for l in lmbdas))
+    assert len(table.lmbdas) + len(left_out) == len(measured) and table.info["cut"]["min_gain_db_per_bpp"] == 2.0
+    # the PSNR of a kept point is the mean PSNR of the decoded real files
+    l0 = table.lmbdas[0]
+    assert table.psnrs[0] == pytest.approx(np.mean([psnr(im, codec.decompress(codec.compress(im, l0))) for im in small_images]))
+    gains = [(q1 - q0) / (b1 - b0) for b0, b1, q0, q1 in zip(table.bpps, table.bpps[1:], table.psnrs, table.psnrs[1:])]
+    assert min(gains) >= 2.0 and gains == sorted(gains, reverse=True)
+
+
+def _points(*bpp_psnr):
+    return [MeasuredPoint(0.001 * 2 ** i, b, q) for i, (b, q) in enumerate(bpp_psnr)]
+
+
+def test_efficient_points_leave_out_what_buys_nothing():
+    pts = _points((0.1, 25.0), (0.2, 27.0), (0.19, 27.5), (0.4, 29.0), (0.5, 28.9), (0.6, 29.6), (0.8, 30.0), (1.0, 30.1))
+    kept, dropped = efficient_points(pts, min_gain=1.0)
+    assert [p.bpp for p in kept] == [0.1, 0.2, 0.4, 0.6, 0.8]
+    why = {p.bpp: reason for p, reason in dropped}
+    assert "rate does not rise" in why[0.19] and "PSNR does not rise" in why[0.5]
+    assert "the step up from 0.8000 bpp buys 0.500 dB per bpp, less than 1" in why[1.0]
+    # every point above the first step that buys too little is cut with it
+    kept, dropped = efficient_points(pts, min_gain=2.5)
+    assert [p.bpp for p in kept] == [0.1, 0.2, 0.4, 0.6]
+    why = {p.bpp: reason for p, reason in dropped}
+    assert "buys 2.000 dB per bpp, less than 2.5" in why[0.8] and why[1.0].startswith("above the cut at λ=")
+    # min_gain 0 keeps every step that buys quality; a higher one cuts lower
+    assert [p.bpp for p in efficient_points(pts, min_gain=0)[0]] == [0.1, 0.2, 0.4, 0.6, 0.8, 1.0]
+    assert [p.bpp for p in efficient_points(pts, min_gain=5.0)[0]] == [0.1, 0.2, 0.4]
+    # None judges the rate alone
+    assert [p.bpp for p in efficient_points(pts, min_gain=None)[0]] == [0.1, 0.2, 0.4, 0.5, 0.6, 0.8, 1.0]
+    with pytest.raises(ValueError, match="min_gain"):
+        efficient_points(pts, min_gain=-1)
+
+
+def test_efficient_points_keep_the_upper_hull():
+    """A point under the chord of its neighbours is dominated: mixing them gives more PSNR at its rate."""
+    kept, dropped = efficient_points(_points((0.1, 25.0), (0.2, 25.5), (0.3, 28.0), (0.5, 29.0)), min_gain=0)
+    assert [p.bpp for p in kept] == [0.1, 0.3, 0.5]
+    assert [p.bpp for p, _ in dropped] == [0.2] and "under the R-D hull" in dropped[0][1]
+
+
+def test_table_with_psnr_round_trips_and_interpolates(tmp_path):
+    table = LambdaTable("00", (0.002, 0.008, 0.03), (0.2, 0.4, 0.8), (26.0, 28.0, 30.0))
+    path = tmp_path / "t.json"
+    table.save(path)
+    assert LambdaTable.load(path).psnrs == (26.0, 28.0, 30.0)
+    assert table.psnr_for_bpp(math.sqrt(0.2 * 0.4)) == pytest.approx(27.0)
+    assert table.psnr_for_bpp(5.0) == pytest.approx(30.0) and SYNTHETIC.psnr_for_bpp(0.5) is None
+    with pytest.raises(LutError, match="PSNR must be a finite number"):
+        LambdaTable("00", (0.002, 0.008), (0.2, 0.4), (28.0, math.nan))
 
 
 def test_table_of_another_model_is_refused(codec, tmp_path):
@@ -126,6 +186,8 @@ def test_pacp_lut_command(codec, tmp_path, capsys):
     assert table.model_id == codec.model_id.hex()
     assert json.loads(out.read_text())["calibration"]["images"] == ["a.png"]
     assert "lut.json" in capsys.readouterr().out
+    assert main(["lut", "--data", str(data), "--out", str(out), "--points", "4", "--min-gain", "-1"]) == 2
+    assert "--min-gain" in capsys.readouterr().err
     empty = tmp_path / "empty"
     empty.mkdir()
     assert main(["lut", "--data", str(empty), "--out", str(out)]) == 2

@@ -58,7 +58,7 @@ def test_table_mode_is_one_encode_at_g_of_r(codec, table):
 
 def test_table_mode_clamps_out_of_range_targets_with_a_warning(codec, table):
     image = load_image("samples/dashcam_120.png")[:64, :64].copy()
-    with pytest.warns(RateTargetWarning, match="outside the model's range"):
+    with pytest.warns(RateTargetWarning, match="outside the range the model's λ table offers"):
         result = compress_to_rate(codec, image, bpp=50.0, lut=table)
     assert result.clamped and result.lmbda == pytest.approx(table.lmbda_range[1], rel=1e-6)
 
@@ -92,7 +92,7 @@ def _one_line_error(capsys, argv) -> str:
 def test_encode_cli_table_and_exact(lut_file, table, tmp_path, capsys):
     out = tmp_path / "a.pacp"
     above_top = f"{1.5 * table.bpps[-1]:.4f}"
-    with pytest.warns(RateTargetWarning, match="outside the model's range .* clamped to"):
+    with pytest.warns(RateTargetWarning, match="outside the range the model's λ table offers .* clamped to"):
         assert main(["encode", "samples/dashcam_180.png", str(out), "--bpp", above_top, "--lut", str(lut_file)]) == 0
     assert "table mode" in capsys.readouterr().out
     assert main(["decode", str(out), str(tmp_path / "a.png")]) == 0

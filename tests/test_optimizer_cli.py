@@ -141,7 +141,8 @@ def _table(path, r_lo, r_hi):
     """A hand-made λ table (no model needed: the optimiser does not check the model) spanning r in [r_lo, r_hi]."""
     from pacp_codec.lambda_table import LambdaTable, bpp_from_ratio
 
-    table = LambdaTable("0123456789abcdef", (1e-3, 1e-2, 1e-1), tuple(bpp_from_ratio(r) for r in (r_lo, (r_lo * r_hi) ** 0.5, r_hi)))
+    table = LambdaTable("0123456789abcdef", (1e-3, 1e-2, 1e-1), tuple(bpp_from_ratio(r) for r in (r_lo, (r_lo * r_hi) ** 0.5, r_hi)),
+                        (26.0, 30.0, 33.0))
     table.save(path)
     return LambdaTable.load(path)
 
@@ -155,15 +156,17 @@ def test_lut_gives_every_chosen_link_its_lambda_without_torch(allocation, tmp_pa
     assert "warning" not in res.stderr
     doc = json.loads((tmp_path / "out" / "allocation.json").read_text())
     assert [l["s"] for l in doc["links"]] == [l["s"] for l in plain["links"]]  # the table changes no decision
-    assert {"lmbda", "r_codec", "clamped"} <= set(doc["units"])
+    assert {"lmbda", "r_codec", "clamped", "psnr_predicted"} <= set(doc["units"])
     assert doc["lut"]["model_id"] == "0123456789abcdef" and doc["lut"]["clamped_links"] == 0
     assert doc["lut"]["selected_links"] == sum(l["s"] for l in doc["links"])
     for l in doc["links"]:
         if l["s"]:
             assert l["clamped"] is False and l["r_codec"] == pytest.approx(l["r"], rel=1e-9)
             assert l["lmbda"] == pytest.approx(table.lmbda_for_ratio(l["r"]), rel=1e-9)
+            assert l["psnr_predicted"] == pytest.approx(table.psnr_for_bpp(24 * l["r"]), abs=1e-4)
+            assert 26.0 <= l["psnr_predicted"] <= 33.0
         else:
-            assert l["lmbda"] is None and l["r_codec"] is None and l["clamped"] is None
+            assert l["lmbda"] is None and l["r_codec"] is None and l["clamped"] is None and l["psnr_predicted"] is None
 
 
 @pytest.mark.slow

@@ -40,7 +40,7 @@ def tiny(codec, tmp_path_factory) -> Path:
     images, _ = camera_frames(None, 4, *CAMERA)
     grid = list(np.geomspace(*codec.lmbda_range, 8))[1:-1]  # short of the model's ends: every frame reaches the table's
     with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "rate does not increase with")
+        warnings.filterwarnings("ignore", "points left out of the λ table")
         build_table(codec, images, grid).save(tmp / "tiny_lut.json")
     data = yaml.safe_load((SCENARIOS / "v2v_sidelink.yaml").read_text())
     data.update(name="tiny", seed=0)

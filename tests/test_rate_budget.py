@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from pacp_codec.rate_control import BUDGET_TOLERANCE, compress_to_budget
+from pacp_codec.rate_control import BUDGET_TOLERANCE, compress_to_budget, search_range
 
 
 @pytest.fixture(scope="module")
@@ -21,14 +21,15 @@ def table(codec, crop):
     from pacp_codec.rate_control import build_table
 
     with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "rate does not increase with")
+        warnings.filterwarnings("ignore", "points left out of the λ table")
         return build_table(codec, [crop], list(np.geomspace(*codec.lmbda_range, 7))[1:-1])
 
 
 @pytest.fixture(scope="module")
-def ends(codec, crop):
-    """The crop's smallest and largest file (bytes), at the model's ends."""
-    lo, hi = codec.lmbda_range
+def ends(codec, crop, table):
+    """The crop's smallest and largest file (bytes) that rate control makes with the table: at the model's
+    smallest λ and at the table's top."""
+    lo, hi = search_range(codec, table)
     return len(codec.compress(crop, lo)), len(codec.compress(crop, hi))
 
 
@@ -59,7 +60,11 @@ def test_table_mode_never_exceeds(codec, crop, table, ends, where):
 def test_the_ends_of_the_range(codec, crop, table, ends):
     small, large = ends
     above = compress_to_budget(codec, crop, 3 * large, exact=True, lut=table)  # more than the top quality needs
-    assert above.fits and not above.reached and above.lmbda == pytest.approx(codec.lmbda_range[1], rel=1e-6)
+    assert above.fits and not above.reached and above.lmbda == pytest.approx(table.lmbda_range[1], rel=1e-6)
+    assert search_range(codec, table) == (codec.check_lmbda(codec.lmbda_range[0]), codec.check_lmbda(table.lmbda_range[1]))
+    # without a table nothing is cut: the model's whole trained range
+    above = compress_to_budget(codec, crop, 3 * len(codec.compress(crop, codec.lmbda_range[1])), exact=True, lut=None)
+    assert above.fits and above.lmbda == pytest.approx(codec.lmbda_range[1], rel=1e-6)
     below = compress_to_budget(codec, crop, small // 2, exact=True, lut=table)  # less than the smallest file
     assert not below.fits and below.lmbda == pytest.approx(codec.lmbda_range[0], rel=1e-6)
     below = compress_to_budget(codec, crop, small // 2, exact=False, lut=table)

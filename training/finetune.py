@@ -42,7 +42,7 @@ from pacp_codec.checkpoint import load_model, model_id
 from pacp_codec.errors import ConfigError, ImageError
 from pacp_codec.fileio import atomic_write_text, recorded_path
 from pacp_codec.image import check_size, list_images, load_image
-from pacp_codec.lambda_table import default_table_path
+from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP, default_table_path
 from pacp_codec.models import STRIDE, ModulatedAutoencoder
 from pacp_codec.update import (
     DEFAULT_RELATIVE_STEP,
@@ -94,6 +94,8 @@ class FineTuneSettings:
     precision: str = "fp32"
     seed: int = 0
     lut_points: int = 16  # λ grid of the rebuilt λ table
+    #: the rebuilt table's cut, dB per bpp (pacp_codec.lambda_table.efficient_points; None: judge the rate alone)
+    lut_min_gain: float | None = MIN_GAIN_DB_PER_BPP
     log_every: int = 10
 
 
@@ -236,8 +238,8 @@ class FineTuner(Trainer):
         codec = Codec.from_checkpoint(model_path, self.settings.precision)
         lmbdas = [codec.check_lmbda(float(v)) for v in np.geomspace(*codec.lmbda_range, self.settings.lut_points)]
         with tqdm(total=len(self.frames) * len(lmbdas), desc="λ table", unit="encode") as bar, warnings.catch_warnings():
-            warnings.filterwarnings("ignore", "rate does not increase with")  # dropped points are listed in the table
-            table = build_table(codec, self.frames, lmbdas, progress=bar.update,
+            warnings.filterwarnings("ignore", "points left out of the λ table")  # dropped points are listed in the table
+            table = build_table(codec, self.frames, lmbdas, progress=bar.update, min_gain=self.settings.lut_min_gain,
                                 calibration={"data": "the adaptation frames", "images": frame_names},
                                 checkpoint=recorded_path(model_path))
         table.save(default_table_path(model_path))
@@ -247,7 +249,7 @@ class FineTuner(Trainer):
         adapted, _ = load_model(model_path)
         update = make_update(self.base, adapted, self.sets, self.steps,
                              {"relative": self.settings.relative_step, "small": self.settings.small_step},
-                             table={"lmbdas": list(table.lmbdas), "bpps": list(table.bpps)})
+                             table={"lmbdas": list(table.lmbdas), "bpps": list(table.bpps), "psnrs": list(table.psnrs)})
         update_path = out / UPDATE_NAME
         size = write_update(update_path, update)
         applied = apply_update(self.base, read_update(update_path))  # refuses unless it gives the adapted model

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 
+from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP
 from pacp_codec.parameter_sets import PARAMETER_SETS
 from pacp_codec.precision import PRECISION_CHOICES
 
@@ -46,6 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--small-step", type=float, metavar="S",
                    help="the update's quantisation step for every other tensor, absolute (default 5e-4)")
     p.add_argument("--lut-points", type=int, default=16, help="λ grid of the rebuilt λ table (default 16)")
+    p.add_argument("--lut-min-gain", type=float, default=MIN_GAIN_DB_PER_BPP, metavar="DB_PER_BPP",
+                   help="the rebuilt table's cut: it ends below the first step that buys less PSNR than this per bpp "
+                        f"(default {MIN_GAIN_DB_PER_BPP:g}; 0 keeps every step that buys quality)")
     p.add_argument("--seed", type=int, default=0, help="seed of the crops, the λ draws and the noise (default 0)")
     p.add_argument("--precision", choices=PRECISION_CHOICES, default="fp32",
                    help="arithmetic of the transforms in training (default fp32)")
@@ -63,11 +67,14 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--steps must be at least 1, got {args.steps}")
     if args.lut_points < 2:
         raise ConfigError(f"--lut-points must be at least 2, got {args.lut_points}")
+    if not 0 <= args.lut_min_gain < float("inf"):
+        raise ConfigError(f"--lut-min-gain must be a finite number >= 0 dB per bpp, got {args.lut_min_gain}")
     if args.threads < 1:
         raise ConfigError(f"--threads must be at least 1, got {args.threads}")
     settings = FineTuneSettings(
         adapt=parse_sets(args.adapt), steps=args.steps, budget_s=args.budget_s, crop=args.crop,
-        batch_size=args.batch_size, lr=args.lr, seed=args.seed, lut_points=args.lut_points, precision=args.precision,
+        batch_size=args.batch_size, lr=args.lr, seed=args.seed, lut_points=args.lut_points,
+        lut_min_gain=args.lut_min_gain, precision=args.precision,
         relative_step=DEFAULT_RELATIVE_STEP if args.update_step is None else args.update_step,
         small_step=DEFAULT_SMALL_STEP if args.small_step is None else args.small_step,
     )

@@ -1,15 +1,20 @@
 """``pacp lut --data DIR --out lut.json``: measure the λ table G(r) of a model (paper, eq. "optimized multi R-D").
 
 Encodes every calibration image at each λ of a log-spaced grid over the
-model's trained range (real files, bpp = 8 · bytes / pixels), averages the
-rate per λ and writes the monotone table of :class:`pacp_codec.lambda_table.LambdaTable`,
-stamped with the model's id. Calibrate on held-out training-like data (the
-shipped table: CID22 val), never on the benchmark set.
+model's trained range (real files, bpp = 8 · bytes / pixels), decodes each
+file for its PSNR, averages both per λ and writes the table of
+:class:`pacp_codec.lambda_table.LambdaTable`, stamped with the model's id: the
+points that buy quality, cut where a step up buys less than ``--min-gain`` dB
+per bpp (:func:`pacp_codec.lambda_table.efficient_points`). Calibrate on
+held-out training-like data (the shipped table: CID22 val), never on the
+benchmark set.
 """
 
 from __future__ import annotations
 
 import argparse
+
+from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP
 
 from ..arguments import add_model_arguments, add_threads_argument
 
@@ -23,6 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_model_arguments(p)
     p.add_argument("--points", type=int, default=DEFAULT_POINTS, help=f"λ grid size, log-spaced (default {DEFAULT_POINTS})")
     p.add_argument("--limit", type=int, help="use only the first N images (in name order)")
+    p.add_argument("--min-gain", type=float, default=MIN_GAIN_DB_PER_BPP, metavar="DB_PER_BPP",
+                   help="cut the table above the first step that buys less PSNR than this per bpp "
+                        f"(default {MIN_GAIN_DB_PER_BPP:g}; 0 keeps every step that buys quality)")
     add_threads_argument(p)
 
 
@@ -41,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.points < 2:
         raise ConfigError(f"--points must be at least 2, got {args.points}")
+    if not args.min_gain >= 0 or args.min_gain == float("inf"):
+        raise ConfigError(f"--min-gain must be a finite number >= 0 dB per bpp, got {args.min_gain}")
     out = Path(args.out)
     if not out.parent.is_dir():
         raise ConfigError(f"{out}: folder {out.parent} does not exist")
@@ -49,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     lmbdas = default_lmbdas(codec, args.points)
     with torch_threads(args.threads), tqdm(total=len(images) * len(lmbdas), desc="lut", unit="encode") as bar:
         table = build_table(
-            codec, [im.array for im in images], lmbdas, progress=bar.update,
+            codec, [im.array for im in images], lmbdas, progress=bar.update, min_gain=args.min_gain,
             calibration={"data": recorded_path(args.data), "images": [im.name for im in images],
                          "skipped": skipped},
             checkpoint=recorded_path(codec.checkpoint_path),
@@ -58,5 +68,8 @@ def run(args: argparse.Namespace) -> int:
     lo, hi = table.bpp_range
     rlo, rhi = table.ratio_range
     print(f"{out}: {len(table.lmbdas)} points over λ in [{table.lmbda_range[0]:.4g}, {table.lmbda_range[1]:.4g}], "
-          f"{lo:.4f} to {hi:.4f} bpp (r from {rlo:.5f} to {rhi:.5f}), {len(images)} images, model {table.model_id}")
+          f"{lo:.4f} to {hi:.4f} bpp (r from {rlo:.5f} to {rhi:.5f}), {table.psnrs[0]:.2f} to {table.psnrs[-1]:.2f} dB, "
+          f"{len(images)} images, model {table.model_id}")
+    for point in table.info["cut"]["left_out"]:
+        print(f"  left out λ={point['lmbda']:.4g} ({point['bpp']:.4f} bpp, {point['psnr']:.2f} dB): {point['why']}")
     return 0
