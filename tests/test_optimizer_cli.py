@@ -207,6 +207,9 @@ def test_a_codec_coupled_allocation_records_its_reading_and_lambdas_without_torc
     assert "warning" not in res.stderr and "none clamped" in res.stdout and "λ from" in res.stdout
     doc = json.loads((tmp_path / "allocation.json").read_text())
     table = LambdaTable.load(V2V.with_name("v2v_sidelink_lut.json"))
+    predicted = [l["psnr_predicted"] for l in doc["links"] if l["s"]]
+    assert f"predicted PSNR {min(predicted):.2f}-{max(predicted):.2f} dB" in res.stdout
+    assert table.psnrs[0] <= min(predicted) <= max(predicted) <= table.psnrs[-1]
     p = doc["params"]
     assert p["ratios"] == "codec" and p["eta_scale"] == pytest.approx(p["r_max"])
     assert (p["r_min"], p["r_max"]) == pytest.approx(table.ratio_range)

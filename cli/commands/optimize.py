@@ -88,6 +88,9 @@ def _optimise(args, scn, out: Path) -> None:
         lut = record["lut"]
         text = "no link" if spread is None else (f"λ from {spread[0]:.4g} to {spread[1]:.4g} (×{spread[1] / spread[0]:.3g}) "
                                                   f"over {lut['selected_links']} chosen links")
+        predicted = [link["psnr_predicted"] for link in record["links"] if link["s"] and link["psnr_predicted"] is not None]
+        if predicted:
+            text += f", predicted PSNR {min(predicted):.2f}-{max(predicted):.2f} dB"
         print(f"λ table {recorded_path(cm.table)} (model {table.model_id}): {text}, none clamped")
     elif table is not None:
         lut = record["lut"]
