@@ -7,7 +7,8 @@ import warnings
 import numpy as np
 import pytest
 
-from pacp_codec.rate_control import BUDGET_TOLERANCE, compress_to_budget, search_range
+from pacp_codec.codec import Codec
+from pacp_codec.rate_control import BUDGET_TOLERANCE, compress_to_budget, load_table_for, search_range
 
 
 @pytest.fixture(scope="module")
@@ -62,9 +63,14 @@ def test_the_ends_of_the_range(codec, crop, table, ends):
     above = compress_to_budget(codec, crop, 3 * large, exact=True, lut=table)  # more than the top quality needs
     assert above.fits and not above.reached and above.lmbda == pytest.approx(table.lmbda_range[1], rel=1e-6)
     assert search_range(codec, table) == (codec.check_lmbda(codec.lmbda_range[0]), codec.check_lmbda(table.lmbda_range[1]))
-    # without a table nothing is cut: the model's whole trained range
-    above = compress_to_budget(codec, crop, 3 * len(codec.compress(crop, codec.lmbda_range[1])), exact=True, lut=None)
+    # a model without a table (not loaded from a file: none beside it) searches its whole trained range
+    bare = Codec(codec.model)
+    above = compress_to_budget(bare, crop, 3 * len(codec.compress(crop, codec.lmbda_range[1])), exact=True, lut=None)
     assert above.fits and above.lmbda == pytest.approx(codec.lmbda_range[1], rel=1e-6)
+    # the shipped table beside the checkpoint is cut below the model's top λ, and the search stops there
+    shipped = compress_to_budget(codec, crop, 3 * len(codec.compress(crop, codec.lmbda_range[1])), exact=True, lut=None)
+    top = load_table_for(codec).lmbda_range[1]
+    assert top < codec.lmbda_range[1] and shipped.lmbda == pytest.approx(top, rel=1e-6)
     below = compress_to_budget(codec, crop, small // 2, exact=True, lut=table)  # less than the smallest file
     assert not below.fits and below.lmbda == pytest.approx(codec.lmbda_range[0], rel=1e-6)
     below = compress_to_budget(codec, crop, small // 2, exact=False, lut=table)
