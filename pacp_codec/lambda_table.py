@@ -235,9 +235,12 @@ class LambdaTable:
         clamped = min(max(bpp, lo), hi)
         if _inside(bpp, lo, hi):
             return clamped, False
+        cut = self.info.get("cut", {})
+        above = (f" (above it a step up buys less than {cut['min_gain_db_per_bpp']:g} dB per bpp)"
+                 if bpp > hi and any("dB per bpp" in p["why"] for p in cut.get("left_out", [])) else "")
         warnings.warn(
             f"target {bpp:.4g} bpp (r={ratio_from_bpp(bpp):.4g}) is outside the range the model's λ table offers "
-            f"[{lo:.4g}, {hi:.4g}] bpp (r in [{ratio_from_bpp(lo):.4g}, {ratio_from_bpp(hi):.4g}]); "
+            f"[{lo:.4g}, {hi:.4g}] bpp (r in [{ratio_from_bpp(lo):.4g}, {ratio_from_bpp(hi):.4g}]){above}; "
             f"clamped to {clamped:.4g} bpp",
             RateTargetWarning, stacklevel=3,
         )

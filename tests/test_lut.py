@@ -139,6 +139,17 @@ def test_efficient_points_keep_the_upper_hull():
     assert [p.bpp for p, _ in dropped] == [0.2] and "under the R-D hull" in dropped[0][1]
 
 
+def test_a_target_above_a_cut_table_says_why_it_is_clamped():
+    kept, dropped = efficient_points(_points((0.1, 25.0), (0.2, 27.0), (0.4, 29.0), (0.6, 29.1)))
+    table = LambdaTable("00", tuple(p.lmbda for p in kept), tuple(p.bpp for p in kept), tuple(p.psnr for p in kept),
+              info={"cut": {"min_gain_db_per_bpp": 1.0, "left_out": [{"lmbda": p.lmbda, "why": w} for p, w in dropped]}})
+    with pytest.warns(RateTargetWarning, match=r"\[0\.1, 0\.4\] bpp .*above it a step up buys less than 1 dB per bpp"):
+        table.lmbda_for_bpp(0.6)
+    with pytest.warns(RateTargetWarning) as record:
+        SYNTHETIC.lmbda_for_bpp(5.0)
+    assert "buys less" not in str(record[0].message)
+
+
 def test_table_with_psnr_round_trips_and_interpolates(tmp_path):
     table = LambdaTable("00", (0.002, 0.008, 0.03), (0.2, 0.4, 0.8), (26.0, 28.0, 30.0))
     path = tmp_path / "t.json"
