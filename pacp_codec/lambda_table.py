@@ -113,9 +113,39 @@ class MeasuredPoint:
     psnr: float
 
 
+@dataclass(frozen=True)
+class LeftOut:
+    """A measured point a table does not offer: which rule of :func:`efficient_points` left it out, and why.
+
+    ``rule`` is one of :data:`LEFT_OUT_RULES`: ``rate`` and ``psnr`` (it does not
+    raise them: the model is not monotone there), ``hull`` (under the R-D hull),
+    ``gain`` (the first step up that buys less than ``min_gain``) and ``above``
+    (above that cut).
+    """
+
+    point: MeasuredPoint
+    rule: str
+    why: str
+
+    def to_dict(self) -> dict:
+        return {"lmbda": self.point.lmbda, "bpp": self.point.bpp, "psnr": self.point.psnr,
+                "rule": self.rule, "why": self.why}
+
+
+LEFT_OUT_RULES = ("rate", "psnr", "hull", "gain", "above")
+
+
+def check_min_gain(min_gain: float | None, name: str = "min_gain") -> float | None:
+    """``min_gain`` unchanged, or :class:`LutError` naming ``name`` unless it is None or a finite number ≥ 0."""
+    if min_gain is not None and (isinstance(min_gain, bool) or not isinstance(min_gain, (int, float))
+                                 or not math.isfinite(min_gain) or min_gain < 0):
+        raise LutError(f"{name} must be a finite number >= 0 dB per bpp, got {min_gain!r}")
+    return min_gain
+
+
 def efficient_points(measured: list[MeasuredPoint], min_gain: float | None = MIN_GAIN_DB_PER_BPP
-                     ) -> tuple[list[MeasuredPoint], list[tuple[MeasuredPoint, str]]]:
-    """The points of ``measured`` (in increasing λ) a table offers, and the others with the reason each was left out.
+                     ) -> tuple[list[MeasuredPoint], list[LeftOut]]:
+    """The points of ``measured`` (in increasing λ) a table offers, and the others (:class:`LeftOut`), in λ order.
 
     In order: a point that does not raise the rate or the PSNR over the last
     kept one; a point under the upper concave hull of (bpp, PSNR); then, up the
@@ -125,17 +155,16 @@ def efficient_points(measured: list[MeasuredPoint], min_gain: float | None = MIN
     ``min_gain = None`` judges the rate alone (every point that raises it),
     for a model whose quality is not yet worth judging.
     """
-    if min_gain is not None and (min_gain < 0 or not math.isfinite(min_gain)):
-        raise ValueError(f"min_gain must be a finite number >= 0 dB per bpp, got {min_gain!r}")
+    check_min_gain(min_gain)
     kept: list[MeasuredPoint] = []
-    dropped: list[tuple[MeasuredPoint, str]] = []
+    dropped: list[LeftOut] = []
     for p in sorted(measured, key=lambda p: p.lmbda):
         if kept and p.bpp <= kept[-1].bpp:
-            dropped.append((p, f"rate does not rise (λ={kept[-1].lmbda:.4g} gives {kept[-1].bpp:.4f} bpp)"))
+            dropped.append(LeftOut(p, "rate", f"rate does not rise (λ={kept[-1].lmbda:.4g} gives {kept[-1].bpp:.4f} bpp)"))
         elif min_gain is None:
             kept.append(p)
         elif kept and p.psnr <= kept[-1].psnr:
-            dropped.append((p, f"PSNR does not rise (λ={kept[-1].lmbda:.4g} gives {kept[-1].psnr:.3f} dB)"))
+            dropped.append(LeftOut(p, "psnr", f"PSNR does not rise (λ={kept[-1].lmbda:.4g} gives {kept[-1].psnr:.3f} dB)"))
         else:
             kept.append(p)
     if min_gain is None:
@@ -144,17 +173,18 @@ def efficient_points(measured: list[MeasuredPoint], min_gain: float | None = MIN
     for p in kept:  # monotone chain: pop the last point while it lies on or under the chord to p
         while len(hull) >= 2 and _gain(hull[-2], p) >= _gain(hull[-2], hull[-1]):
             q = hull.pop()
-            dropped.append((q, f"under the R-D hull (λ={hull[-1].lmbda:.4g} and λ={p.lmbda:.4g} mixed give more PSNR at its rate)"))
+            dropped.append(LeftOut(q, "hull", f"under the R-D hull (λ={hull[-1].lmbda:.4g} and λ={p.lmbda:.4g} "
+                                              "mixed give more PSNR at its rate)"))
         hull.append(p)
     for i in range(1, len(hull)):
         gain = _gain(hull[i - 1], hull[i])
         if gain < min_gain:
-            dropped.append((hull[i], f"the step up from {hull[i - 1].bpp:.4f} bpp buys {gain:.3f} dB per bpp, "
-                                     f"less than {min_gain:g}"))
-            dropped += [(q, f"above the cut at λ={hull[i].lmbda:.4g}") for q in hull[i + 1:]]
+            dropped.append(LeftOut(hull[i], "gain", f"the step up from {hull[i - 1].bpp:.4f} bpp buys {gain:.3f} dB "
+                                                    f"per bpp, less than {min_gain:g}"))
+            dropped += [LeftOut(q, "above", f"above the cut at λ={hull[i].lmbda:.4g}") for q in hull[i + 1:]]
             hull = hull[:i]
             break
-    dropped.sort(key=lambda d: d[0].lmbda)
+    dropped.sort(key=lambda d: d.point.lmbda)
     return hull, dropped
 
 
@@ -237,7 +267,7 @@ class LambdaTable:
             return clamped, False
         cut = self.info.get("cut", {})
         above = (f" (above it a step up buys less than {cut['min_gain_db_per_bpp']:g} dB per bpp)"
-                 if bpp > hi and any("dB per bpp" in p["why"] for p in cut.get("left_out", [])) else "")
+                 if bpp > hi and any(p.get("rule") == "gain" for p in cut.get("left_out", [])) else "")
         warnings.warn(
             f"target {bpp:.4g} bpp (r={ratio_from_bpp(bpp):.4g}) is outside the range the model's λ table offers "
             f"[{lo:.4g}, {hi:.4g}] bpp (r in [{ratio_from_bpp(lo):.4g}, {ratio_from_bpp(hi):.4g}]){above}; "
@@ -254,6 +284,11 @@ class LambdaTable:
     def lmbda_for_ratio(self, ratio: float) -> float:
         """G(r) of eq. "optimized multi R-D": λ for compression ratio r = bpp / 24."""
         return self.lmbda_for_bpp(bpp_from_ratio(positive(ratio, "compression ratio")))
+
+    def left_out_lines(self) -> list[str]:
+        """One line per measured point the table does not offer, with its reason (``info["cut"]``)."""
+        return [f"left out λ={d['lmbda']:.4g} ({d['bpp']:.4f} bpp, {d['psnr']:.2f} dB): {d['why']}"
+                for d in self.info.get("cut", {}).get("left_out", [])]
 
     def check_model(self, model_id_hex: str) -> None:
         """Raises :class:`LutError` unless the table was measured with the model ``model_id_hex``."""

@@ -41,6 +41,7 @@ from .lambda_table import (
     MeasuredPoint,
     RateTargetWarning,
     bpp_from_ratio,
+    check_min_gain,
     default_table_path,
     efficient_points,
     positive,
@@ -69,6 +70,7 @@ def build_table(codec: Codec, images, lmbdas: list[float], progress=None, min_ga
     may be non-monotone). ``info`` is stored in the table (e.g. the calibration
     folder).
     """
+    check_min_gain(min_gain)  # before the encodes, not after them
     images = list(images)
     if not images:
         raise LutError("no calibration images")
@@ -89,10 +91,11 @@ def build_table(codec: Codec, images, lmbdas: list[float], progress=None, min_ga
     if len(kept) < 2:
         raise LutError(f"only {len(kept)} of the {len(measured)} measured λ raise the rate and buy quality "
                        f"({', '.join(f'{p.bpp:.4f} bpp / {p.psnr:.2f} dB' for p in measured)}): no λ table for this model")
-    not_monotone = [(p, why) for p, why in dropped if "does not rise" in why]
+    not_monotone = [d for d in dropped if d.rule in ("rate", "psnr")]
     if not_monotone:
         warnings.warn("points left out of the λ table as the model is not monotone there: "
-                      + "; ".join(f"λ={p.lmbda:.4g} ({p.bpp:.4f} bpp, {p.psnr:.3f} dB): {why}" for p, why in not_monotone),
+                      + "; ".join(f"λ={d.point.lmbda:.4g} ({d.point.bpp:.4f} bpp, {d.point.psnr:.3f} dB): {d.why}"
+                                  for d in not_monotone),
                       stacklevel=2)
     return LambdaTable(
         model_id=codec.model_id.hex(),
@@ -104,7 +107,7 @@ def build_table(codec: Codec, images, lmbdas: list[float], progress=None, min_ga
             "calibration_images": len(images),
             "measured": [{"lmbda": p.lmbda, "bpp": p.bpp, "psnr": p.psnr} for p in measured],
             "cut": {"min_gain_db_per_bpp": min_gain,
-                    "left_out": [{"lmbda": p.lmbda, "bpp": p.bpp, "psnr": p.psnr, "why": why} for p, why in dropped]},
+                    "left_out": [d.to_dict() for d in dropped]},
             **info,
         },
     )

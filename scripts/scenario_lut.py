@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP
+from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP, LutError, check_min_gain
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,6 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint", help="model (default: the shipped one)")
     p.add_argument("--out", required=True, help="the table to write (JSON)")
     args = p.parse_args(argv)
+    try:
+        check_min_gain(args.min_gain, "--min-gain")
+    except LutError as exc:
+        p.error(str(exc))
 
     from pacp_codec.bitstream import bits_per_pixel
     from pacp_codec.codec import Codec
@@ -75,8 +79,8 @@ def main(argv: list[str] | None = None) -> int:
           f"(the table's bottom {lo:.4f}: every frame reaches it if the largest is below)")
     print(f"at the table's top λ the frames take {min(ends['top']):.4f}-{max(ends['top']):.4f} bpp "
           f"(the table's top {hi:.4f}: a frame under it sends less than a budget at r_max)")
-    for point in table.info["cut"]["left_out"]:
-        print(f"  left out λ={point['lmbda']:.4g} ({point['bpp']:.4f} bpp, {point['psnr']:.2f} dB): {point['why']}")
+    for line in table.left_out_lines():
+        print(f"  {line}")
     ok = max(ends["smallest"]) < lo
     if not ok:
         print("warning: some frame cannot fit a budget at the table's bottom; use a larger --trim", file=sys.stderr)

@@ -13,7 +13,7 @@ from PIL import Image
 from pacp_cli.main import main
 from pacp_codec.image import load_image
 from pacp_codec.lambda_table import (
-    LambdaTable, LutError, MeasuredPoint, RateTargetWarning, bpp_from_ratio, default_table_path, efficient_points,
+    LEFT_OUT_RULES, LambdaTable, LutError, MeasuredPoint, RateTargetWarning, bpp_from_ratio, default_table_path, efficient_points,
     ratio_from_bpp,
 )
 from pacp_codec.metrics import psnr
@@ -100,6 +100,7 @@ def test_built_table_offers_the_measured_points_that_buy_quality(codec, small_im
     left_out = table.info["cut"]["left_out"]
     assert [m["lmbda"] for m in measured] == pytest.approx(sorted(codec.check_lmbda(l) for l in lmbdas))
     assert len(table.lmbdas) + len(left_out) == len(measured) and table.info["cut"]["min_gain_db_per_bpp"] == 2.0
+    assert all(d["rule"] in LEFT_OUT_RULES and d["why"] for d in left_out)
     # the PSNR of a kept point is the mean PSNR of the decoded real files
     l0 = table.lmbdas[0]
     assert table.psnrs[0] == pytest.approx(np.mean([psnr(im, codec.decompress(codec.compress(im, l0))) for im in small_images]))
@@ -115,36 +116,40 @@ def test_efficient_points_leave_out_what_buys_nothing():
     pts = _points((0.1, 25.0), (0.2, 27.0), (0.19, 27.5), (0.4, 29.0), (0.5, 28.9), (0.6, 29.6), (0.8, 30.0), (1.0, 30.1))
     kept, dropped = efficient_points(pts, min_gain=1.0)
     assert [p.bpp for p in kept] == [0.1, 0.2, 0.4, 0.6, 0.8]
-    why = {p.bpp: reason for p, reason in dropped}
+    why = {d.point.bpp: d.why for d in dropped}
+    assert {d.point.bpp: d.rule for d in dropped} == {0.19: "rate", 0.5: "psnr", 1.0: "gain"}
     assert "rate does not rise" in why[0.19] and "PSNR does not rise" in why[0.5]
     assert "the step up from 0.8000 bpp buys 0.500 dB per bpp, less than 1" in why[1.0]
     # every point above the first step that buys too little is cut with it
     kept, dropped = efficient_points(pts, min_gain=2.5)
     assert [p.bpp for p in kept] == [0.1, 0.2, 0.4, 0.6]
-    why = {p.bpp: reason for p, reason in dropped}
+    why = {d.point.bpp: d.why for d in dropped}
     assert "buys 2.000 dB per bpp, less than 2.5" in why[0.8] and why[1.0].startswith("above the cut at λ=")
     # min_gain 0 keeps every step that buys quality; a higher one cuts lower
     assert [p.bpp for p in efficient_points(pts, min_gain=0)[0]] == [0.1, 0.2, 0.4, 0.6, 0.8, 1.0]
     assert [p.bpp for p in efficient_points(pts, min_gain=5.0)[0]] == [0.1, 0.2, 0.4]
     # None judges the rate alone
     assert [p.bpp for p in efficient_points(pts, min_gain=None)[0]] == [0.1, 0.2, 0.4, 0.5, 0.6, 0.8, 1.0]
-    with pytest.raises(ValueError, match="min_gain"):
-        efficient_points(pts, min_gain=-1)
+    for bad in (-1, math.inf, math.nan):
+        with pytest.raises(LutError, match="min_gain must be a finite number >= 0"):
+            efficient_points(pts, min_gain=bad)
 
 
 def test_efficient_points_keep_the_upper_hull():
     """A point under the chord of its neighbours is dominated: mixing them gives more PSNR at its rate."""
     kept, dropped = efficient_points(_points((0.1, 25.0), (0.2, 25.5), (0.3, 28.0), (0.5, 29.0)), min_gain=0)
     assert [p.bpp for p in kept] == [0.1, 0.3, 0.5]
-    assert [p.bpp for p, _ in dropped] == [0.2] and "under the R-D hull" in dropped[0][1]
+    assert [(d.point.bpp, d.rule) for d in dropped] == [(0.2, "hull")] and "under the R-D hull" in dropped[0].why
 
 
 def test_a_target_above_a_cut_table_says_why_it_is_clamped():
     kept, dropped = efficient_points(_points((0.1, 25.0), (0.2, 27.0), (0.4, 29.0), (0.6, 29.1)))
     table = LambdaTable("00", tuple(p.lmbda for p in kept), tuple(p.bpp for p in kept), tuple(p.psnr for p in kept),
-              info={"cut": {"min_gain_db_per_bpp": 1.0, "left_out": [{"lmbda": p.lmbda, "why": w} for p, w in dropped]}})
+              info={"cut": {"min_gain_db_per_bpp": 1.0, "left_out": [d.to_dict() for d in dropped]}})
     with pytest.warns(RateTargetWarning, match=r"\[0\.1, 0\.4\] bpp .*above it a step up buys less than 1 dB per bpp"):
         table.lmbda_for_bpp(0.6)
+    assert table.left_out_lines() == [f"left out λ={d.point.lmbda:.4g} ({d.point.bpp:.4f} bpp, {d.point.psnr:.2f} dB): "
+                                      f"{d.why}" for d in dropped] and len(dropped) == 1
     with pytest.warns(RateTargetWarning) as record:
         SYNTHETIC.lmbda_for_bpp(5.0)
     assert "buys less" not in str(record[0].message)
@@ -196,10 +201,23 @@ def test_pacp_lut_command(codec, tmp_path, capsys):
     table = LambdaTable.load(out)
     assert table.model_id == codec.model_id.hex()
     assert json.loads(out.read_text())["calibration"]["images"] == ["a.png"]
-    assert "lut.json" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "lut.json" in printed and all(line in printed for line in table.left_out_lines())
     assert main(["lut", "--data", str(data), "--out", str(out), "--points", "4", "--min-gain", "-1"]) == 2
     assert "--min-gain" in capsys.readouterr().err
     empty = tmp_path / "empty"
     empty.mkdir()
     assert main(["lut", "--data", str(empty), "--out", str(out)]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_the_shipped_table_is_cut_by_its_own_measurements(codec):
+    """The shipped table offers exactly the points efficient_points keeps of what it measured, and says why not the rest."""
+    table = load_table_for(codec)
+    measured = [MeasuredPoint(m["lmbda"], m["bpp"], m["psnr"]) for m in table.info["measured"]]
+    kept, dropped = efficient_points(measured, table.info["cut"]["min_gain_db_per_bpp"])
+    assert table.lmbdas == tuple(p.lmbda for p in kept) and table.psnrs == tuple(p.psnr for p in kept)
+    assert table.info["cut"]["left_out"] == [d.to_dict() for d in dropped]
+    if any(d.rule == "gain" for d in dropped):
+        with pytest.warns(RateTargetWarning, match="above it a step up buys less than"):
+            table.lmbda_for_bpp(2 * table.bpp_range[1])

@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
     if update.table is not None:
         psnrs = update.table.get("psnrs")
         table = LambdaTable(update.adapted_id.hex(), tuple(update.table["lmbdas"]), tuple(update.table["bpps"]),
-                            tuple(psnrs) if psnrs is not None else None, info={"calibration": {"data": "the adaptation frames (carried by the update)"},
+                            tuple(psnrs) if psnrs is not None else None,
+                            info={"calibration": {"data": "the adaptation frames (carried by the update)"},
                                   "update": recorded_path(args.update)})
     save_model(model, out, applied_update=recorded_path(args.update), base=recorded_path(base_path),
                base_model_id=update.base_id.hex(), adapted_sets=update.sets)

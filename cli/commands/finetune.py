@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import argparse
 
-from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP
+from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP, check_min_gain
 from pacp_codec.parameter_sets import PARAMETER_SETS
 from pacp_codec.precision import PRECISION_CHOICES
 
@@ -67,8 +67,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--steps must be at least 1, got {args.steps}")
     if args.lut_points < 2:
         raise ConfigError(f"--lut-points must be at least 2, got {args.lut_points}")
-    if not 0 <= args.lut_min_gain < float("inf"):
-        raise ConfigError(f"--lut-min-gain must be a finite number >= 0 dB per bpp, got {args.lut_min_gain}")
+    check_min_gain(args.lut_min_gain, "--lut-min-gain")
     if args.threads < 1:
         raise ConfigError(f"--threads must be at least 1, got {args.threads}")
     settings = FineTuneSettings(

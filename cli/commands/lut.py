@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP
+from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP, check_min_gain
 
 from ..arguments import add_model_arguments, add_threads_argument
 
@@ -49,8 +49,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.points < 2:
         raise ConfigError(f"--points must be at least 2, got {args.points}")
-    if not args.min_gain >= 0 or args.min_gain == float("inf"):
-        raise ConfigError(f"--min-gain must be a finite number >= 0 dB per bpp, got {args.min_gain}")
+    check_min_gain(args.min_gain, "--min-gain")
     out = Path(args.out)
     if not out.parent.is_dir():
         raise ConfigError(f"{out}: folder {out.parent} does not exist")
@@ -70,6 +69,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"{out}: {len(table.lmbdas)} points over λ in [{table.lmbda_range[0]:.4g}, {table.lmbda_range[1]:.4g}], "
           f"{lo:.4f} to {hi:.4f} bpp (r from {rlo:.5f} to {rhi:.5f}), {table.psnrs[0]:.2f} to {table.psnrs[-1]:.2f} dB, "
           f"{len(images)} images, model {table.model_id}")
-    for point in table.info["cut"]["left_out"]:
-        print(f"  left out λ={point['lmbda']:.4g} ({point['bpp']:.4f} bpp, {point['psnr']:.2f} dB): {point['why']}")
+    for line in table.left_out_lines():
+        print(f"  {line}")
     return 0
