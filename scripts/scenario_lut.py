@@ -7,7 +7,7 @@ A codec-coupled scenario (``compression: {ratios: codec, table: ...}``) takes r_
 table, so every ratio the optimiser decides must be one the codec produces *for the sender's frames*. The
 shipped table is a mean over CID22 photographs; dash-camera frames compress further, so its ratios are
 not theirs. This script measures the table on ``--frames`` frames spaced evenly over the video, fitted to
-the camera size as ``pacp pipeline`` fits them (:func:`pacp_eval.camera.fit_to_camera`), on the model's
+the camera size as ``pacp pipeline`` fits them (:func:`pacp_pipeline.camera.fit_to_camera`), on the model's
 λ grid of ``--points`` points less ``--trim`` points at the bottom: the table's smallest mean rate then
 lies above what every frame takes at the model's smallest λ, so every frame fits a budget at r_min (the
 clip's frames lie within -2 % / +5 % of their mean at every λ). The top is where the table's cut puts it
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     from pacp_codec.fileio import recorded_path
     from pacp_codec.rate_control import build_table
     from pacp_codec.runtime import torch_threads
-    from pacp_eval.camera import camera_frames
+    from pacp_pipeline.camera import camera_frames
 
     width, height = (int(v) for v in args.size.lower().split("x"))
     codec = Codec.from_checkpoint(args.checkpoint)

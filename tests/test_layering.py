@@ -1,4 +1,4 @@
-"""The packages' layering: pacp_codec ← pacp_training, pacp_eval, pacp_optimizer ← pacp_cli.
+"""The packages' layering: pacp_codec ← pacp_training, pacp_eval, pacp_optimizer ← pacp_pipeline ← pacp_cli.
 
 Checked twice: statically, every import statement and ``importlib.import_module``
 string in each package's source, wherever it stands (module level or inside a
@@ -19,15 +19,16 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 #: package -> its folder in the repository (pyproject's package-dir)
 FOLDERS = {"pacp_codec": "pacp_codec", "pacp_training": "training", "pacp_eval": "eval",
-           "pacp_optimizer": "optimizer", "pacp_cli": "cli"}
-#: package -> the project packages it may import. The pipeline (pacp_eval.pipeline) runs the optimiser's
-#: allocation through the codec, so evaluation may use the optimiser; nothing below the CLI imports it.
+           "pacp_optimizer": "optimizer", "pacp_pipeline": "pipeline", "pacp_cli": "cli"}
+#: package -> the project packages it may import. The pipeline runs the optimiser's allocations through the
+#: codec: it stands above both, and only the CLI imports it; training, evaluation and the optimiser are peers.
 ALLOWED = {
     "pacp_codec": set(),
     "pacp_training": {"pacp_codec"},
-    "pacp_eval": {"pacp_codec", "pacp_optimizer"},
+    "pacp_eval": {"pacp_codec"},
     "pacp_optimizer": {"pacp_codec"},
-    "pacp_cli": {"pacp_codec", "pacp_training", "pacp_eval", "pacp_optimizer"},
+    "pacp_pipeline": {"pacp_codec", "pacp_optimizer"},
+    "pacp_cli": {"pacp_codec", "pacp_training", "pacp_eval", "pacp_optimizer", "pacp_pipeline"},
 }
 PROJECT = set(FOLDERS) | {"pacp_configs", "pacp_samples"}
 
@@ -64,7 +65,7 @@ def test_the_command_table_names_only_modules_of_the_cli():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("package", ["pacp_codec", "pacp_training", "pacp_eval", "pacp_optimizer"])
+@pytest.mark.parametrize("package", ["pacp_codec", "pacp_training", "pacp_eval", "pacp_optimizer", "pacp_pipeline"])
 def test_importing_every_module_of_a_package_loads_nothing_above_it(package):
     code = (
         "import importlib, json, pkgutil, sys, warnings\n"

@@ -23,7 +23,7 @@ import yaml
 from pacp_cli.main import main
 from pacp_codec.lambda_table import LambdaTable
 from pacp_codec.metrics import ms_ssim, psnr
-from pacp_eval.camera import camera_frames, fit_to_camera
+from pacp_pipeline.camera import camera_frames, fit_to_camera
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "configs" / "scenarios"

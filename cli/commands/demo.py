@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from pacp_codec.runtime import torch_threads
     from pacp_eval.evaluate import MAE
     from pacp_eval.folder import evaluate_folder
-    from pacp_eval.samples import SAMPLES
+    from pacp_samples import SAMPLES
 
     out = Path(args.out)
     with torch_threads(args.threads):

@@ -1,5 +1,5 @@
 """``pacp pipeline``: scenario → allocations (PACP and the baselines) → each sender's codec → each receiver's decoder
-(:mod:`pacp_eval.pipeline`).
+(:mod:`pacp_pipeline.run`).
 
     pacp pipeline [--scenario v2v_sidelink] [--out DIR] [--frames VIDEO|FOLDER] [--exact] [--lut lut.json]
                   [--checkpoint M] [--threads 1]
@@ -54,7 +54,7 @@ def _print_methods(methods: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pacp_eval.pipeline import run_pipeline
+    from pacp_pipeline.run import run_pipeline
     from pacp_optimizer.scenario import scenario_path
 
     out = output_folder(args.out)

@@ -19,7 +19,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
+
+from pacp_codec.errors import ConfigError, ImageError
+from pacp_codec.image import check_size, list_images, load_image
+from pacp_samples import SAMPLES
 
 #: What :func:`camera_frames` takes for a video rather than an image folder.
 VIDEO_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v"}
@@ -29,8 +34,6 @@ SAMPLE_GLOB = "dashcam_*.png"
 
 def fit_to_camera(image: np.ndarray, width: int, height: int) -> np.ndarray:
     """``image`` scaled to cover ``width`` x ``height`` and cropped to it, centred (uint8 RGB in and out)."""
-    import cv2
-
     h, w = image.shape[:2]
     if (w, h) == (width, height):
         return image
@@ -42,11 +45,6 @@ def fit_to_camera(image: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def _video_frames(video: Path, count: int) -> tuple[list[np.ndarray], list[str]]:
-    import cv2
-
-    from pacp_codec.errors import ImageError
-    from pacp_codec.image import check_size
-
     cap = cv2.VideoCapture(str(video))
     try:
         width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
@@ -80,14 +78,9 @@ def camera_frames(source: str | Path | None, count: int, width: int, height: int
     :class:`~pacp_codec.errors.ConfigError` or :class:`~pacp_codec.errors.ImageError` for a missing or
     unreadable source.
     """
-    from pacp_codec.errors import ConfigError
-    from pacp_codec.image import list_images, load_image
-
     if count < 1:
         raise ConfigError(f"camera_frames: count must be ≥ 1, got {count}")
     if source is None:
-        from .samples import SAMPLES
-
         paths = sorted(SAMPLES.glob(SAMPLE_GLOB))
         if not paths:
             raise ConfigError(f"{SAMPLES}: no bundled frames {SAMPLE_GLOB}")
