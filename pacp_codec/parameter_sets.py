@@ -18,7 +18,9 @@ PARAMETER_SETS: dict[str, tuple[tuple[str, ...], str]] = {
 
 def parse_sets(spec: str | list[str] | tuple[str, ...]) -> list[str]:
     """``"decoder"`` or ``"modulation,entropy"`` (or a list of names) as the list of set names;
-    :class:`ConfigError` for an unknown one."""
+    :class:`ConfigError` for an unknown one or one that is not a string."""
+    if not isinstance(spec, (str, list, tuple)) or not all(isinstance(s, str) for s in spec):
+        raise ConfigError(f"parameter sets must be a name or a list of names, got {spec!r:.60}")
     names = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()]
     unknown = [n for n in names if n not in PARAMETER_SETS]
     if unknown or not names:

@@ -19,17 +19,27 @@ them by (the entropy model's quantiles have an RMS of 16). The adapted weights a
 fine-tuning (which trains on this grid with a straight-through gradient) and
 :func:`apply_update` share. So what is evaluated is what is sent.
 
-File (``update.pacpu``)::
+File (``update.pacpu``, format version 2; big-endian sizes)::
 
-    magic "PACPUPD" 0x01 | BASE's model id (8 bytes) | the adapted model's id (8 bytes) | LZMA2 stream
+    magic "PACPUPD" 0x02 | BASE's model id (8 bytes) | the adapted model's id (8 bytes)
+    | n, the size of the decompressed content (u32) | LZMA2 stream | CRC-32 of everything before it (u32)
 
-The LZMA2 stream (raw, preset 9 extreme; Python's ``lzma``) holds one line of
-JSON (the architecture, the parameter sets, and per tensor its name, integer
-type and step, for the tensors not all zero; optionally the adapted model's λ
-table, its (λ, bpp) points) and then each of those tensors' ``q_t`` as
-little-endian int8/int16/int32, in that order; the sets name the adapted
-tensors. Applying checks BASE's id before anything else and the adapted id after, so a foreign base or a corrupt file is
-refused and never gives a wrong model.
+The LZMA2 stream (raw, preset 9 extreme; Python's ``lzma``) decompresses to
+exactly ``n`` bytes: one line of JSON (the architecture, the parameter sets,
+and per tensor its name, integer type and step, for the tensors not all zero;
+optionally the adapted model's λ table, its (λ, bpp) points) and then each of
+those tensors' ``q_t`` as little-endian int8/int16/int32, in that order; the
+sets name the adapted tensors. Version 1 (no size, no checksum) is no longer read.
+
+Reading trusts nothing (:func:`decode_update`): BASE's id is checked first,
+then the checksum over the whole file (ids, header, table and body alike),
+then ``n`` against the most a model of BASE's size can need, before anything
+is decompressed; the stream is decompressed in bounded memory and must end
+exactly at ``n`` bytes and at the checksum (no trailing data); every field of
+the JSON header is checked by type and range in one place
+(:func:`check_header`) before any is used; and the applied model's id must be
+the adapted one the file names. So a foreign base, a corrupt or crafted file
+is refused with one line and never gives a wrong model.
 """
 
 from __future__ import annotations
@@ -38,7 +48,9 @@ import json
 import lzma
 import math
 import os
-from dataclasses import dataclass, field
+import struct
+import zlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,12 +59,23 @@ import torch
 from .checkpoint import model_id
 from .errors import ConfigError, PacpError
 from .fileio import atomic_write_bytes
-from .models import MAEConfig, ModulatedAutoencoder
+from .lambda_table import LambdaTable, LutError
+from .models import ModulatedAutoencoder
 from .parameter_sets import PARAMETER_SETS, matches, parse_sets  # noqa: F401  (PARAMETER_SETS re-exported)
+from .untrusted import excerpt, is_number, parse_json
 
-MAGIC = b"PACPUPD\x01"
 UPDATE_FORMAT = "pacp-update"
-UPDATE_VERSION = 1
+UPDATE_VERSION = 2
+MAGIC = b"PACPUPD" + bytes([UPDATE_VERSION])
+#: magic, BASE's id, the adapted model's id, the decompressed size
+_FIXED = struct.Struct(">8s8s8sI")
+CRC_SIZE = 4
+#: Largest update file read (bytes): 64 M weights at int32.
+MAX_UPDATE_BYTES = 256 << 20
+#: Largest JSON header line of an update (bytes).
+MAX_HEADER_BYTES = 1 << 20
+#: Most points a λ table carried by an update may have.
+MAX_TABLE_POINTS = 1024
 #: What ``pacp finetune`` names the update it writes in its folder.
 UPDATE_NAME = "update.pacpu"
 #: The quantisation step of each large adapted tensor, as a fraction of the RMS of its base values.
@@ -118,7 +141,6 @@ class Update:
     #: the adapted model's λ table as ``{"lmbdas": [...], "bpps": [...], "psnrs": [...]}`` (``psnrs``
     #: optional; :class:`pacp_codec.lambda_table.LambdaTable`'s points), or None
     table: dict | None = None
-    info: dict = field(default_factory=dict)
 
     @property
     def nonzero(self) -> int:
@@ -178,58 +200,158 @@ def encode_update(update: Update) -> bytes:
               "steps": update.steps_rule, "tensors": entries}
     if update.table is not None:
         header["table"] = {key: list(update.table[key]) for key in ("lmbdas", "bpps", "psnrs") if key in update.table}
-    if update.info:
-        header["info"] = update.info
     payload = json.dumps(header, separators=(",", ":"), ensure_ascii=False).encode("utf-8") + b"\n" + b"".join(arrays)
-    return MAGIC + update.base_id + update.adapted_id + lzma.compress(payload, format=lzma.FORMAT_RAW, filters=_FILTERS)
+    body = (_FIXED.pack(MAGIC, update.base_id, update.adapted_id, len(payload))
+            + lzma.compress(payload, format=lzma.FORMAT_RAW, filters=_FILTERS))
+    return body + struct.pack(">I", zlib.crc32(body))
 
 
 def peek_ids(data: bytes) -> tuple[bytes, bytes]:
     """(BASE's id, the adapted model's id) from an update's first bytes; :class:`UpdateError` if it is none."""
-    if len(data) < len(MAGIC) + 16 or data[: len(MAGIC)] != MAGIC:
+    if len(data) < len(MAGIC) or data[: len(MAGIC) - 1] != MAGIC[:-1]:
         raise UpdateError("not a pacp update file (bad magic)")
-    i = len(MAGIC)
-    return data[i : i + 8], data[i + 8 : i + 16]
+    if data[len(MAGIC) - 1] != UPDATE_VERSION:
+        raise UpdateError(f"update format version {data[len(MAGIC) - 1]}: this build reads version {UPDATE_VERSION}")
+    if len(data) < _FIXED.size + CRC_SIZE:
+        raise UpdateError(f"truncated update: {len(data)} bytes, its fixed fields alone need {_FIXED.size + CRC_SIZE}")
+    _, base_id, adapted_id, _ = _FIXED.unpack_from(data)
+    return base_id, adapted_id
 
 
 def decode_update(data: bytes, base: ModulatedAutoencoder) -> Update:
-    """Parses an update for ``base`` (which gives the tensors' shapes); refuses one made for another base."""
+    """Parses an update for ``base`` (which gives the tensors' shapes); refuses one made for another base,
+    and any defect of the file, with an :class:`UpdateError` (module docstring: what is checked, in order)."""
     base_id, adapted_id = peek_ids(data)
     have = model_id(base)
     if base_id != have:
         raise UpdateError(f"the update was made for base model {base_id.hex()}, this base is {have.hex()}: "
                           "apply it to the model it was fine-tuned from")
+    payload = _decompress(memoryview(data), MAX_HEADER_BYTES + 1 + 4 * sum(p.numel() for p in base.parameters()))
+    line, newline, blob = payload.partition(b"\n")
+    if not newline:
+        raise UpdateError("corrupt update: its content has no header line")
+    parsed = parse_json(line, "corrupt update: its header", UpdateError, MAX_HEADER_BYTES)
+    header = check_header(parsed, base, adapted_id)
+    tensors = _read_tensors(header["tensors"], blob, base, header["sets"])
+    return Update(base_id, adapted_id, header["config"], header["sets"], header["steps"], tensors, header.get("table"))
+
+
+def _decompress(data: memoryview, limit: int) -> bytes:
+    """The content of an update file whose fixed fields are read: checksum first, then the announced size
+    against ``limit``, then the LZMA2 stream into at most that size (so a bomb costs no more memory than an
+    honest file); the stream must end exactly at the checksum."""
+    (size,) = struct.unpack_from(">I", data, _FIXED.size - 4)
+    (crc,) = struct.unpack_from(">I", data, len(data) - CRC_SIZE)
+    if zlib.crc32(data[:-CRC_SIZE]) != crc:
+        raise UpdateError("corrupt update: checksum mismatch")
+    if size > limit:
+        raise UpdateError(f"the update announces {size:,} bytes of content, more than the {limit:,} "
+                          "an update of this base can hold")
+    decompressor = lzma.LZMADecompressor(format=lzma.FORMAT_RAW,
+                                         filters=[{"id": lzma.FILTER_LZMA2, "dict_size": max(size, 4096)}])
     try:
-        payload = lzma.decompress(data[len(MAGIC) + 16 :], format=lzma.FORMAT_RAW, filters=_FILTERS)
-        line, _, blob = payload.partition(b"\n")
-        header = json.loads(line)
-        if header.get("format") != UPDATE_FORMAT or header.get("version") != UPDATE_VERSION:
-            raise UpdateError(f"not a pacp update (format {header.get('format')!r}, version {header.get('version')!r})")
-        if MAEConfig.from_dict(header["config"]) != base.config:
-            raise UpdateError(f"the update is for architecture {header['config']}, the base is {base.config.to_dict()}")
-        params = dict(base.named_parameters())
-        tensors = {name: (torch.zeros(params[name].shape, dtype=torch.int64), torch.tensor(0.0))
-                   for name in adapted_names(base, header["sets"])}
-        offset = 0
-        for entry in header["tensors"]:  # the coded ones, in the order of their arrays
-            name, shape = entry["name"], params[entry["name"]].shape
-            if name not in tensors:
-                raise UpdateError(f"coded tensor {name} is not among the adapted ones")
-            dtype = np.dtype(dict(_INT_TYPES)[entry["int"]]).newbyteorder("<")
-            count = int(np.prod(shape))
-            if offset + count * dtype.itemsize > len(blob):
-                raise UpdateError("truncated update")
-            q = torch.from_numpy(np.frombuffer(blob, dtype, count, offset).astype(np.int64)).reshape(shape)
-            tensors[name] = (q, torch.tensor(entry["step"], dtype=torch.float32))
-            offset += count * dtype.itemsize
-        if offset != len(blob):
-            raise UpdateError("update has trailing bytes")
-    except UpdateError:
-        raise
-    except (lzma.LZMAError, json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise UpdateError(f"corrupt update ({exc})") from None
-    return Update(base_id, adapted_id, header["config"], header["sets"], header["steps"], tensors,
-                  header.get("table"), header.get("info", {}))
+        payload = decompressor.decompress(data[_FIXED.size : -CRC_SIZE], max_length=size + 1)
+    except lzma.LZMAError as exc:
+        raise UpdateError(f"corrupt update: its compressed stream is damaged ({exc})") from None
+    if len(payload) > size:
+        raise UpdateError(f"corrupt update: its content is longer than the {size:,} bytes it announces")
+    if not decompressor.eof:
+        raise UpdateError("truncated update: its compressed stream ends early")
+    if decompressor.unused_data:
+        raise UpdateError(f"corrupt update: {len(decompressor.unused_data):,} bytes of trailing data "
+                          "after its compressed stream")
+    if len(payload) != size:
+        raise UpdateError(f"corrupt update: its content is {len(payload):,} bytes, it announces {size:,}")
+    return payload
+
+
+def _refuse(what: str, value: object, expected: str) -> UpdateError:
+    return UpdateError(f"corrupt update: its header's {what} is {excerpt(value)}, expected {expected}")
+
+
+def check_header(header: object, base: ModulatedAutoencoder, adapted_id: bytes) -> dict:
+    """The parsed JSON header of an update for ``base``, every field checked by type and range: the one
+    place that does. Returns it with ``sets`` normalised; :class:`UpdateError` naming the first bad field."""
+    if not isinstance(header, dict):
+        raise _refuse("top level", header, "a JSON object")
+    required = {"format", "version", "config", "sets", "steps", "tensors"}
+    if not required <= set(header) <= required | {"table"}:
+        raise _refuse("keys", sorted(header), f"{', '.join(sorted(required))} and optionally table")
+    if header["format"] != UPDATE_FORMAT or header["version"] != UPDATE_VERSION:
+        raise UpdateError(f"not a pacp update (format {excerpt(header['format'])}, "
+                          f"version {excerpt(header['version'])})")
+    if header["config"] != base.config.to_dict():
+        raise UpdateError(f"the update is for architecture {excerpt(header['config'], 200)}, "
+                          f"the base is {base.config.to_dict()}")
+    sets = header["sets"]
+    if not isinstance(sets, list) or not sets or not all(isinstance(s, str) for s in sets):
+        raise _refuse("sets", sets, f"a list of parameter set names ({', '.join(PARAMETER_SETS)})")
+    try:
+        sets = parse_sets(sets)
+    except ConfigError as exc:
+        raise UpdateError(f"corrupt update: {exc}") from None
+    steps = header["steps"]
+    if (not isinstance(steps, dict) or set(steps) != {"relative", "small"}
+            or not all(is_number(v) and v > 0 for v in steps.values())):
+        raise _refuse("steps", steps, "{relative: a positive number, small: a positive number}")
+    _check_entries(header["tensors"], adapted_names(base, sets))
+    if "table" in header:
+        _check_table(header["table"], adapted_id)
+    return header | {"sets": sets}
+
+
+def _check_entries(entries: object, adapted: list[str]) -> None:
+    """The header's ``tensors``: a list of {name, int, step}, each name an adapted tensor's, once."""
+    if not isinstance(entries, list) or len(entries) > len(adapted):
+        raise _refuse("tensors", entries, f"a list of at most {len(adapted)} coded tensors")
+    seen = set()
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict) or set(entry) != {"name", "int", "step"}:
+            raise _refuse(f"tensors[{i}]", entry, "{name, int, step}")
+        name, kind, step = entry["name"], entry["int"], entry["step"]
+        if not isinstance(name, str) or name not in adapted or name in seen:
+            raise _refuse(f"tensors[{i}].name", name, "an adapted tensor's name, each once")
+        if kind not in [k for k, _ in _INT_TYPES]:
+            raise _refuse(f"tensors[{i}].int", kind, " or ".join(k for k, _ in _INT_TYPES))
+        if not (is_number(step) and step > 0 and float(np.float32(step)) == step):
+            raise _refuse(f"tensors[{i}].step", step, "a positive float32 number")
+        seen.add(name)
+
+
+def _check_table(table: object, adapted_id: bytes) -> None:
+    """The header's ``table``: {lmbdas, bpps[, psnrs]}, lists of numbers that make a valid λ table."""
+    if not isinstance(table, dict) or not {"lmbdas", "bpps"} <= set(table) <= {"lmbdas", "bpps", "psnrs"}:
+        raise _refuse("table", table, "{lmbdas, bpps[, psnrs]}")
+    for key, values in table.items():
+        if not (isinstance(values, list) and len(values) <= MAX_TABLE_POINTS and all(map(is_number, values))):
+            raise _refuse(f"table.{key}", values, f"a list of at most {MAX_TABLE_POINTS} numbers")
+    try:
+        LambdaTable(adapted_id.hex(), tuple(table["lmbdas"]), tuple(table["bpps"]),
+                    tuple(table["psnrs"]) if "psnrs" in table else None)
+    except LutError as exc:
+        raise UpdateError(f"corrupt update: its {exc}") from None
+
+
+def _read_tensors(entries: list[dict], blob: bytes, base: ModulatedAutoencoder,
+                  sets: list[str]) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+    """Each adapted tensor's (q, step) from the checked header entries and the arrays that follow the header
+    (zero and a step of 0 for the tensors not coded); the arrays must fill ``blob`` exactly."""
+    params = dict(base.named_parameters())
+    tensors = {name: (torch.zeros(params[name].shape, dtype=torch.int64), torch.tensor(0.0))
+               for name in adapted_names(base, sets)}
+    offset = 0
+    for entry in entries:  # the coded ones, in the order of their arrays
+        name, shape = entry["name"], params[entry["name"]].shape
+        dtype = np.dtype(dict(_INT_TYPES)[entry["int"]]).newbyteorder("<")
+        count = params[name].numel()
+        if offset + count * dtype.itemsize > len(blob):
+            raise UpdateError("truncated update: its arrays end before the last coded tensor")
+        q = torch.from_numpy(np.frombuffer(blob, dtype, count, offset).astype(np.int64)).reshape(shape)
+        tensors[name] = (q, torch.tensor(entry["step"], dtype=torch.float32))
+        offset += count * dtype.itemsize
+    if offset != len(blob):
+        raise UpdateError(f"corrupt update: {len(blob) - offset:,} bytes after its last coded tensor")
+    return tensors
 
 
 def apply_update(base: ModulatedAutoencoder, update: Update | bytes) -> ModulatedAutoencoder:
@@ -274,13 +396,19 @@ def write_update(path: str | os.PathLike, update: Update) -> int:
 
 
 def read_update(path: str | os.PathLike) -> bytes:
-    """An update file's bytes; :class:`UpdateError` if missing or not an update."""
+    """An update file's bytes; :class:`UpdateError` if missing, larger than :data:`MAX_UPDATE_BYTES` (checked
+    before reading) or not an update."""
     path = Path(path)
-    if not path.is_file():
-        raise UpdateError(f"{path}: no such update file")
-    data = path.read_bytes()
     try:
+        if not path.is_file():
+            raise UpdateError("no such update file")
+        size = path.stat().st_size
+        if size > MAX_UPDATE_BYTES:
+            raise UpdateError(f"{size:,} bytes, more than the {MAX_UPDATE_BYTES:,} an update file may have")
+        data = path.read_bytes()
         peek_ids(data)
+    except OSError as exc:
+        raise UpdateError(f"{path}: cannot read the update ({exc.strerror or exc})") from None
     except UpdateError as exc:
         raise UpdateError(f"{path}: {exc}") from None
     return data

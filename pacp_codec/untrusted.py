@@ -1,0 +1,111 @@
+"""Parsing the JSON of files handed to pacp: every one is hostile input. Imports no torch.
+
+:func:`parse_json` refuses, before the parser sees it, a text over a size limit
+or nested deeper than a bound (``[[[[...`` would otherwise exhaust the parser's
+recursion or the memory of whatever walks the result), and turns every parse
+failure into one line that names the file and quotes at most a short excerpt
+(:func:`excerpt`). It is the one JSON reader for λ tables, export manifests,
+a model file's metadata and an update's header.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError, PacpError
+
+#: Largest JSON text :func:`read_json` reads (bytes): a λ table or a manifest is a few kB.
+MAX_JSON_BYTES = 1 << 20
+#: Deepest nesting of ``[`` and ``{`` accepted: the project's files nest 4 deep at most.
+MAX_JSON_DEPTH = 32
+#: Characters of a bad value a message quotes at most.
+EXCERPT_CHARS = 60
+
+_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"')  # a JSON string (unrolled loop: linear, no backtracking)
+_NOT_BRACKET = re.compile(rb"[^\[\]{}]")
+
+
+def excerpt(value: object, limit: int = EXCERPT_CHARS) -> str:
+    """``repr(value)`` cut to ``limit`` characters (with ``...`` and the full length when cut): what a message
+    quotes of a value read from a file, so a huge or deeply nested one never makes a huge message.
+
+    Containers are summarised before ``repr`` runs on them: a list or dict of a million entries costs
+    nothing."""
+    if isinstance(value, (list, tuple, dict)) and len(value) > limit:
+        return f"<{type(value).__name__} of {len(value)} entries>"
+    if isinstance(value, (str, bytes)) and len(value) > 4 * limit:
+        value = value[: 4 * limit]
+    try:
+        text = repr(value)
+    except RecursionError:
+        return f"<deeply nested {type(value).__name__}>"
+    return text if len(text) <= limit else f"{text[: limit - 3]}..."
+
+
+def nesting_depth(data: bytes) -> int:
+    """The deepest nesting of ``[``/``{`` in JSON text, strings skipped (an upper bound for invalid text)."""
+    brackets = np.frombuffer(_NOT_BRACKET.sub(b"", _STRING.sub(b'""', data)), np.uint8)
+    if brackets.size == 0:
+        return 0
+    steps = np.where((brackets == ord("[")) | (brackets == ord("{")), 1, -1)
+    return int(np.cumsum(steps).max())
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def parse_json(data: bytes | str, what: str, error: type[PacpError] = ConfigError, max_bytes: int = MAX_JSON_BYTES,
+               max_depth: int = MAX_JSON_DEPTH) -> object:
+    """The value of the JSON text ``data``; ``error`` naming ``what`` (a file, "the update's header") if it is
+    longer than ``max_bytes``, nested deeper than ``max_depth``, not UTF-8, or not JSON. Size and depth are
+    checked before parsing."""
+    if isinstance(data, str):
+        data = data.encode("utf-8", "surrogatepass")
+    if len(data) > max_bytes:
+        raise error(f"{what}: {len(data):,} bytes of JSON, more than the {max_bytes:,} accepted")
+    depth = nesting_depth(data)
+    if depth > max_depth:
+        raise error(f"{what}: JSON nested {depth} deep, more than the {max_depth} accepted")
+    try:
+        return json.loads(data.decode("utf-8"), parse_constant=_no_constant)
+    except UnicodeDecodeError as exc:
+        raise error(f"{what}: not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise error(f"{what}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+    except (RecursionError, ValueError) as exc:  # ValueError: an integer too long to convert
+        raise error(f"{what}: unreadable JSON ({excerpt(str(exc))})") from None
+
+
+def read_json(path: str | os.PathLike, what: str, error: type[PacpError] = ConfigError,
+              max_bytes: int = MAX_JSON_BYTES) -> object:
+    """The value of the JSON file ``path`` (:func:`parse_json`), its size checked before it is read;
+    ``error`` "PATH: no such WHAT" if it is missing."""
+    path = Path(path)
+    try:
+        if not path.is_file():
+            raise error(f"{path}: no such {what}")
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise error(f"{path}: {size:,} bytes, more than the {max_bytes:,} a {what} may have")
+        data = path.read_bytes()
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what} ({exc.strerror or exc})") from None
+    return parse_json(data, str(path), error, max_bytes)
+
+
+def is_number(value: object) -> bool:
+    """Whether a parsed value is a finite real number (an int or a float, not a bool; an integer too large
+    for a float is not)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
