@@ -1,7 +1,8 @@
 """Scenario files: every parameter of the system model, with its unit in its key.
 
 A scenario is a YAML file (see ``configs/scenarios/``) with the sections below.
-The loader checks it completely before any work starts: every key must be
+The loader checks it completely before any work starts (each section is a pydantic model,
+:mod:`pacp_codec.schema`; the file is parsed by :func:`pacp_codec.yamlio.load_yaml`): every key must be
 present (there are no silent defaults, so every unit is written down), unknown
 keys are refused, and a scenario whose constraints cannot hold even before any
 link is established is rejected with a message that names the constraint (by
@@ -71,22 +72,20 @@ codes frames of that size.
 
 from __future__ import annotations
 
-import dataclasses
-import math
-import typing
-from dataclasses import dataclass, field
 from importlib.resources import files
 from pathlib import Path
+from typing import Annotated, Literal
 
-import yaml
+from pydantic import AfterValidator, BaseModel, BeforeValidator, Field
 
 from pacp_codec.errors import ConfigError
 from pacp_codec.lambda_table import RAW_BITS_PER_PIXEL, SHIPPED_TABLE, LambdaTable, LutError
+from pacp_codec.schema import STRICT, Real, Whole, excerpt, validate
+from pacp_codec.yamlio import load_yaml
 
 
 class ScenarioError(ConfigError):
     """A scenario file is malformed, or its constraints cannot be met."""
-
 
 
 def shipped_scenarios() -> list[str]:
@@ -106,72 +105,92 @@ def scenario_path(name: str) -> Path:
                           f"(shipped: {', '.join(shipped_scenarios())})")
     return shipped
 
+
 def _f(unit: str, lo: float | None = None, hi: float | None = None, *, open_lo: bool = False, doc: str = ""):
-    """A dataclass field with its unit and admissible range (checked by the loader)."""
-    return field(metadata={"unit": unit, "lo": lo, "hi": hi, "open_lo": open_lo, "doc": doc})
+    """A required field with its unit and admissible range: ``lo`` ≤ value (``open_lo``: <) ≤ ``hi``."""
+    limits = {} if lo is None else {"gt": lo} if open_lo else {"ge": lo}
+    return Field(le=hi, description=doc or None, json_schema_extra={"unit": unit}, **limits)
 
 
-@dataclass(frozen=True)
-class RoadConfig:
+def _pair(value):
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ValueError(f"must be a [min, max] pair, got {excerpt(value)}")
+    return tuple(value)
+
+
+def _ordered(pair: tuple[float, float]) -> tuple[float, float]:
+    if pair[0] > pair[1]:
+        raise ValueError(f"= [{pair[0]:g}, {pair[1]:g}]: min is above max")
+    return pair
+
+
+def _range(lo: float, *, open_lo: bool = False):
+    """A [min, max] pair of numbers, each ≥ ``lo`` (``open_lo``: > ``lo``), min ≤ max."""
+    item = Annotated[Real, Field(**({"gt": lo} if open_lo else {"ge": lo}))]
+    return Annotated[tuple[item, item], BeforeValidator(_pair), AfterValidator(_ordered)]
+
+
+class RoadConfig(BaseModel):
     """The highway: ``lanes_per_direction`` lanes each way, a shoulder each side."""
 
-    length_m: float = _f("m", 0, open_lo=True, doc="road length; the 'range' sweep varies it")
-    lanes_per_direction: int = _f("1", 1, 8)
-    lane_width_m: float = _f("m", 0, open_lo=True)
-    shoulder_width_m: float = _f("m", 0)
+    model_config = STRICT
+    length_m: Real = _f("m", 0, open_lo=True, doc="road length; the 'range' sweep varies it")
+    lanes_per_direction: Whole = _f("1", 1, 8)
+    lane_width_m: Real = _f("m", 0, open_lo=True)
+    shoulder_width_m: Real = _f("m", 0)
 
 
-@dataclass(frozen=True)
-class TrafficConfig:
+class TrafficConfig(BaseModel):
     """What the scenario generator places on the road."""
 
-    vehicles: int = _f("1", 1, doc="N, the connected vehicles")
-    speed_kmh: tuple = _f("km/h", 0, doc="[min, max] speed, uniform")
-    parked_cars: int = _f("1", 0)
-    pedestrians: int = _f("1", 0)
-    vehicle_length_m: float = _f("m", 0, open_lo=True)
-    vehicle_width_m: float = _f("m", 0, open_lo=True)
-    pedestrian_size_m: float = _f("m", 0, open_lo=True)
-    min_gap_m: float = _f("m", 0, doc="minimum bumper-to-bumper gap in a lane")
+    model_config = STRICT
+    vehicles: Whole = _f("1", 1, doc="N, the connected vehicles")
+    speed_kmh: _range(0) = _f("km/h", doc="[min, max] speed, uniform")
+    parked_cars: Whole = _f("1", 0)
+    pedestrians: Whole = _f("1", 0)
+    vehicle_length_m: Real = _f("m", 0, open_lo=True)
+    vehicle_width_m: Real = _f("m", 0, open_lo=True)
+    pedestrian_size_m: Real = _f("m", 0, open_lo=True)
+    min_gap_m: Real = _f("m", 0, doc="minimum bumper-to-bumper gap in a lane")
 
 
-@dataclass(frozen=True)
-class SensingConfig:
+class SensingConfig(BaseModel):
     """Each vehicle's perception: range, raster, and how noise grows with distance."""
 
-    range_m: float = _f("m", 0, open_lo=True)
-    resolution_m_per_px: float = _f("m/px", 0, open_lo=True)
-    noise_std_m: float = _f("m", 0, doc="position noise (std) of an object at 0 m")
-    noise_growth_m_per_m: float = _f("m/m", 0, doc="added std per metre of distance")
-    heading_noise_rad: float = _f("rad", 0)
-    min_visible_fraction: float = _f("1", 0, 1, open_lo=True, doc="of an object's 5 sample points")
+    model_config = STRICT
+    range_m: Real = _f("m", 0, open_lo=True)
+    resolution_m_per_px: Real = _f("m/px", 0, open_lo=True)
+    noise_std_m: Real = _f("m", 0, doc="position noise (std) of an object at 0 m")
+    noise_growth_m_per_m: Real = _f("m/m", 0, doc="added std per metre of distance")
+    heading_noise_rad: Real = _f("rad", 0)
+    min_visible_fraction: Real = _f("1", 0, 1, open_lo=True, doc="of an object's 5 sample points")
 
 
-@dataclass(frozen=True)
-class ChannelConfig:
+class ChannelConfig(BaseModel):
     """OFDM V2V channel (Sec. III-B) with the 3GPP TR 37.885 highway LOS path loss."""
 
-    carrier_GHz: float = _f("GHz", 0, open_lo=True)
-    bandwidth_MHz: float = _f("MHz", 0, open_lo=True, doc="W")
-    subchannels: int = _f("1", 1, doc="K, for the whole network, Eq. (2)")
-    tx_power_mW: float = _f("mW", 0, open_lo=True, doc="P_t")
-    noise_psd_dBm_per_Hz: float = _f("dBm/Hz", doc="N0")
-    interference_dB: float = _f("dB", doc="added to N0 (paper: 0, 4, 8 dB)")
-    noise_figure_dB: float = _f("dB", 0)
-    antenna_gain_dBi: float = _f("dBi", doc="at each end")
-    shadowing_std_dB: float = _f("dB", 0)
-    comm_range_m: float = _f("m", 0, open_lo=True, doc="links only inside it; normalises L_ij")
-    per_snr50_dB: float = _f("dB", doc="SNR at which half of the frames are lost")
-    per_slope_dB: float = _f("dB", 0, open_lo=True, doc="width of the frame-loss curve")
+    model_config = STRICT
+    carrier_GHz: Real = _f("GHz", 0, open_lo=True)
+    bandwidth_MHz: Real = _f("MHz", 0, open_lo=True, doc="W")
+    subchannels: Whole = _f("1", 1, doc="K, for the whole network, Eq. (2)")
+    tx_power_mW: Real = _f("mW", 0, open_lo=True, doc="P_t")
+    noise_psd_dBm_per_Hz: Real = _f("dBm/Hz", doc="N0")
+    interference_dB: Real = _f("dB", doc="added to N0 (paper: 0, 4, 8 dB)")
+    noise_figure_dB: Real = _f("dB", 0)
+    antenna_gain_dBi: Real = _f("dBi", doc="at each end")
+    shadowing_std_dB: Real = _f("dB", 0)
+    comm_range_m: Real = _f("m", 0, open_lo=True, doc="links only inside it; normalises L_ij")
+    per_snr50_dB: Real = _f("dB", doc="SNR at which half of the frames are lost")
+    per_slope_dB: Real = _f("dB", 0, open_lo=True, doc="width of the frame-loss curve")
 
 
-@dataclass(frozen=True)
-class CameraConfig:
+class CameraConfig(BaseModel):
     """The sender's cameras: A_i = count · width · height · 24 bit per frame (8-bit RGB) at ``frames_per_s``."""
 
-    count: int = _f("cameras", 1, 16)
-    width_px: int = _f("px", 16, 8192)
-    height_px: int = _f("px", 16, 8192)
+    model_config = STRICT
+    count: Whole = _f("cameras", 1, 16)
+    width_px: Whole = _f("px", 16, 8192)
+    height_px: Whole = _f("px", 16, 8192)
 
     @property
     def frame_Mbit(self) -> float:
@@ -179,15 +198,15 @@ class CameraConfig:
         return self.count * self.width_px * self.height_px * RAW_BITS_PER_PIXEL / 1e6
 
 
-@dataclass(frozen=True)
-class ComputeConfig:
+class ComputeConfig(BaseModel):
     """Constraint (7): A_j + Σ_i u_ij ≤ F_j/β."""
 
-    local_data_Mbit_per_frame: float = _f("Mbit/frame", 0, open_lo=True, doc="A_j per frame (or a cameras section)")
-    frames_per_s: float = _f("frames/s", 0, open_lo=True)
-    cpu_GHz: tuple = _f("GHz", 0, open_lo=True, doc="[min, max] clock of F_j per core, uniform")
-    cpu_cores: int = _f("cores", 1)
-    beta_cycles_per_bit: float = _f("cycles/bit", 0, open_lo=True, doc="β")
+    model_config = STRICT
+    local_data_Mbit_per_frame: Real = _f("Mbit/frame", 0, open_lo=True, doc="A_j per frame (or a cameras section)")
+    frames_per_s: Real = _f("frames/s", 0, open_lo=True)
+    cpu_GHz: _range(0, open_lo=True) = _f("GHz", doc="[min, max] clock of F_j per core, uniform")
+    cpu_cores: Whole = _f("cores", 1)
+    beta_cycles_per_bit: Real = _f("cycles/bit", 0, open_lo=True, doc="β")
 
     @property
     def A_Mbit_per_s(self) -> float:
@@ -199,38 +218,40 @@ class ComputeConfig:
         return self.cpu_cores * cpu_ghz * 1e3 / self.beta_cycles_per_bit
 
 
-@dataclass(frozen=True)
-class EnergyConfig:
+class EnergyConfig(BaseModel):
     """Constraints (6), (8), (9): transmission and computation energy per period."""
 
-    threshold_J: float = _f("J per period", 0, open_lo=True, doc="E^T_j")
-    period_s: float = _f("s", 0, open_lo=True)
-    eps_J_per_Mbit: float = _f("J/Mbit", 0, open_lo=True, doc="ε_j")
-    tau_c_s: float = _f("s", 0, open_lo=True, doc="τ^c_j")
-    tau_t_s: float = _f("s", 0, doc="τ^t_j")
+    model_config = STRICT
+    threshold_J: Real = _f("J per period", 0, open_lo=True, doc="E^T_j")
+    period_s: Real = _f("s", 0, open_lo=True)
+    eps_J_per_Mbit: Real = _f("J/Mbit", 0, open_lo=True, doc="ε_j")
+    tau_c_s: Real = _f("s", 0, open_lo=True, doc="τ^c_j")
+    tau_t_s: Real = _f("s", 0, doc="τ^t_j")
 
 
 #: The two readings of the ratio bounds (see the module docstring).
 RATIO_READINGS = ("paper", "codec")
+#: The keys of ``compression`` that say how it is read, and what a codec-coupled one takes from its λ table.
+READING_KEYS = ("ratios", "table")
+TABLE_KEYS = ("r_min", "r_max")
 
 
-@dataclass(frozen=True)
-class CompressionConfig:
+class CompressionConfig(BaseModel):
     """Constraints (4) and (5) on the ratio r_ij (compressed size / raw size), in one of two readings.
 
     ``ratios`` is "paper" (r_min, r_max from the file; (5): r e^{L} ≥ η) or
-    "codec" (r_min, r_max the ratio range of the λ table ``table``;
-    (5): r ≥ η r_max e^{-L}).
+    "codec" (r_min, r_max the ratio range of the λ table ``table``, a resolved path, measured with the
+    model ``table_model_id``; (5): r ≥ η r_max e^{-L}).
     """
 
-    r_min: float = _f("1", 0, 1, open_lo=True)
-    r_max: float = _f("1", 0, 1, open_lo=True)
-    eta: float = _f("1", 0, 1, open_lo=True, doc="η in (5): r e^{L} ≥ η (paper), r ≥ η r_max e^{-L} (codec)")
-    blur_m: float = _f("m", 0, doc="BEV blur std of the codec at r = r_max / 2: blur_m·(r_max/r - 1)")
-    ratios: str = field(default="paper", metadata={"unit": "", "doc": "paper or codec"})
-    #: codec reading: the λ table's path (resolved) and the model it was measured with
-    table: str | None = field(default=None, metadata={"unit": "", "doc": "λ table: a path or shipped"})
-    table_model_id: str | None = field(default=None, compare=False, metadata={"unit": "", "doc": ""})
+    model_config = STRICT
+    r_min: Real = _f("1", 0, 1, open_lo=True)
+    r_max: Real = _f("1", 0, 1, open_lo=True)
+    eta: Real = _f("1", 0, 1, open_lo=True, doc="η in (5): r e^{L} ≥ η (paper), r ≥ η r_max e^{-L} (codec)")
+    blur_m: Real = _f("m", 0, doc="BEV blur std of the codec at r = r_max / 2: blur_m·(r_max/r - 1)")
+    ratios: Literal["paper", "codec"] = "paper"
+    table: str | None = None
+    table_model_id: str | None = None
 
     @property
     def eta_scale(self) -> float:
@@ -238,31 +259,32 @@ class CompressionConfig:
         return self.r_max if self.ratios == "codec" else 1.0
 
 
-@dataclass(frozen=True)
-class UtilityConfig:
+class UtilityConfig(BaseModel):
     """The weights of Eq. (13)."""
 
-    omega1_per_Mbit_per_s: float = _f("1/(Mbit/s)", 0)
-    omega2_per_m2: float = _f("1/m^2", 0)
+    model_config = STRICT
+    omega1_per_Mbit_per_s: Real = _f("1/(Mbit/s)", 0)
+    omega2_per_m2: Real = _f("1/m^2", 0)
 
 
-@dataclass(frozen=True)
-class SolverConfig:
+class SolverConfig(BaseModel):
     """Algorithm 2's controls."""
 
-    priority_gate: float = _f("1", 0, 1, doc="links with P_ij below it are never established")
-    eps_P: float = _f("1", 0, open_lo=True, doc="re-initialisation threshold ε_P on max |ΔP|")
-    max_iterations: int = _f("1", 1)
-    max_reinitialisations: int = _f("1", 0)
-    convergence_tol: float = _f("1", 0, doc="max |ΔP| that counts as converged")
+    model_config = STRICT
+    priority_gate: Real = _f("1", 0, 1, doc="links with P_ij below it are never established")
+    eps_P: Real = _f("1", 0, open_lo=True, doc="re-initialisation threshold ε_P on max |ΔP|")
+    max_iterations: Whole = _f("1", 1)
+    max_reinitialisations: Whole = _f("1", 0)
+    convergence_tol: Real = _f("1", 0, doc="max |ΔP| that counts as converged")
 
 
-@dataclass(frozen=True)
-class Scenario:
-    """A complete, checked scenario (see the module docstring for the units)."""
+class ScenarioFile(BaseModel):
+    """What a scenario file holds: its name and seed, the sender's cameras (optional) and every section."""
 
-    name: str
-    seed: int
+    model_config = STRICT
+    name: str = Field(min_length=1)
+    seed: Whole = Field(ge=0)
+    cameras: CameraConfig | None = None
     road: RoadConfig
     traffic: TrafficConfig
     sensing: SensingConfig
@@ -272,8 +294,15 @@ class Scenario:
     compression: CompressionConfig
     utility: UtilityConfig
     solver: SolverConfig
+
+
+SECTIONS = tuple(name for name in ScenarioFile.model_fields if name not in ("name", "seed", "cameras"))
+
+
+class Scenario(ScenarioFile):
+    """A complete, checked scenario (see the module docstring for the units) and the file it came from."""
+
     source: str = ""
-    cameras: CameraConfig | None = None
 
     @property
     def A_Mbit_per_s(self) -> float:
@@ -303,9 +332,9 @@ class Scenario:
     def to_dict(self) -> dict:
         """The scenario as the nested dict a YAML file would hold (β in cycles/bit; a codec scenario's
         table as its resolved path, its r_min and r_max left to the table)."""
-        out: dict = {"name": self.name, "seed": self.seed}
-        for sec in _SECTIONS:
-            out[sec] = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(getattr(self, sec)).items()}
+        out = self.model_dump(exclude={"source", "cameras"} | ({"cameras"} if self.cameras is None else set()))
+        out = {k: ({n: list(v) if isinstance(v, tuple) else v for n, v in sec.items()} if isinstance(sec, dict) else sec)
+               for k, sec in out.items()}
         cm = out["compression"]
         del cm["table_model_id"]
         if self.compression.ratios == "codec":
@@ -313,90 +342,15 @@ class Scenario:
         else:
             del cm["table"]
         if self.cameras is not None:
-            out["cameras"] = dataclasses.asdict(self.cameras)
+            out["cameras"] = self.cameras.model_dump()
             del out["compute"]["local_data_Mbit_per_frame"]
         return out
-
-
-_SECTIONS: dict[str, type] = {
-    "road": RoadConfig,
-    "traffic": TrafficConfig,
-    "sensing": SensingConfig,
-    "channel": ChannelConfig,
-    "compute": ComputeConfig,
-    "energy": EnergyConfig,
-    "compression": CompressionConfig,
-    "utility": UtilityConfig,
-    "solver": SolverConfig,
-}
-
-
-def _number(where: str, value, kind: type) -> float | int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{where} must be a number, got {value!r}")
-    if kind is int:
-        if isinstance(value, float) and not value.is_integer():
-            raise ScenarioError(f"{where} must be an integer, got {value!r}")
-        return int(value)
-    if not math.isfinite(value):
-        raise ScenarioError(f"{where} must be finite, got {value!r}")
-    return float(value)
-
-
-def _check_range(where: str, value: float, meta: dict) -> None:
-    lo, hi, unit = meta["lo"], meta["hi"], meta["unit"]
-    if lo is not None and (value < lo or (meta["open_lo"] and value == lo)):
-        op = ">" if meta["open_lo"] else "≥"
-        raise ScenarioError(f"{where} = {value:g} {unit}: must be {op} {lo:g}")
-    if hi is not None and value > hi:
-        raise ScenarioError(f"{where} = {value:g} {unit}: must be ≤ {hi:g}")
-
-
-def _section(where: str, cls: type, raw, supplied: dict | None = None) -> object:
-    """The dataclass ``cls`` from the mapping ``raw``; ``supplied`` holds the keys another section
-    determines ({key: (value, reason)}): the file must not give them."""
-    if not isinstance(raw, dict):
-        raise ScenarioError(f"{where}: must be a mapping of keys to values")
-    supplied = supplied or {}
-    hints = typing.get_type_hints(cls)
-    known = {f.name: f for f in dataclasses.fields(cls) if "lo" in f.metadata}
-    unknown = sorted(set(raw) - set(known))
-    if unknown:
-        raise ScenarioError(f"{where}: unknown key(s) {', '.join(unknown)} (known: {', '.join(known)})")
-    values = {}
-    for name, fld in known.items():
-        key = f"{where}.{name}"
-        if name in supplied:
-            value, reason = supplied[name]
-            if name in raw:
-                raise ScenarioError(f"{key} must not be given: {reason}")
-            values[name] = value
-            continue
-        if name not in raw:
-            doc = fld.metadata["doc"]
-            raise ScenarioError(f"{key} is missing (unit: {fld.metadata['unit']}{'; ' + doc if doc else ''})")
-        kind = hints[name]
-        if kind is tuple:
-            pair = raw[name]
-            if not isinstance(pair, list) or len(pair) != 2:
-                raise ScenarioError(f"{key} must be a [min, max] pair, got {pair!r}")
-            lo, hi = (_number(key, v, float) for v in pair)
-            for v in (lo, hi):
-                _check_range(key, v, fld.metadata)
-            if lo > hi:
-                raise ScenarioError(f"{key} = [{lo:g}, {hi:g}]: min is above max")
-            values[name] = (lo, hi)
-        else:
-            v = _number(key, raw[name], kind)
-            _check_range(key, v, fld.metadata)
-            values[name] = v
-    return cls(**values)
 
 
 def resolve_table(value, where: str, base_dir: Path) -> LambdaTable:
     """The λ table a codec-coupled scenario names: ``shipped`` (the shipped model's) or a path (relative to ``base_dir``)."""
     if not isinstance(value, str) or not value:
-        raise ScenarioError(f"{where} must be a path to a λ table or 'shipped', got {value!r}")
+        raise ScenarioError(f"{where} must be a path to a λ table or 'shipped', got {excerpt(value)}")
     path = SHIPPED_TABLE if value == "shipped" else Path(value)
     if not path.is_absolute():
         path = base_dir / path
@@ -406,30 +360,47 @@ def resolve_table(value, where: str, base_dir: Path) -> LambdaTable:
         raise ScenarioError(f"{where}: {exc}") from None
 
 
-def _compression(raw, source: str, base_dir: Path) -> CompressionConfig:
-    """The ``compression`` section in either reading (``ratios: paper`` or ``ratios: codec``)."""
-    where = "compression"
-    if not isinstance(raw, dict):
-        raise ScenarioError(f"{where}: must be a mapping of keys to values")
+def _compression(raw: dict, source: str, base_dir: Path) -> dict:
+    """The ``compression`` mapping in either reading, with a codec-coupled one's r_min, r_max and table filled in
+    from its λ table; what the reading forbids or needs is refused here, the rest by :class:`CompressionConfig`."""
     ratios = raw.get("ratios")
-    if ratios not in RATIO_READINGS:
-        got = "is missing" if "ratios" not in raw else f"is {ratios!r}"
-        raise ScenarioError(f"{where}.ratios {got}: paper (r_min, r_max from this file, the paper's reading) or "
-                            "codec (r_min, r_max from the codec's λ table, compression.table)")
-    rest = {k: v for k, v in raw.items() if k not in ("ratios", "table")}
+    if ratios not in RATIO_READINGS or "table_model_id" in raw:
+        got = ("gives table_model_id (the λ table's own)" if ratios in RATIO_READINGS else
+               "is missing" if "ratios" not in raw else f"is {excerpt(ratios)}")
+        raise ScenarioError(f"{source}: compression.ratios {got}: paper (r_min, r_max from this file, the paper's "
+                            "reading) or codec (r_min, r_max from the codec's λ table, compression.table)")
     if ratios == "paper":
         if "table" in raw:
-            raise ScenarioError(f"{where}.table goes with ratios: codec (this scenario reads ratios the paper's way)")
-        cfg = _section(where, CompressionConfig, rest)
-        return dataclasses.replace(cfg, ratios="paper")
+            raise ScenarioError(f"{source}: compression.table goes with ratios: codec (this scenario reads ratios the "
+                                "paper's way)")
+        return raw
     if "table" not in raw:
-        raise ScenarioError(f"{where}.table is missing: ratios: codec takes r_min and r_max from a λ table "
-                            "(a path, relative to the scenario file, or 'shipped')")
-    table = resolve_table(raw["table"], f"{source}: {where}.table", base_dir)
+        raise ScenarioError(f"{source}: compression.table is missing: ratios: codec takes r_min and r_max from a λ "
+                            "table (a path, relative to the scenario file, or 'shipped')")
+    for key in TABLE_KEYS:
+        if key in raw:
+            raise ScenarioError(f"{source}: compression.{key} must not be given: ratios: codec takes it from the λ table")
+    table = resolve_table(raw["table"], f"{source}: compression.table", base_dir)
     lo, hi = table.ratio_range
-    reason = "ratios: codec takes it from the λ table"
-    cfg = _section(where, CompressionConfig, rest, {"r_min": (lo, reason), "r_max": (hi, reason)})
-    return dataclasses.replace(cfg, ratios="codec", table=str(Path(table.info["path"]).resolve()), table_model_id=table.model_id)
+    return {**raw, "r_min": lo, "r_max": hi, "table": str(Path(table.info["path"]).resolve()),
+            "table_model_id": table.model_id}
+
+
+def _cameras_supply(data: dict, source: str) -> dict:
+    """``data`` with ``compute.local_data_Mbit_per_frame`` from a valid ``cameras`` section (which the file must
+    then not give); unchanged when the cameras are invalid (:class:`Scenario` reports them)."""
+    compute = data.get("compute")
+    if not isinstance(compute, dict) or not isinstance(data.get("cameras"), dict):
+        return data
+    try:
+        cams = CameraConfig.model_validate(data["cameras"])
+    except ValueError:
+        return data
+    if "local_data_Mbit_per_frame" in compute:
+        raise ScenarioError(f"{source}: compute.local_data_Mbit_per_frame must not be given: it follows from the "
+                            f"cameras section ({cams.count} × {cams.width_px} × {cams.height_px} px × 24 bit = "
+                            f"{cams.frame_Mbit:g} Mbit per frame)")
+    return {**data, "compute": {**compute, "local_data_Mbit_per_frame": cams.frame_Mbit}}
 
 
 def scenario_from_dict(data, source: str = "<dict>", base_dir: Path | None = None, table: str | Path | None = None) -> Scenario:
@@ -439,44 +410,19 @@ def scenario_from_dict(data, source: str = "<dict>", base_dir: Path | None = Non
     ``table`` replaces a codec-coupled scenario's table (``--lut``) and is ignored by a paper-reading one.
     """
     if not isinstance(data, dict):
-        raise ScenarioError(f"{source}: a scenario file must be a mapping with sections {', '.join(_SECTIONS)}")
+        raise ScenarioError(f"{source}: a scenario file must be a mapping with sections {', '.join(SECTIONS)}")
     base_dir = Path.cwd() if base_dir is None else base_dir
-    unknown = sorted(set(data) - set(_SECTIONS) - {"name", "seed", "cameras"})
-    if unknown:
-        raise ScenarioError(f"{source}: unknown section(s) {', '.join(unknown)}")
-    for key in ("name", "seed", *_SECTIONS):
-        if key not in data:
-            raise ScenarioError(f"{source}: {key} is missing")
-    if not isinstance(data["name"], str) or not data["name"]:
-        raise ScenarioError(f"{source}: name must be a non-empty string")
-    seed = _number(f"{source}: seed", data["seed"], int)
-    if seed < 0:
-        raise ScenarioError(f"{source}: seed must be ≥ 0, got {seed}")
-    cameras = None
-    compute_supplied = {}
-    if isinstance(data["compression"], dict) and data["compression"].get("ratios") == "codec" and "cameras" not in data:
-        raise ScenarioError(f"{source}: ratios: codec needs a cameras section (count, width_px, height_px): the codec's "
-                            "ratio is that of 8-bit RGB camera frames, and the pipeline codes frames of that size")
-    if "cameras" in data:
-        cameras = _section("cameras", CameraConfig, data["cameras"])
-        compute_supplied["local_data_Mbit_per_frame"] = (
-            cameras.frame_Mbit, f"it follows from the cameras section ({cameras.count} × {cameras.width_px} × "
-                                f"{cameras.height_px} px × 24 bit = {cameras.frame_Mbit:g} Mbit per frame)")
-    compression = data["compression"]
-    if table is not None and isinstance(compression, dict) and compression.get("ratios") == "codec":
-        compression = {**compression, "table": str(table)}
-        base = Path.cwd()
-    else:
-        base = base_dir
-    sections = {}
-    for sec, cls in _SECTIONS.items():
-        if sec == "compression":
-            sections[sec] = _compression(compression, source, base)
-        elif sec == "compute":
-            sections[sec] = _section(sec, cls, data[sec], compute_supplied)
-        else:
-            sections[sec] = _section(sec, cls, data[sec])
-    scn = Scenario(name=data["name"], seed=seed, source=source, cameras=cameras, **sections)
+    compression = data.get("compression")
+    if isinstance(compression, dict):
+        if compression.get("ratios") == "codec" and "cameras" not in data:
+            raise ScenarioError(f"{source}: ratios: codec needs a cameras section (count, width_px, height_px): the "
+                                "codec's ratio is that of 8-bit RGB camera frames, and the pipeline codes frames of that size")
+        if table is not None and compression.get("ratios") == "codec":
+            compression, base_dir = {**compression, "table": str(table)}, Path.cwd()
+        data = {**data, "compression": _compression(compression, source, base_dir)}
+    data = _cameras_supply(data, source)
+    scn = validate(ScenarioFile, data, source, ScenarioError, root="section")
+    scn = Scenario(**dict(scn), source=source)
     check_feasible(scn)
     return scn
 
@@ -487,14 +433,7 @@ def load_scenario(path: str | Path, table: str | Path | None = None) -> Scenario
     ``table`` (``--lut``) replaces a codec-coupled scenario's λ table; a relative
     ``compression.table`` in the file is looked up beside the file."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read scenario ({exc.strerror or exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML ({exc})") from None
+    data = load_yaml(path, "scenario", ScenarioError)
     return scenario_from_dict(data, str(path), base_dir=path.resolve().parent, table=table)
 
 

@@ -38,14 +38,14 @@ def write_config(tmp_path, **sections) -> Path:
     [
         ({"optim": {"lerning_rate": 1.0}}, "unknown key"),
         ({"optim": {"batch_size": "eight"}}, "must be an integer"),
-        ({"optim": {"lr": -1.0}}, "must be positive"),
+        ({"optim": {"lr": -1.0}}, "optim.lr = -1: must be > 0"),
         ({"data": {"crop": 100}}, "multiple of 16"),
         ({"data": {"train": "/nonexistent/folder"}}, "does not exist"),
         ({"optim": {"lmbdas": [0.5]}}, "model's λ range"),
         ({"optim": {"distortion": "l1"}}, "'mse' or 'ms-ssim'"),
         ({"optim": {"distortion": "ms-ssim"}}, "needs data.crop >= 176"),
         ({"optim": {"distortion": "ms-ssim"}, "data": {"crop": 176, "val_crop": 128}}, "needs data.val_crop 0"),
-        ({"optim": {"precision": "fp16"}}, "optim.precision must be one of auto, fp32, bf16"),
+        ({"optim": {"precision": "fp16"}}, "optim.precision must be 'auto', 'fp32' or 'bf16', got 'fp16'"),
         ({"model": {"N": 0}}, "positive integer"),
         ({"optim": {"warmup_steps": -1}}, "optim.warmup_steps must be >= 0"),
         ({"optim": {"warmup_steps": 10**6}}, "less than max_steps"),
@@ -117,7 +117,7 @@ def test_extends_merges_key_by_key_and_resolves_paths_per_file(tmp_path, monkeyp
         ({"a.yaml": "extends: b.yaml\n", "b.yaml": "extends: a.yaml\n"}, "makes a cycle"),
         ({"a.yaml": "extends: missing.yaml\n"}, r"missing.yaml does not exist \(extended by"),
         ({"a.yaml": "extends: [b.yaml]\n"}, "'extends' must be the path"),
-        ({"a.yaml": "extends: b.yaml\n", "b.yaml": "optim:\n  lerning_rate: 1\n"}, r"b.yaml: unknown key"),
+        ({"a.yaml": "extends: b.yaml\n", "b.yaml": "optim:\n  lerning_rate: 1\n"}, r"b.yaml: optim: unknown key"),
     ],
 )
 def test_extends_errors_name_the_file(tmp_path, files, message):
@@ -172,21 +172,21 @@ def test_the_default_recipe_starts_from_scratch_and_ends_at_the_shipped_model():
     [
         ("three", r"'phases' must be a non-empty list"),
         ([], r"'phases' must be a non-empty list"),
-        ([{"seed": 1}], r"phase 1: gives no `steps`"),
-        ([{"steps": 0}], r"phase 1: steps must be a positive integer"),
+        ([{"seed": 1}], r"phase 1: steps is missing"),
+        ([{"steps": 0}], r"phase 1: steps = 0: must be > 0"),
         ([{"steps": 2, "lerning_rate": 1.0}], r"phase 1: unknown key\(s\) lerning_rate \(known: "),
         ([{"steps": 2, "out": "elsewhere"}], r"phase 1: unknown key\(s\) out"),
         ([{"steps": 2, "max_steps": 3}], r"phase 1: unknown key\(s\) max_steps"),
         ([{"steps": 2}, {"steps": 2, "lr": "fast"}], r"phase 2: optim.lr must be a number"),
-        ([{"steps": 2}, {"steps": 2, "lr": -1.0}], r"phase 2: optim.lr must be positive"),
+        ([{"steps": 2}, {"steps": 2, "lr": -1.0}], r"phase 2: optim.lr = -1: must be > 0"),
         ([{"steps": 2, "warmup_steps": 5}], r"phase 1: optim.warmup_steps must be >= 0 and less than max_steps \(2\)"),
         ([{"steps": 2}, {"steps": 2, "widen": {"N": 8}}], r"phase 2: widen.N must be larger than the model's N \(16\)"),
-        ([{"steps": 2, "widen": {"M": 32}}], r"phase 1: unknown key\(s\) in 'widen': M"),
+        ([{"steps": 2, "widen": {"M": 32}}], r"phase 1: widen: unknown key\(s\) M"),
         ([{"steps": 2, "reanchor": {}}], r"phase 1: 'reanchor' must give lmbda_min, lmbda_max or both"),
         ([{"steps": 2, "reanchor": {"lmbda_min": 0.5}}], r"phase 1: model λ range must satisfy"),
         ([{"steps": 2, "reanchor": {"lmbda_max": 0.05}}], r"phase 1: optim.lmbdas span .* but the model's λ range"),
         ([{"steps": 2, "revive": {"centre": 1}}], r"phase 1: revive.centre must be true or false"),
-        ([{"steps": 2, "revive": {"dead_share": 2.0}}], r"phase 1: revive.dead_share must lie in \(0, 1\)"),
+        ([{"steps": 2, "revive": {"dead_share": 2.0}}], r"phase 1: revive.dead_share = 2: must be < 1"),
         ([{"steps": 2}, {"steps": 5, "revived_rate_ramp": [1, 3]}],
          r"phase 2: optim.revived_rate_ramp needs a `revive` in the same phase"),
     ],
@@ -936,7 +936,6 @@ def test_revive_gives_dead_channels_bits_without_changing_the_decoded_image(tmp_
 
 def test_pacp_revive_defaults_are_a_phase_revive_defaults():
     import argparse
-    import dataclasses
 
     from pacp_cli.commands import revive as command
     from pacp_codec.entropy import DEAD_CHANNEL_SHARE
@@ -946,5 +945,5 @@ def test_pacp_revive_defaults_are_a_phase_revive_defaults():
     command.add_arguments(parser)
     args = vars(parser.parse_args(["--init", "m", "--data", "d", "--out", "o"]))
     args["dead_share"] = DEAD_CHANNEL_SHARE if args["dead_share"] is None else args["dead_share"]
-    defaults = dataclasses.asdict(ReviveConfig())
+    defaults = ReviveConfig().model_dump()
     assert {name: args[name] for name in defaults} == defaults

@@ -13,78 +13,111 @@ dead latent channels, :mod:`pacp_training.revive`), ``reanchor`` (move its
 trained λ range, :meth:`~pacp_codec.models.ModulatedAutoencoder.set_lmbda_range`)
 and ``widen`` (more channels in the hidden stages,
 :func:`pacp_training.surgery.widen`), applied in that order.
+
+The schema is pydantic's (:mod:`pacp_codec.schema`): each section is a model
+(:class:`DataConfig`, :class:`OptimConfig`, :class:`LogConfig`,
+:class:`ReviveConfig`) with its keys' types and ranges; one file gives any of a
+section's keys (:class:`ConfigFile`, the sections partial), a phase entry any of
+its flat keys (:class:`PhaseEntry`), and every phase's merged sections are
+checked whole (:class:`Sections`; across sections: :func:`_validate`).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import typing
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Annotated, Any, Literal
 
 import yaml
+from pydantic import BaseModel, Field, create_model, model_validator
 
 from pacp_codec.entropy import DEAD_CHANNEL_SHARE
 from pacp_codec.errors import ConfigError
 from pacp_codec.metrics import MS_SSIM_MIN_SIDE
 from pacp_codec.models import STRIDE, MAEConfig
 from pacp_codec.precision import PRECISION_CHOICES
+from pacp_codec.schema import STRICT, Real, Whole, excerpt, validate
+from pacp_codec.yamlio import load_yaml
+
+Positive = Annotated[Real, Field(gt=0)]
+Count = Annotated[Whole, Field(gt=0)]
 
 
-@dataclass
-class DataConfig:
+class DataConfig(BaseModel):
+    model_config = STRICT
     train: str = ""  # folder of training images
     val: str = ""  # folder of validation images ("" = no validation)
-    crop: int = 128  # side of the random square training crops
-    val_max_images: int = 0  # 0 = every validation image
-    val_crop: int = 0  # 0 = whole images; else centre crops of this side
+    crop: Whole = Field(128, gt=0, multiple_of=STRIDE)  # side of the random square training crops
+    val_max_images: Whole = 0  # 0 = every validation image
+    val_crop: Whole = Field(0, ge=0, multiple_of=STRIDE)  # 0 = whole images; else centre crops of this side
 
 
-@dataclass
-class OptimConfig:
-    seed: int = 0
-    batch_size: int = 8
-    max_steps: int = 10000
-    lr: float = 1e-4
-    aux_lr: float = 1e-3
-    lr_milestones: list = field(default_factory=lambda: [0.8, 0.95])  # fractions of max_steps
-    lr_gamma: float = 0.3
-    warmup_steps: int = 0  # linear learning-rate ramp over a run's first steps (Trainer._lr)
+class OptimConfig(BaseModel):
+    model_config = STRICT
+    seed: Whole = 0
+    batch_size: Count = 8
+    max_steps: Count = 10000
+    lr: Positive = 1e-4
+    aux_lr: Positive = 1e-3
+    lr_milestones: list[Annotated[Real, Field(gt=0, le=1)]] = [0.8, 0.95]  # fractions of max_steps
+    lr_gamma: Real = 0.3
+    warmup_steps: Whole = 0  # linear learning-rate ramp over a run's first steps (Trainer._lr)
     # [start, end] steps: the rate's gradient into revived latent channels (a phase's `revive`, or
     # --init from `pacp revive`) is off before start and ramps to full at end (Trainer._rate_grad)
-    revived_rate_ramp: list = field(default_factory=list)
-    clip_grad: float = 1.0
-    distortion: str = "mse"  # "mse": R + λ·255²·MSE; "ms-ssim": R + λ·(1 - MS-SSIM)
-    lmbdas: list = field(default_factory=lambda: [0.0018, 0.0035, 0.0067, 0.013, 0.025, 0.0483])
-    lmbda_sampling: str = "log_uniform"  # or "discrete": one of `lmbdas` per sample
-    quantization: str = "noise"  # decoder input in training: "noise" (paper) or "mixed" (rounded, STE)
-    precision: str = "fp32"  # transforms' arithmetic: "fp32", "bf16" (autocast; ModulatedAutoencoder.set_precision) or "auto" (bf16 where native)
-    max_bad_steps: int = 20  # consecutive non-finite/exploding steps before a rollback
-    max_rollbacks: int = 3
+    revived_rate_ramp: list[Real] = []
+    clip_grad: Positive = 1.0
+    distortion: Literal["mse", "ms-ssim"] = "mse"  # "mse": R + λ·255²·MSE; "ms-ssim": R + λ·(1 - MS-SSIM)
+    lmbdas: list[Positive] = Field([0.0018, 0.0035, 0.0067, 0.013, 0.025, 0.0483], min_length=1)
+    lmbda_sampling: Literal["log_uniform", "discrete"] = "log_uniform"  # "discrete": one of `lmbdas` per sample
+    quantization: Literal["noise", "mixed"] = "noise"  # decoder input in training: "noise" (paper) or "mixed" (rounded, STE)
+    # transforms' arithmetic: "fp32", "bf16" (autocast; ModulatedAutoencoder.set_precision) or "auto" (bf16 where native)
+    precision: Literal[PRECISION_CHOICES] = "fp32"
+    max_bad_steps: Count = 20  # consecutive non-finite/exploding steps before a rollback
+    max_rollbacks: Whole = 3
+
+    @model_validator(mode="after")
+    def _steps(self) -> OptimConfig:
+        if not 0 <= self.warmup_steps < self.max_steps:
+            raise ValueError(f"warmup_steps must be >= 0 and less than max_steps ({self.max_steps}), got {self.warmup_steps}")
+        ramp = self.revived_rate_ramp
+        if ramp and not (len(ramp) == 2 and all(v == int(v) for v in ramp) and 0 <= ramp[0] < ramp[1] <= self.max_steps):
+            raise ValueError(f"revived_rate_ramp must be [] or two whole steps [start, end] with "
+                             f"0 <= start < end <= max_steps ({self.max_steps}), got {excerpt(ramp)}")
+        return self
 
 
-@dataclass
-class LogConfig:
+class LogConfig(BaseModel):
+    model_config = STRICT
     out: str = "runs/train"
-    log_every: int = 100
-    val_every: int = 2000
-    ckpt_every: int = 1000
-    val_lmbdas: int = 6  # λ values, log-spaced over the trained range, for validation
+    log_every: Count = 100
+    val_every: Count = 2000
+    ckpt_every: Count = 1000
+    val_lmbdas: Count = 6  # λ values, log-spaced over the trained range, for validation
 
 
-@dataclass
-class ReviveConfig:
+class ReviveConfig(BaseModel):
     """A phase's revival of the model's dead latent channels: the arguments of
     :func:`pacp_training.revive.revive` (and of ``pacp revive``), on ``data.train``."""
 
-    dead_share: float = DEAD_CHANNEL_SHARE  # a channel with a smaller share of the bits at the largest λ is dead
-    target_std: float = 0.5  # revived symbols' standard deviation at the largest λ, in quantisation steps
+    model_config = STRICT
+    # a channel with a smaller share of the bits at the largest λ is dead
+    dead_share: Real = Field(DEAD_CHANNEL_SHARE, gt=0, lt=1)
+    target_std: Positive = 0.5  # revived symbols' standard deviation at the largest λ, in quantisation steps
     centre: bool = False  # first give the dead channels mean zero before their GDN (centre_channels)
-    fit_steps: int = 400  # Adam steps fitting the revived channels' densities
-    crops: int = 256  # random training crops for the analysis and the fit
-    crop: int = 128  # their side in pixels
-    seed: int = 0  # seed of the crops and of the live channels the dead ones are revived like
+    fit_steps: Whole = Field(400, ge=0)  # Adam steps fitting the revived channels' densities
+    crops: Count = 256  # random training crops for the analysis and the fit
+    crop: Count = 128  # their side in pixels
+    seed: Whole = 0  # seed of the crops and of the live channels the dead ones are revived like
+
+
+class Sections(BaseModel):
+    """The data, optim and log sections of one phase, complete and checked together."""
+
+    model_config = STRICT
+    data: DataConfig
+    optim: OptimConfig
+    log: LogConfig
 
 
 @dataclass
@@ -100,9 +133,9 @@ class Settings:
     def to_dict(self) -> dict:
         return {
             "model": self.model.to_dict(),
-            "data": dataclasses.asdict(self.data),
-            "optim": dataclasses.asdict(self.optim),
-            "log": dataclasses.asdict(self.log),
+            "data": self.data.model_dump(),
+            "optim": self.optim.model_dump(),
+            "log": self.log.model_dump(),
         }
 
 
@@ -174,54 +207,67 @@ _Dumper.add_representer(list, lambda d, data: d.represent_sequence(
     "tag:yaml.org,2002:seq", data, flow_style=all(not isinstance(v, (list, dict)) for v in data)))
 
 
-def _check_type(section: str, name: str, value, expected) -> object:
-    where = f"{section}.{name}"
-    if expected is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{where} must be a number, got {value!r}")
-        return float(value)
-    if expected is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where} must be an integer, got {value!r}")
-        return value
-    if expected is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where} must be true or false, got {value!r}")
-        return value
-    if expected is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where} must be a string, got {value!r}")
-        return value
-    if expected is list:
-        if not isinstance(value, list) or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
-        ):
-            raise ConfigError(f"{where} must be a list of numbers, got {value!r}")
-        return [float(v) for v in value]
-    raise AssertionError(expected)  # pragma: no cover - programming error
+def _optional(annotation, metadata) -> tuple:
+    """A field of a partial section: the type and range of the full one's, absent by default."""
+    return (Annotated[(annotation, *metadata)] | None if metadata else annotation | None, None)
 
 
-def _types(cls) -> dict[str, type]:
-    """The settings of the dataclass ``cls`` and their types."""
-    hints = typing.get_type_hints(cls)
-    return {f.name: hints[f.name] for f in dataclasses.fields(cls) if f.name != "source"}
+def _keys_of(model: type[BaseModel]) -> type[BaseModel]:
+    """What one file (or phase entry) may give of the section ``model``: any of its keys, each typed and ranged as
+    in ``model``, none required, no check across keys (the merged section gets those)."""
+    return create_model(f"{model.__name__}Keys", __config__=STRICT,
+                        **{name: _optional(f.annotation, f.metadata) for name, f in model.model_fields.items()})
 
 
-def _mapping_values(section: str, data, types: dict[str, type]) -> dict:
-    """A mapping's keys and types checked against ``types``; values converted."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"section {section!r} must be a mapping, got {type(data).__name__}")
-    unknown = sorted(map(str, set(data) - set(types)))
-    if unknown:
-        raise ConfigError(f"unknown key(s) in {section!r}: {', '.join(unknown)} (known: {', '.join(sorted(types))})")
-    return {k: _check_type(section, k, v, types[k]) for k, v in data.items()}
+#: The scalar types of the model section's keys (MAEConfig, a dataclass of the codec, checks its own ranges).
+_MODEL_TYPES = {int: Whole, float: Real}
+ModelKeys = create_model("ModelKeys", __config__=STRICT, **{
+    name: (_MODEL_TYPES[kind] | None, None) for name, kind in typing.get_type_hints(MAEConfig).items()})
+DataKeys, OptimKeys, LogKeys = (_keys_of(m) for m in (DataConfig, OptimConfig, LogConfig))
 
 
-def _section_values(cls, section: str, data) -> dict:
-    """A section's keys and types checked against the dataclass ``cls``; values converted."""
-    return _mapping_values(section, data, _types(cls))
+class ConfigFile(BaseModel):
+    """What one config file holds (each section partial: ``extends`` merges them), its phases unchecked here."""
+
+    model_config = STRICT
+    extends: str | None = None
+    model: ModelKeys = ModelKeys()
+    data: DataKeys = DataKeys()
+    optim: OptimKeys = OptimKeys()
+    log: LogKeys = LogKeys()
+    phases: Any = None
+
+
+class Reanchor(BaseModel):
+    model_config = STRICT
+    lmbda_min: Real | None = None
+    lmbda_max: Real | None = None
+
+
+class Widen(BaseModel):
+    model_config = STRICT
+    N: Whole
+
+
+#: The section of each data, optim and log key that a phase entry may give (all but optim.max_steps,
+#: which is the entry's `steps`, and log.out, of which each phase's folder is a sub-folder).
+PHASE_KEYS = {name: section for section, model in (("data", DataConfig), ("optim", OptimConfig), ("log", LogConfig))
+              for name in model.model_fields if (section, name) not in (("optim", "max_steps"), ("log", "out"))}
+#: The model changes a phase entry may give, applied at its start in this order.
+CHANGES = ("revive", "reanchor", "widen")
+
+
+class PhaseEntry(BaseModel):
+    """One entry of ``phases:``, its flat keys sorted into their sections."""
+
+    model_config = STRICT
+    steps: Count
+    data: DataKeys = DataKeys()
+    optim: OptimKeys = OptimKeys()
+    log: LogKeys = LogKeys()
+    revive: ReviveConfig | None = None
+    reanchor: Reanchor | None = None
+    widen: Widen | None = None
 
 
 #: The smallest crop side, a multiple of the network's stride, on which MS-SSIM's 5 scales are defined.
@@ -229,60 +275,19 @@ MS_SSIM_MIN_CROP = -(-MS_SSIM_MIN_SIDE // STRIDE) * STRIDE
 
 
 def _validate(cfg: Settings) -> None:
-    o, d, lg = cfg.optim, cfg.data, cfg.log
-    positive = {
-        "optim.batch_size": o.batch_size, "optim.max_steps": o.max_steps, "optim.lr": o.lr,
-        "optim.aux_lr": o.aux_lr, "optim.clip_grad": o.clip_grad, "data.crop": d.crop,
-        "log.log_every": lg.log_every, "log.val_every": lg.val_every,
-        "log.ckpt_every": lg.ckpt_every, "log.val_lmbdas": lg.val_lmbdas,
-        "optim.max_bad_steps": o.max_bad_steps,
-    }
-    for name, value in positive.items():
-        if value <= 0:
-            raise ConfigError(f"{name} must be positive, got {value}")
-    if d.crop % 16:
-        raise ConfigError(f"data.crop must be a multiple of 16 (the network's stride), got {d.crop}")
-    if d.val_crop % 16:
-        raise ConfigError(f"data.val_crop must be 0 or a multiple of 16, got {d.val_crop}")
-    if o.distortion not in ("mse", "ms-ssim"):
-        raise ConfigError(f"optim.distortion must be 'mse' or 'ms-ssim', got {o.distortion!r}")
+    """The checks across sections (each section's own are its model's)."""
+    o, d = cfg.optim, cfg.data
     if o.distortion == "ms-ssim" and d.crop < MS_SSIM_MIN_CROP:
         raise ConfigError(f"optim.distortion 'ms-ssim' needs data.crop >= {MS_SSIM_MIN_CROP} (5 MS-SSIM scales)")
     if o.distortion == "ms-ssim" and 0 < d.val_crop < MS_SSIM_MIN_CROP:
         raise ConfigError(f"optim.distortion 'ms-ssim' needs data.val_crop 0 (whole images) or >= {MS_SSIM_MIN_CROP} "
                           f"(MS-SSIM is undefined under {MS_SSIM_MIN_SIDE} px), got {d.val_crop}")
-    if o.quantization not in ("noise", "mixed"):
-        raise ConfigError(f"optim.quantization must be 'noise' or 'mixed', got {o.quantization!r}")
-    if o.precision not in PRECISION_CHOICES:
-        raise ConfigError(f"optim.precision must be one of {', '.join(PRECISION_CHOICES)}, got {o.precision!r}")
-    if o.lmbda_sampling not in ("log_uniform", "discrete"):
-        raise ConfigError(f"optim.lmbda_sampling must be 'log_uniform' or 'discrete', got {o.lmbda_sampling!r}")
-    if not o.lmbdas or any(v <= 0 for v in o.lmbdas):
-        raise ConfigError(f"optim.lmbdas must be a non-empty list of positive numbers, got {o.lmbdas}")
     lo, hi = min(o.lmbdas), max(o.lmbdas)
     if lo < cfg.model.lmbda_min * (1 - 1e-9) or hi > cfg.model.lmbda_max * (1 + 1e-9):
         raise ConfigError(
             f"optim.lmbdas span [{lo}, {hi}] but the model's λ range is "
             f"[{cfg.model.lmbda_min}, {cfg.model.lmbda_max}]"
         )
-    if o.warmup_steps < 0 or o.warmup_steps >= o.max_steps:
-        raise ConfigError(f"optim.warmup_steps must be >= 0 and less than max_steps ({o.max_steps}), got {o.warmup_steps}")
-    if not all(0 < m <= 1 for m in o.lr_milestones):
-        raise ConfigError(f"optim.lr_milestones are fractions of max_steps in (0, 1], got {o.lr_milestones}")
-    ramp = o.revived_rate_ramp
-    if ramp and not (len(ramp) == 2 and all(v == int(v) for v in ramp) and 0 <= ramp[0] < ramp[1] <= o.max_steps):
-        raise ConfigError(f"optim.revived_rate_ramp must be [] or two whole steps [start, end] with "
-                          f"0 <= start < end <= max_steps ({o.max_steps}), got {ramp}")
-
-
-def _validate_revive(r: ReviveConfig) -> None:
-    if not 0 < r.dead_share < 1:
-        raise ConfigError(f"revive.dead_share must lie in (0, 1), got {r.dead_share}")
-    for name in ("target_std", "crops", "crop"):
-        if getattr(r, name) <= 0:
-            raise ConfigError(f"revive.{name} must be positive, got {getattr(r, name)}")
-    if r.fit_steps < 0:
-        raise ConfigError(f"revive.fit_steps must be >= 0, got {r.fit_steps}")
 
 
 def check_data_folder(path: str, what: str) -> None:
@@ -291,52 +296,36 @@ def check_data_folder(path: str, what: str) -> None:
         raise ConfigError(f"{what} folder {p} does not exist")
 
 
-SECTIONS = {"model": MAEConfig, "data": DataConfig, "optim": OptimConfig, "log": LogConfig}
+SECTIONS = ("model", "data", "optim", "log")
 DATA_PATH_KEYS = ("train", "val")
-#: The section of each data, optim and log key that a phase entry may give (all but optim.max_steps,
-#: which is the entry's `steps`, and log.out, of which each phase's folder is a sub-folder).
-PHASE_KEYS = {name: section for section in ("data", "optim", "log") for name in _types(SECTIONS[section])
-              if (section, name) not in (("optim", "max_steps"), ("log", "out"))}
-#: The keys of a phase entry's model changes, other than `revive` (ReviveConfig's).
-REANCHOR_KEYS = {"lmbda_min": float, "lmbda_max": float}
-WIDEN_KEYS = {"N": int}
 
 
 def _phase_entry(entry) -> dict:
-    """One entry of ``phases:`` with its keys and types checked and its values converted."""
+    """One entry of ``phases:`` checked (:class:`PhaseEntry`), as a flat mapping of its keys to converted values."""
     if not isinstance(entry, dict):
-        raise ConfigError(f"must be a mapping of keys, got {entry!r}")
-    known = {"steps", *PHASE_KEYS, "revive", "reanchor", "widen"}
+        raise ConfigError(f"must be a mapping of keys, got {excerpt(entry)}")
+    known = {"steps", *PHASE_KEYS, *CHANGES}
     unknown = sorted(map(str, set(entry) - known))
     if unknown:
         raise ConfigError(f"unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
-    if "steps" not in entry:
-        raise ConfigError("gives no `steps`")
-    out = {}
+    nested: dict = {}
     for key, value in entry.items():
-        if key == "steps":
-            if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-                raise ConfigError(f"steps must be a positive integer, got {value!r}")
-            out[key] = value
-        elif key == "revive":
-            out[key] = _section_values(ReviveConfig, key, value)
-        elif key == "reanchor":
-            out[key] = _mapping_values(key, value, REANCHOR_KEYS)
-            if not out[key]:
-                raise ConfigError("'reanchor' must give lmbda_min, lmbda_max or both")
-        elif key == "widen":
-            out[key] = _mapping_values(key, value, WIDEN_KEYS)
-            if "N" not in out[key]:
-                raise ConfigError("'widen' must give N")
+        if key in PHASE_KEYS:
+            nested.setdefault(PHASE_KEYS[key], {})[key] = value
         else:
-            out[key] = _check_type(PHASE_KEYS[key], key, value, _types(SECTIONS[PHASE_KEYS[key]])[key])
-    return out
+            nested[key] = value
+    checked = validate(PhaseEntry, nested)
+    if checked.reanchor is not None and not checked.reanchor.model_fields_set:
+        raise ConfigError("'reanchor' must give lmbda_min, lmbda_max or both")
+    return {key: (checked.steps if key == "steps" else getattr(getattr(checked, PHASE_KEYS[key]), key)
+                  if key in PHASE_KEYS else getattr(checked, key).model_dump(exclude_unset=True))
+            for key in entry}
 
 
 def _read_phases(phases, folder: Path) -> list[dict]:
     """The entries of ``phases:`` checked (:func:`_phase_entry`), their data paths resolved against ``folder``."""
     if not isinstance(phases, list) or not phases:
-        raise ConfigError(f"'phases' must be a non-empty list of phases, got {phases!r}")
+        raise ConfigError(f"'phases' must be a non-empty list of phases, got {excerpt(phases)}")
     entries = []
     for number, entry in enumerate(phases, 1):
         try:
@@ -355,9 +344,9 @@ def _read_sections(path: Path, chain: tuple[Path, ...] = ()) -> dict:
 
     ``extends: OTHER.yaml`` (relative to the file's folder) names a base config; the
     file's keys replace the base's key by key within each section, and its ``phases``
-    replace the base's. Each file is checked on its own (unknown sections or keys,
-    wrong types), so an error names the file it is in, and data folders are resolved
-    against the folder of the file that sets them.
+    replace the base's. Each file is checked on its own (:class:`ConfigFile`: unknown
+    sections or keys, wrong types, values out of range), so an error names the file it
+    is in, and data folders are resolved against the folder of the file that sets them.
     """
     if not path.is_file():
         raise ConfigError(f"config file {path} does not exist"
@@ -365,36 +354,29 @@ def _read_sections(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     resolved = path.resolve()
     if resolved in chain:
         raise ConfigError(f"{path}: 'extends' makes a cycle ({' -> '.join(str(c) for c in chain + (resolved,))})")
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc})") from None
+    raw = load_yaml(path, "config") or {}
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: top level must be a mapping of sections")
-    parent = raw.pop("extends", None)
+    parent = raw.get("extends")
     if parent is not None and not isinstance(parent, str):
-        raise ConfigError(f"{path}: 'extends' must be the path of another config, got {parent!r}")
-    unknown = sorted(map(str, set(raw) - set(SECTIONS) - {"phases"}))
-    if unknown:
-        raise ConfigError(f"{path}: unknown section(s) {', '.join(unknown)} "
-                          f"(known: extends, {', '.join(SECTIONS)}, phases)")
+        raise ConfigError(f"{path}: 'extends' must be the path of another config, got {excerpt(parent)}")
+    given = validate(ConfigFile, {k: v for k, v in raw.items() if v is not None}, str(path), root="section")
+    own = {name: getattr(given, name).model_dump(exclude_unset=True) for name in SECTIONS}
     try:
-        own = {name: _section_values(cls, name, raw.get(name)) for name, cls in SECTIONS.items()}
-        phases = None if raw.get("phases") is None else _read_phases(raw["phases"], path.parent)
+        own["phases"] = None if given.phases is None else _read_phases(given.phases, path.parent)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
     for key in DATA_PATH_KEYS:
         value = own["data"].get(key)
         if value and not Path(value).is_absolute():
             own["data"][key] = str((path.parent / value).resolve())
-    own["phases"] = phases
     if parent is None:
         return own
     merged = _read_sections(path.parent / parent, chain + (resolved,))
     for name in SECTIONS:
         merged[name].update(own[name])
-    if phases is not None:
-        merged["phases"] = phases
+    if own["phases"] is not None:
+        merged["phases"] = own["phases"]
     return merged
 
 
@@ -451,23 +433,21 @@ def _resolve_phases(sections: dict, out: str) -> list[Phase]:
             else:
                 current[PHASE_KEYS[key]][key] = value
         try:
-            if revive is not None:
-                _validate_revive(revive)
             if reanchor is not None:
                 model = replace(model, lmbda_min=reanchor[0], lmbda_max=reanchor[1])
             if widen is not None:
                 if widen <= model.N:
                     raise ConfigError(f"widen.N must be larger than the model's N ({model.N}), got {widen}")
                 model = replace(model, N=widen)
+            folder = Path(out) / f"phase-{number:02d}" if sections["phases"] else Path(out)
+            settings = validate(Sections, {**current, "log": {**current["log"], "out": str(folder)}})
         except ValueError as exc:  # MAEConfig's own range checks
             raise ConfigError(f"{where}{exc}") from None
         except ConfigError as exc:
             raise ConfigError(f"{where}{exc}") from None
-        folder = Path(out) / f"phase-{number:02d}" if sections["phases"] else Path(out)
-        phase = Phase(model=model, data=DataConfig(**current["data"]), optim=OptimConfig(**current["optim"]),
-                      log=LogConfig(**{**current["log"], "out": str(folder)}), number=number,
+        phase = Phase(model=model, data=settings.data, optim=settings.optim, log=settings.log, number=number,
                       start_model=start, revive=revive, reanchor=reanchor, widen=widen,
-                      given={k: (dataclasses.asdict(revive) if k == "revive" else v) for k, v in entry.items()})
+                      given={k: (revive.model_dump() if k == "revive" else v) for k, v in entry.items()})
         try:
             _validate(phase)
             ramp_needs_revive = sections["phases"] and number > 1 and revive is None
@@ -494,12 +474,14 @@ def load_config(path: str | Path, overrides: dict | None = None, phases: str | N
         count = len(sections["phases"] or [None])
         first, last = parse_phase_range(phases, count) if phases else (1, count)
         _apply_overrides(sections, overrides or {}, range(first, last + 1))
-        out = sections["log"].get("out", LogConfig.out)
+        out = sections["log"].get("out", LogConfig.model_fields["out"].default)
         if not Path(out).is_absolute():
             sections["log"]["out"] = out = str(Path.cwd() / out)
         run = _resolve_phases(sections, out)
-        cfg = TrainConfig(model=MAEConfig(**sections["model"]), data=DataConfig(**sections["data"]),
-                          optim=OptimConfig(**sections["optim"]), log=LogConfig(**sections["log"]),
+        # a config with phases: its sections are what phase 1 starts from, of phase 1's steps
+        top = validate(Sections, {"data": sections["data"], "log": sections["log"],
+                                  "optim": {**sections["optim"], "max_steps": run[0].optim.max_steps}})
+        cfg = TrainConfig(model=MAEConfig(**sections["model"]), data=top.data, optim=top.optim, log=top.log,
                           source=str(path), phases=run, has_phases=sections["phases"] is not None,
                           first_phase=first, last_phase=last)
         for phase in run:

@@ -44,6 +44,7 @@ from pacp_codec.fileio import atomic_write_text, recorded_path
 from pacp_codec.image import check_size, list_images, load_image
 from pacp_codec.lambda_table import MIN_GAIN_DB_PER_BPP, default_table_path
 from pacp_codec.models import STRIDE, ModulatedAutoencoder
+from pacp_codec.schema import validate
 from pacp_codec.update import (
     DEFAULT_RELATIVE_STEP,
     DEFAULT_SMALL_STEP,
@@ -60,7 +61,7 @@ from pacp_codec.update import (
     write_update,
 )
 
-from .config import DataConfig, LogConfig, OptimConfig, Phase, TrainConfig, _validate
+from .config import Phase, Sections, TrainConfig, _validate
 from .data import RandomCrops
 from .frames import read_frames
 from .train import MODEL_NAME, Trainer
@@ -167,15 +168,15 @@ class FineTuner(Trainer):
             raise ConfigError(f"--crop must be a multiple of {STRIDE}, got {s.crop}")
         steps = s.steps if s.steps is not None else (UNLIMITED_STEPS if s.budget_s is not None else DEFAULT_STEPS)
         lo, hi = base.lmbda_range
-        phase = Phase(
-            model=base.config, start_model=base.config,
-            data=DataConfig(train=source, val="", crop=s.crop),
-            optim=OptimConfig(seed=s.seed, batch_size=s.batch_size, max_steps=steps, lr=s.lr, aux_lr=s.aux_lr,
-                              lr_milestones=list(s.lr_milestones), warmup_steps=min(s.warmup_steps, steps - 1),
-                              lmbdas=[lo, hi], quantization=s.quantization, precision=s.precision),
-            log=LogConfig(out=str(out), log_every=s.log_every, val_every=UNLIMITED_STEPS, ckpt_every=UNLIMITED_STEPS),
-            number=1, source="pacp finetune",
-        )
+        settings = validate(Sections, {
+            "data": {"train": source, "val": "", "crop": s.crop},
+            "optim": {"seed": s.seed, "batch_size": s.batch_size, "max_steps": steps, "lr": s.lr, "aux_lr": s.aux_lr,
+                      "lr_milestones": list(s.lr_milestones), "warmup_steps": min(s.warmup_steps, steps - 1),
+                      "lmbdas": [lo, hi], "quantization": s.quantization, "precision": s.precision},
+            "log": {"out": str(out), "log_every": s.log_every, "val_every": UNLIMITED_STEPS, "ckpt_every": UNLIMITED_STEPS},
+        })
+        phase = Phase(model=base.config, start_model=base.config, data=settings.data, optim=settings.optim,
+                      log=settings.log, number=1, source="pacp finetune")
         _validate(phase)
         cfg = TrainConfig(model=phase.model, data=phase.data, optim=phase.optim, log=phase.log, source=phase.source,
                           phases=[phase])

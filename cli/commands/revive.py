@@ -37,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from pacp_codec.checkpoint import load_model, save_model
     from pacp_codec.entropy import DEAD_CHANNEL_SHARE
     from pacp_codec.errors import PacpError
+    from pacp_codec.schema import validate
     from pacp_training.config import ReviveConfig
     from pacp_training.data import load_image_tensors
     from pacp_training.revive import revive
@@ -45,8 +46,8 @@ def run(args: argparse.Namespace) -> int:
     dead_share = DEAD_CHANNEL_SHARE if args.dead_share is None else args.dead_share
     model, _ = load_model(args.init)
     images = load_image_tensors(args.data, min_side=args.crop)
-    settings = ReviveConfig(dead_share=dead_share, target_std=args.target_std, centre=args.centre,
-                            fit_steps=args.fit_steps, crops=args.crops, crop=args.crop, seed=args.seed)
+    settings = validate(ReviveConfig, {"dead_share": dead_share, "target_std": args.target_std, "centre": args.centre,
+                                       "fit_steps": args.fit_steps, "crops": args.crops, "crop": args.crop, "seed": args.seed})
     try:
         result = revive(model, images, settings)
     except PacpError as exc:
