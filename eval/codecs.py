@@ -11,16 +11,23 @@ jpeg       Pillow (libjpeg)             quality 5 … 95          4:2:0 chroma s
 jpeg-cv    OpenCV (its libjpeg)         quality 5 … 95          4:2:0 chroma subsampling
 webp       Pillow (libwebp)             quality 5 … 95          lossy, method 4
 avif       Pillow (libavif)             quality 5 … 95          4:2:0, speed 6
+jxl        imagecodecs (libjxl)         quality 5 … 95          lossy (VarDCT), effort 7
 jpeg2000   Pillow (OpenJPEG)            target bpp 0.1 … 2.0    9/7 wavelet + ICT, one layer
 ========== ============================ ======================= ==========================
 
 A codec whose library is not installed (or was built without it) is skipped
 with a warning by :func:`select`.
+
+:func:`fit_quality` codes an image at the highest quality setting (of
+:data:`QUALITY_RANGE`) whose file fits a byte budget, for every codec whose
+sweep is over ``quality``: what a sender with a link budget would do with a
+classical codec (``pacp pipeline --codecs``).
 """
 
 from __future__ import annotations
 
 import io
+import time
 import warnings
 from dataclasses import dataclass
 from typing import Callable
@@ -31,6 +38,10 @@ from pacp_codec.errors import ConfigError
 from pacp_codec.lambda_table import ratio_from_bpp
 
 QUALITIES = (5, 10, 20, 30, 40, 50, 60, 75, 90, 95)
+#: The quality settings :func:`fit_quality` searches (the libraries' whole lossy scale; JPEG XL's 100 is lossless).
+QUALITY_RANGE = (1, 100)
+#: :func:`fit_quality`'s first step from a cold start (the middle of the range), doubled until the budget is bracketed.
+COLD_STEP = 8
 JPEG2000_BPPS = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0)
 
 
@@ -93,6 +104,26 @@ def _cv_decode(data: bytes) -> np.ndarray:
     return np.ascontiguousarray(bgr[..., ::-1])
 
 
+def _jxl_encode(image: np.ndarray, quality: float) -> bytes:
+    import imagecodecs
+
+    return bytes(imagecodecs.jpegxl_encode(np.ascontiguousarray(image), level=int(quality), effort=7))
+
+
+def _jxl_decode(data: bytes) -> np.ndarray:
+    import imagecodecs
+
+    return np.ascontiguousarray(imagecodecs.jpegxl_decode(data))
+
+
+def _jxl_missing() -> str | None:
+    try:
+        import imagecodecs
+    except ImportError as exc:
+        return f"imagecodecs is not installed ({exc})"
+    return None if imagecodecs.JPEGXL.available else "this imagecodecs was built without JPEG XL"
+
+
 def _cv_missing() -> str | None:
     try:
         import cv2  # noqa: F401
@@ -114,6 +145,8 @@ CODECS: dict[str, ClassicalCodec] = {
         ClassicalCodec("avif", "AVIF (Pillow)", "quality", QUALITIES,
                        _pillow_encoder("AVIF", lambda q: {"quality": int(q), "subsampling": "4:2:0", "speed": 6}),
                        _pillow_decode, _pillow_missing("avif")),
+        ClassicalCodec("jxl", "JPEG XL (imagecodecs, libjxl)", "quality", QUALITIES, _jxl_encode, _jxl_decode,
+                       _jxl_missing),
         # OpenJPEG's "rates" are raw size / coded size = 1 / r.
         ClassicalCodec("jpeg2000", "JPEG 2000 (Pillow, OpenJPEG)", "target_bpp", JPEG2000_BPPS,
                        _pillow_encoder("JPEG2000", lambda bpp: {"quality_mode": "rates", "irreversible": True, "mct": 1,
@@ -136,3 +169,57 @@ def select(names: list[str] | None) -> list[ClassicalCodec]:
         else:
             chosen.append(CODECS[name])
     return chosen
+
+
+@dataclass(frozen=True)
+class QualityFit:
+    """The outcome of :func:`fit_quality`: the file at the highest quality found to fit, or None when none does."""
+
+    data: bytes | None
+    quality: int | None
+    budget_bytes: int
+    encodes: int
+    seconds: float
+
+    @property
+    def sent(self) -> bool:
+        return self.data is not None
+
+
+def fit_quality(codec: ClassicalCodec, image: np.ndarray, budget_bytes: int, start: int | None = None) -> QualityFit:
+    """Codes ``image`` at the highest quality of :data:`QUALITY_RANGE` whose file is at most ``budget_bytes``.
+
+    The file's size is taken to grow with the quality: from ``start`` (e.g. the quality the link's last frame
+    got; default the middle of the range) the search steps up while the file fits and down while it does not,
+    doubling the step (first 1 from ``start``, :data:`COLD_STEP` from a cold start), until a fitting quality q
+    and an over-budget q + 1 (or the range's top) are known; then it bisects. A frame the same as the last one
+    thus costs 2 encodes (q fits, q + 1 does not). The file returned was measured to fit; when even the lowest
+    quality is over the budget, ``data`` and ``quality`` are None (the frame is not sent: a caller must not
+    squeeze it). Raises :class:`ConfigError` for a codec without a quality scale.
+    """
+    if codec.param != "quality":
+        raise ConfigError(f"codec {codec.name} has no quality setting to search (its sweep is over {codec.param})")
+    budget_bytes = int(budget_bytes)
+    lo, hi = QUALITY_RANGE
+    t0 = time.perf_counter()
+    files: dict[int, bytes] = {}
+    fits, over = lo - 1, hi + 1  # highest quality known to fit, lowest known not to
+    q = min(max(int(start), lo), hi) if start is not None else (lo + hi) // 2
+    step = 1 if start is not None else COLD_STEP
+    while True:
+        files[q] = codec.encode(image, q)
+        if len(files[q]) <= budget_bytes:
+            fits = q
+        else:
+            over = q
+        if over - fits <= 1:
+            break
+        if over > hi:
+            q = min(fits + step, hi)
+        elif fits < lo:
+            q = max(over - step, lo)
+        else:
+            q = (fits + over) // 2
+        step *= 2
+    data = files.get(fits)
+    return QualityFit(data, fits if data is not None else None, budget_bytes, len(files), time.perf_counter() - t0)

@@ -134,14 +134,24 @@ def mean_curves(points: list[dict]) -> dict[str, list[dict]]:
     return curves
 
 
-def bd_table(curves: dict[str, list[dict]]) -> list[dict]:
-    """BD-rate and BD-quality of every codec against each anchor present (JPEG, the MAE), for both metrics."""
+def published_quality(curve: dict, metric: str) -> list[float]:
+    """The ``metric`` (a key of :data:`QUALITY_METRICS`) of a published curve (``{bpp, psnr_rgb, ms_ssim}``, linear
+    MS-SSIM as published): PSNR as it is, MS-SSIM in dB per point."""
+    return list(curve["psnr_rgb"]) if metric == "psnr" else [ms_ssim_db(v) for v in curve["ms_ssim"]]
+
+
+def bd_table(curves: dict[str, list[dict]], published: dict[str, dict] | None = None) -> list[dict]:
+    """BD-rate and BD-quality of every codec against each anchor present (JPEG, the MAE), for both metrics, then of
+    every measured codec against each ``published`` curve (``{name: {bpp, psnr_rgb, ms_ssim}}``, rows marked
+    ``"published": True``)."""
     rows = []
     for metric, _ in QUALITY_METRICS:
-        for anchor in (a for a in ANCHORS if a in curves):
+        anchors = [(a, [p["bpp"] for p in curves[a]], [p[metric] for p in curves[a]], False)
+                   for a in ANCHORS if a in curves]
+        anchors += [(name, c["bpp"], published_quality(c, metric), True) for name, c in (published or {}).items()]
+        for anchor, rate, quality, is_published in anchors:
             for test in (t for t in curves if t != anchor):
-                a, t = curves[anchor], curves[test]
-                delta = bd_delta([p["bpp"] for p in a], [p[metric] for p in a],
-                                 [p["bpp"] for p in t], [p[metric] for p in t])
-                rows.append({"metric": metric, "anchor": anchor, "test": test, **delta})
+                t = curves[test]
+                delta = bd_delta(rate, quality, [p["bpp"] for p in t], [p[metric] for p in t])
+                rows.append({"metric": metric, "anchor": anchor, "test": test, "published": is_published, **delta})
     return rows

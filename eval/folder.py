@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 #: Names of the codecs an evaluation can run: the MAE, then the classical ones of :data:`pacp_eval.codecs.CODECS`.
-CODEC_NAMES = ("mae", "jpeg", "jpeg-cv", "webp", "avif", "jpeg2000")
+CODEC_NAMES = ("mae", "jpeg", "jpeg-cv", "webp", "avif", "jxl", "jpeg2000")
 
 
 def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None, lmbdas=None, n_lmbdas: int = 8, limit=None,
@@ -68,5 +68,6 @@ def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None
                     "ms_ssim_db": "-10 log10(1 - MS-SSIM); mean curve: dB of the mean MS-SSIM"},
         "command": recorded_paths(sys.argv),
     }
-    record = write_outputs(out, ev, curves, bd_table(curves), settings, skipped, codec, ref)
+    bd = bd_table(curves, ref["curves"] if ref else None)
+    record = write_outputs(out, ev, curves, bd, settings, skipped, codec, ref)
     return ev, record

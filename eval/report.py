@@ -26,9 +26,8 @@ import numpy as np
 from pacp_codec.codec import Codec
 from pacp_codec.errors import ConfigError
 from pacp_codec.fileio import atomic_write_bytes, atomic_write_text, recorded_path
-from pacp_codec.metrics import ms_ssim_db
 
-from .evaluate import MAE, QUALITY_METRICS, Evaluation
+from .evaluate import MAE, QUALITY_METRICS, Evaluation, published_quality
 
 RD_FORMAT = "pacp-rd"
 RD_VERSION = 1
@@ -151,8 +150,7 @@ def _plot(curves: dict, labels: dict, metric: str, ylabel: str, reference: dict 
     if reference:
         published = plt.get_cmap("Set2").colors
         for i, (name, c) in enumerate(reference["curves"].items()):
-            ys = c["psnr_rgb"] if metric == "psnr" else [ms_ssim_db(v) for v in c["ms_ssim"]]
-            ax.plot(c["bpp"], ys, linestyle="--", linewidth=1, color=published[i % 8],
+            ax.plot(c["bpp"], published_quality(c, metric), linestyle="--", linewidth=1, color=published[i % 8],
                     label=f"{name} [published elsewhere]", zorder=1)
     top = max((p["bpp"] for curve in curves.values() for p in curve if math.isfinite(p["bpp"])), default=0)
     if top > 0:
@@ -233,6 +231,19 @@ def _ms(seconds: float | None) -> float | None:
     return None if seconds is None else seconds * 1e3
 
 
+def _bd_table_html(rows: list[dict], labels: dict[str, str]) -> str:
+    e = html.escape
+    metric_names = dict(QUALITY_METRICS)
+    parts = ["<table><tr><th>metric</th><th>anchor</th><th>test</th><th>BD-rate</th><th>BD-quality</th><th>note</th></tr>"]
+    for row in rows:
+        parts.append(
+            f"<tr><td class=l>{e(metric_names[row['metric']])}</td><td class=l>{e(labels[row['anchor']])}</td>"
+            f"<td class=l>{e(labels[row['test']])}</td><td>{_fmt(row['bd_rate'], '+.1f')} %</td>"
+            f"<td>{_fmt(row['bd_quality'], '+.2f')} dB</td><td class=l>{e(row['note'])}</td></tr>")
+    parts.append("</table>")
+    return "\n".join(parts)
+
+
 def _html(record: dict, plots: dict[str, bytes], crops: list[dict]) -> str:
     e = html.escape
     labels = {name: c["label"] for name, c in record["codecs"].items()}
@@ -257,15 +268,17 @@ def _html(record: dict, plots: dict[str, bytes], crops: list[dict]) -> str:
         parts.append(f"<img alt='{e(name)}' src='data:image/png;base64,{base64.b64encode(png).decode('ascii')}'>")
     parts.append("<h2>Bjøntegaard deltas</h2><p>BD-rate: mean bit-rate difference at equal quality "
                  "(negative = fewer bits than the anchor). BD-quality: mean quality difference at equal rate in dB "
-                 "(positive = better). Cubic fit over the overlapping range of the mean curves.</p>")
-    parts.append("<table><tr><th>metric</th><th>anchor</th><th>test</th><th>BD-rate</th><th>BD-quality</th><th>note</th></tr>")
-    metric_names = dict(QUALITY_METRICS)
-    for row in record["bd"]:
-        parts.append(
-            f"<tr><td class=l>{e(metric_names[row['metric']])}</td><td class=l>{e(labels[row['anchor']])}</td>"
-            f"<td class=l>{e(labels[row['test']])}</td><td>{_fmt(row['bd_rate'], '+.1f')} %</td>"
-            f"<td>{_fmt(row['bd_quality'], '+.2f')} dB</td><td class=l>{e(row['note'])}</td></tr>")
-    parts.append("</table><h2>Mean R-D points</h2>")
+                 "(positive = better). Piecewise cubic (pchip) fit over the overlapping range of the mean curves.</p>")
+    measured = [row for row in record["bd"] if not row["published"]]
+    published = [row for row in record["bd"] if row["published"]]
+    parts.append(_bd_table_html(measured, labels))
+    if published:
+        parts.append("<h3>Against the published curves</h3><p>Each measured codec against each curve published "
+                     "elsewhere (dashed in the plots; MS-SSIM in dB per published point). Where the curves overlap "
+                     "on less than 75 % of the range they span together, the note says over which range the "
+                     "delta is taken.</p>")
+        parts.append(_bd_table_html(published, labels | {n: f"{n} [published]" for n in record["reference"]["curves"]}))
+    parts.append("<h2>Mean R-D points</h2>")
     for name, c in record["codecs"].items():
         parts.append(f"<h3>{e(c['label'])}</h3><table><tr><th>{e(c['param'])}</th><th>bpp</th><th>PSNR (dB)</th>"
                      "<th>MS-SSIM</th><th>MS-SSIM (dB)</th><th>encode (ms)</th><th>decode (ms)</th></tr>")

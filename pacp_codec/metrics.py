@@ -9,6 +9,13 @@
   (σ = 1.5) and ``data_range=255``, on the RGB channels (averaged).
 * :func:`ms_ssim_db`: MS-SSIM on a decibel scale, ``-10 · log10(1 - v)``.
 
+Both metrics make temporaries the size of the image (float64 for the MSE,
+float32 for MS-SSIM, :data:`MS_SSIM_WORKING_BYTES_PER_PIXEL` at its peak); they
+ask :func:`pacp_codec.runtime.keep_in_heap` to keep that much in the heap, so
+that a large image measured call after call does not fault its temporaries in
+afresh (in a process that applied :func:`~pacp_codec.runtime.tune_malloc`,
+as ``pacp`` does). The values do not depend on it.
+
 MS-SSIM down-samples four times, so ``pytorch-msssim`` needs both sides larger
 than :data:`MS_SSIM_MIN_SIDE` - 1 = 160 px. For a smaller image this module
 does not pad (padding would invent image content that changes the score):
@@ -23,8 +30,22 @@ import warnings
 
 import numpy as np
 
+from .runtime import keep_in_heap
+
 #: Smallest image side for which MS-SSIM (5 scales, 11-px window) is defined.
 MS_SSIM_MIN_SIDE = 161
+#: MS-SSIM's largest block, bytes per pixel: oneDNN's depthwise convolutions pad the 3 channels of a float32
+#: image to 16 (the nChw16c layout), 196 MB at 2048x1507 (strace of its mmaps). The MSE's float64 copies take 24.
+MS_SSIM_BLOCK_BYTES_PER_PIXEL = 64
+#: MS-SSIM's peak, bytes per pixel: glibc's heap growth over one call, 230 at 768x512 and 222 at 2048x1507
+#: (with every block in the heap), rounded up.
+MS_SSIM_WORKING_BYTES_PER_PIXEL = 240
+
+
+def _reuse_heap(height: int, width: int) -> None:
+    """Keeps the metrics' temporaries for a ``height`` x ``width`` image in the heap (:func:`~pacp_codec.runtime.keep_in_heap`)."""
+    pixels = height * width
+    keep_in_heap(MS_SSIM_BLOCK_BYTES_PER_PIXEL * pixels, MS_SSIM_WORKING_BYTES_PER_PIXEL * pixels)
 
 
 def _check_pair(ref: np.ndarray, test: np.ndarray) -> None:
@@ -38,6 +59,7 @@ def _check_pair(ref: np.ndarray, test: np.ndarray) -> None:
 def mse(ref: np.ndarray, test: np.ndarray) -> float:
     """Mean squared error over all pixels and channels of two 8-bit RGB images."""
     _check_pair(ref, test)
+    _reuse_heap(*ref.shape[:2])
     diff = ref.astype(np.float64) - test.astype(np.float64)
     return float(np.mean(diff * diff))
 
@@ -66,6 +88,7 @@ def ms_ssim(ref: np.ndarray, test: np.ndarray) -> float:
             stacklevel=2,
         )
         return math.nan
+    _reuse_heap(*ref.shape[:2])
 
     def tensor(a: np.ndarray) -> torch.Tensor:
         # float32 in contiguous NCHW: the fast path of pytorch-msssim's depthwise convolutions

@@ -48,7 +48,7 @@ def test_too_few_points_or_no_overlap_is_nan_with_a_note():
     d = bd_delta(RATES, PSNR, RATES[:3], PSNR[:3])
     assert math.isnan(d["bd_rate"]) and math.isnan(d["bd_quality"]) and "4 finite points" in d["note"]
     d = bd_delta(RATES, PSNR, [10, 20, 30, 40], [50, 51, 52, 53])
-    assert math.isnan(d["bd_rate"]) and "do not overlap" in d["note"]
+    assert math.isnan(d["bd_rate"]) and "share no quality range" in d["note"] and d["bd_rate_overlap"] == 0
 
 
 @pytest.mark.slow
@@ -94,3 +94,14 @@ def test_crossovers_finds_where_two_codecs_curves_cross(tmp_path):
     path.write_text(json.dumps(record))
     same = subprocess.run([*PACP, "crossovers", str(path)], capture_output=True, text=True, check=True).stdout
     assert same.count("mae does not cross jpeg; ahead from the low end: neither") == 2, same
+
+
+def test_a_short_overlap_is_said_in_words():
+    """Test curve over 34-40 dB against the anchor's 28-40 dB: BD-rate over 34.00–40.00 dB, half of the span."""
+    d = bd_delta(RATES, PSNR, [r / 2 for r in RATES[2:]] + [RATES[-1]], PSNR[2:] + [41.5])
+    assert d["bd_rate_overlap"] == pytest.approx(6 / 13.5)
+    assert "BD-rate over 34.00–40.00 dB only, 44% of the quality range" in d["note"]
+    assert "anchor covers 28.00–40.00 dB, the test 34.00–41.50 dB" in d["note"]
+    assert "You can silence" not in d["note"] and math.isfinite(d["bd_rate"])
+    full = bd_delta(RATES, PSNR, RATES, [q + 0.5 for q in PSNR])  # the same rates, qualities 28.5-40.5 of 28-40.5
+    assert full["note"] == "" and full["bd_quality_overlap"] == 1.0 and full["bd_rate_overlap"] == pytest.approx(11.5 / 12.5)

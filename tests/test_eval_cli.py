@@ -33,7 +33,8 @@ def report(data, tmp_path_factory):
     out = tmp_path_factory.mktemp("out") / "report"
     reference = tmp_path_factory.mktemp("ref") / "published.json"
     reference.write_text(json.dumps({"source": "test", "curves": {
-        "someone's codec": {"bpp": [0.2, 0.5, 1.0], "psnr_rgb": [28, 32, 36], "ms_ssim": [0.93, 0.97, 0.985]}}}))
+        "someone's codec": {"bpp": [0.2, 0.5, 1.0, 2.0], "psnr_rgb": [28, 32, 36, 39],
+                            "ms_ssim": [0.93, 0.97, 0.985, 0.992]}}}))
     with pytest.warns(UserWarning):
         rc = main(["eval", "--data", str(data), "--out", str(out), "--codecs", "mae", "jpeg", "webp",
                    "--lmbdas", *LMBDAS, "--reference", str(reference), "--crops", "1", "--precision", "fp32"])
@@ -60,6 +61,12 @@ def test_every_output_is_written_and_parses(report):
     rows = {(r["metric"], r["anchor"], r["test"]) for r in rd["bd"]}
     assert ("psnr", "jpeg", "webp") in rows and ("ms_ssim_db", "mae", "jpeg") in rows
     assert rd["reference"]["source"] == "test"
+    published = [r for r in rd["bd"] if r["published"]]
+    assert {(r["metric"], r["anchor"], r["test"]) for r in published} == {
+        (m, "someone's codec", t) for m in ("psnr", "ms_ssim_db") for t in ("mae", "jpeg", "webp")}
+    for r in published:  # a delta, or the words that say why not
+        assert (r["bd_rate"] is not None and r["bd_rate_overlap"] > 0) or "share no quality range" in r["note"]
+        assert (r["bd_rate_overlap"] >= 0.75) == ("BD-rate over" not in r["note"] and "BD-rate undefined" not in r["note"])
 
     with open(report / "rd.csv", newline="") as fh:
         table = list(csv.DictReader(fh))
@@ -82,6 +89,8 @@ def test_report_html_is_self_contained(report):
         Image.open(io.BytesIO(base64.b64decode(src.split(",", 1)[1]))).verify()
     assert "http://" not in page and "https://" not in page
     assert "published elsewhere" in page and "BD-rate" in page
+    assert "Against the published curves" in page and "someone&#x27;s codec [published]" in page
+    assert "You can silence" not in page
 
 
 def _error(capsys, argv):

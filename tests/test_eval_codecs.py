@@ -75,3 +75,32 @@ def test_empty_or_missing_folder_is_an_error(tmp_path):
     (tmp_path / "x.png").write_bytes(b"junk")
     with pytest.warns(UserWarning), pytest.raises(ImageError, match="none of its image files"):
         load_eval_images(tmp_path)
+
+
+QUALITY_CODECS = [name for name, c in CODECS.items() if c.param == "quality"]
+
+
+@pytest.mark.parametrize("name", QUALITY_CODECS)
+def test_fit_quality_takes_the_highest_quality_that_fits(name, image):
+    """The file fits, one quality more does not; the same frame again from its quality costs 2 encodes."""
+    codec = CODECS[name]
+    if codec.missing():
+        pytest.skip(codec.missing())
+    budget = len(codec.encode(image, 40)) + 1
+    fit = codecs_mod.fit_quality(codec, image, budget)
+    assert fit.sent and fit.data == codec.encode(image, fit.quality) and len(fit.data) <= budget
+    assert fit.quality >= 40 and len(codec.encode(image, fit.quality + 1)) > budget
+    again = codecs_mod.fit_quality(codec, image, budget, start=fit.quality)
+    assert (again.quality, again.data, again.encodes) == (fit.quality, fit.data, 2)
+    from_below = codecs_mod.fit_quality(codec, image, budget, start=1)
+    assert from_below.quality == fit.quality
+
+
+def test_fit_quality_sends_nothing_when_no_quality_fits_and_the_top_when_all_do(image):
+    codec = CODECS["webp"]
+    none = codecs_mod.fit_quality(codec, image, 20)
+    assert (none.sent, none.data, none.quality) == (False, None, None)
+    top = codecs_mod.fit_quality(codec, image, 10**9, start=99)
+    assert top.quality == codecs_mod.QUALITY_RANGE[1] and top.encodes == 2
+    with pytest.raises(ConfigError, match="no quality setting"):
+        codecs_mod.fit_quality(CODECS["jpeg2000"], image, 10**4)

@@ -60,3 +60,64 @@ def test_the_pacp_command_and_the_scripts_apply_it(monkeypatch, capsys):
     assert cli.run_guarded("script", lambda: 0) == 0 and calls == [1, 1]
     assert cli.run_guarded("script", lambda: 0, malloc=False) == 0 and calls == [1, 1]
     assert "error" in capsys.readouterr().err
+
+
+# MS-SSIM of a 1024x1024 pair: its value, and minor page faults per call after a first one, in a fresh process.
+METRIC = """
+import json, resource, sys
+import numpy as np, torch
+torch.set_num_threads(1)
+from pytorch_msssim import ms_ssim as library
+from pacp_codec import runtime
+import pacp_codec.metrics as metrics
+assert runtime.tune_malloc()
+if sys.argv[1] == "fixed":
+    metrics.keep_in_heap = lambda *a: False
+rng = np.random.default_rng(0)
+ref = rng.integers(0, 256, (1024, 1024, 3), dtype=np.uint8)
+test = np.clip(ref.astype(int) + rng.integers(-20, 21, ref.shape), 0, 255).astype(np.uint8)
+value = metrics.ms_ssim(ref, test)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+metrics.ms_ssim(ref, test)
+faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+tensor = lambda a: torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1)))[None].float()
+direct = float(library(tensor(ref), tensor(test), data_range=255.0))
+print(json.dumps({"value": value, "direct": direct, "faults": faults, "thresholds": runtime._thresholds}))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
+def test_metrics_keep_their_temporaries_in_the_heap_with_the_same_values():
+    import json
+
+    def run(mode: str) -> dict:
+        proc = subprocess.run([sys.executable, "-c", METRIC, mode], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout.splitlines()[-1])
+
+    fixed, scaled = run("fixed"), run("scaled")
+    assert fixed["value"] == scaled["value"] == scaled["direct"]  # the allocator never changes a value
+    assert scaled["faults"] < fixed["faults"] / 3, (fixed["faults"], scaled["faults"])
+    pixels = 1024 * 1024
+    assert scaled["thresholds"][str(runtime.M_MMAP_THRESHOLD)] > 64 * pixels
+    assert scaled["thresholds"][str(runtime.M_TRIM_THRESHOLD)] >= 240 * pixels
+
+
+def test_keep_in_heap_only_raises_and_only_after_tune_malloc(monkeypatch):
+    calls = []
+
+    def mallopt(param, value):
+        calls.append((param, value))
+        runtime._thresholds[param] = value
+        return True
+
+    monkeypatch.setattr(runtime, "_thresholds", {})
+    monkeypatch.setattr(runtime, "_mallopt", mallopt)
+    assert runtime.keep_in_heap(100 << 20, 1 << 30) is False and calls == []  # not tuned: glibc's defaults stay
+    runtime._thresholds.update({runtime.M_MMAP_THRESHOLD: runtime.MMAP_THRESHOLD, runtime.M_TRIM_THRESHOLD: runtime.TRIM_THRESHOLD})
+    assert runtime.keep_in_heap(100 << 20, 1 << 30)
+    assert calls == [(runtime.M_MMAP_THRESHOLD, (100 << 20) + runtime.BLOCK_MARGIN), (runtime.M_TRIM_THRESHOLD, 1 << 30)]
+    assert runtime.keep_in_heap(1 << 20, 1 << 20) and len(calls) == 2  # smaller: nothing lowered
+    assert runtime.keep_in_heap(1 << 20, 1 << 40) is False  # beyond what mallopt takes: capped, and said
+    assert calls[-1] == (runtime.M_TRIM_THRESHOLD, runtime.MALLOPT_MAX)

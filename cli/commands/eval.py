@@ -24,7 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lmbdas", nargs="+", type=float, metavar="L",
                    help="λ values for the MAE (default: 8 spanning the model's trained range, log-spaced)")
     p.add_argument("--reference", metavar="JSON",
-                   help="published R-D curves to draw dashed for comparison, e.g. ../shared/reference/kodak_published_rd.json")
+                   help="published R-D curves to draw dashed beside the measured ones, with BD-rates against each, "
+                        "e.g. ../shared/reference/kodak_published_rd.json")
     p.add_argument("--crops", type=int, default=3, metavar="N", help="images with crop comparisons in report.html (default 3)")
     add_threads_argument(p)
 
@@ -40,9 +41,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(ev.images)} images, {len(ev.points)} R-D points; wrote "
           + ", ".join(str(out / f) for f in ("rd.json", "rd.csv", "rd_psnr.png", "rd_msssim.png", "report.html")))
     for row in record["bd"]:
-        if row["anchor"] == "jpeg":
+        if (row["anchor"] == "jpeg" and not row["published"]) or (row["published"] and row["test"] == "mae"):
             rate = "n/a" if row["bd_rate"] is None else f"{row['bd_rate']:+.1f} %"
             quality = "n/a" if row["bd_quality"] is None else f"{row['bd_quality']:+.2f} dB"
-            print(f"  {row['metric']:<10} {row['test']:<9} vs jpeg: BD-rate {rate}, BD-quality {quality}"
+            anchor = f"{row['anchor']} [published]" if row["published"] else row["anchor"]
+            print(f"  {row['metric']:<10} {row['test']:<9} vs {anchor}: BD-rate {rate}, BD-quality {quality}"
                   + (f"  ({row['note']})" if row["note"] else ""))
     return 0
