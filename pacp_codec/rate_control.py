@@ -299,6 +299,8 @@ def compress_to_rate(
 BUDGET_TOLERANCE = 0.03
 #: Table mode's safety factor on each correction step (the step aims this much below the budget).
 BUDGET_CORRECTION_MARGIN = 0.98
+#: Exact mode's first step from a guess made with a link's last frame, in log λ (×1.05 in λ, about 3.5 % in size).
+MEMORY_STEP = 0.05
 
 
 @dataclass(frozen=True)
@@ -341,6 +343,7 @@ def compress_to_budget(
     exact: bool = True,
     lut: LambdaTable | str | os.PathLike | None = None,
     tolerance: float = BUDGET_TOLERANCE,
+    last: BudgetResult | None = None,
 ) -> BudgetResult:
     """Compresses ``image`` into a file of at most ``budget_bytes`` bytes, never more when the model can help it.
 
@@ -354,6 +357,13 @@ def compress_to_budget(
 
     Either way a file larger than the budget comes back only when the range's smallest λ is still too large
     (:attr:`BudgetResult.fits` is False); the caller decides what that means.
+
+    **Memory** (``last``: the result of the same link's previous frame, of the same size and much like this one): the
+    table is read as if it had been measured on that frame, its rates scaled by what the frame cost over what
+    the table predicts at its λ (``last.size`` against ``bpp_for_lmbda(last.lmbda)``), and the first encode
+    aims :data:`BUDGET_CORRECTION_MARGIN` under the budget (table mode) or at the middle of the tolerance
+    window (exact mode, which then steps by :data:`MEMORY_STEP` in log λ). Without a table (exact mode) the
+    first probe is ``last.lmbda``.
     """
     budget_bytes = int(budget_bytes)
     if budget_bytes <= 0:
@@ -374,10 +384,16 @@ def compress_to_budget(
             tried[lmbda] = codec.compress(array, lmbda)
         return len(tried[lmbda])
 
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RateTargetWarning)  # a λ or target beyond the table: its end
+        # what the link's last frame cost over what the table predicts at its λ (1: the table as measured)
+        scale = (bits_per_pixel(last.data, h, w) / table.bpp_for_lmbda(last.lmbda)
+                 if last is not None and table is not None else 1.0)
+
     def guess(bpp: float) -> float:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RateTargetWarning)  # a target beyond the table: its end is the guess
-            return table.lmbda_for_bpp(bpp)
+            return table.lmbda_for_bpp(bpp / scale)
 
     def result(mode: str) -> BudgetResult:
         fitting = [l for l, d in tried.items() if len(d) <= budget_bytes]
@@ -385,11 +401,12 @@ def compress_to_budget(
         return BudgetResult(tried[lmbda], lmbda, budget_bytes, mode, len(tried), time.perf_counter() - start, tolerance)
 
     if not exact:
-        lmbda = codec.check_lmbda(min(max(guess(target), lo_l), hi_l))
+        aim = target * (BUDGET_CORRECTION_MARGIN if last is not None else 1.0)
+        lmbda = codec.check_lmbda(min(max(guess(aim), lo_l), hi_l))
         size = encode(lmbda)
         while size > budget_bytes and len(tried) < EXACT_MAX_ENCODES and lmbda > lo_l:
-            target *= budget_bytes / size * BUDGET_CORRECTION_MARGIN
-            nxt = codec.check_lmbda(min(max(guess(target), lo_l), hi_l))
+            aim *= budget_bytes / size * BUDGET_CORRECTION_MARGIN
+            nxt = codec.check_lmbda(min(max(guess(aim), lo_l), hi_l))
             if nxt >= lmbda:  # the table's bottom: it predicts no smaller λ, so halve
                 nxt = codec.check_lmbda(max(lo_l, lmbda / 2))
             lmbda = nxt
@@ -409,8 +426,11 @@ def compress_to_budget(
         large = min(large, x)
         return False
 
-    x = math.log(min(max(guess(target), lo_l), hi_l)) if table is not None else 0.5 * (lo + hi)
-    step = EXACT_FIRST_STEP if table is not None else 0.25 * (hi - lo)
+    if table is not None:
+        x = math.log(min(max(guess(target * (1 - tolerance / 2 if last is not None else 1.0)), lo_l), hi_l))
+    else:
+        x = math.log(min(max(last.lmbda, lo_l), hi_l)) if last is not None else 0.5 * (lo + hi)
+    step = MEMORY_STEP if last is not None else EXACT_FIRST_STEP if table is not None else 0.25 * (hi - lo)
     if probe(x):
         return result("exact")
     while not (math.isfinite(small) and math.isfinite(large)) and len(tried) < EXACT_MAX_ENCODES:

@@ -77,3 +77,25 @@ def test_the_ends_of_the_range(codec, crop, table, ends):
     assert not below.fits and below.lmbda == pytest.approx(codec.lmbda_range[0], rel=1e-6)
     with pytest.raises(ValueError, match="positive number of bytes"):
         compress_to_budget(codec, crop, 0)
+
+
+def test_memory_of_the_last_frame_lowers_the_encodes_of_the_next(codec, sample_image):
+    """Consecutive frames (a crop moving 2 px a frame) at a budget the shipped table misjudges for them: started
+    from the last frame's λ and size, exact mode fills every budget with fewer encodes than started cold, and
+    table mode comes closer to the budget than the table alone; no file is ever over."""
+    frames = [np.ascontiguousarray(sample_image[40 + 2 * k:168 + 2 * k, 100 + 2 * k:228 + 2 * k]) for k in range(5)]
+    budget = len(codec.compress(frames[0], 0.01))
+
+    def run(exact: bool, memory: bool) -> list:
+        results, last = [], None
+        for f in frames:
+            last = compress_to_budget(codec, f, budget, exact=exact, last=last if memory else None)
+            results.append(last)
+        assert all(r.fits for r in results)
+        return results[1:]
+
+    cold, warm = run(True, False), run(True, True)
+    assert all(r.reached for r in warm)
+    assert sum(r.encodes for r in warm) < sum(r.encodes for r in cold), ([r.encodes for r in cold], [r.encodes for r in warm])
+    table_cold, table_warm = run(False, False), run(False, True)
+    assert np.mean([r.fill for r in table_warm]) > np.mean([r.fill for r in table_cold])
