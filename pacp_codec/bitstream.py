@@ -32,6 +32,7 @@ from __future__ import annotations
 import itertools
 import math
 import struct
+import warnings
 import zlib
 from dataclasses import dataclass
 
@@ -72,6 +73,31 @@ def bits_per_pixel(data: bytes, height: int, width: int) -> float:
 def float32(value: float) -> float:
     """``value`` rounded to the nearest float32, as stored in a header."""
     return struct.unpack(">f", struct.pack(">f", value))[0]
+
+
+def coded_lmbda(lmbda: float, lmbda_range: tuple[float, float], stacklevel: int = 2) -> float:
+    """``lmbda`` as a header stores it (float32); outside the model's ``lmbda_range`` it is clamped to the nearer
+    end with a warning. ValueError unless it is a positive number."""
+    if isinstance(lmbda, bool) or not isinstance(lmbda, (int, float)) or not math.isfinite(lmbda) or lmbda <= 0:
+        raise ValueError(f"λ must be a positive number, got {lmbda!r}")
+    lo, hi = lmbda_range
+    coded, lo32, hi32 = float32(lmbda), float32(lo), float32(hi)
+    if not lo32 <= coded <= hi32:
+        coded = min(max(coded, lo32), hi32)
+        warnings.warn(f"λ={lmbda:g} is outside the model's trained range [{lo:g}, {hi:g}]; using λ={coded:g}",
+                      stacklevel=stacklevel + 1)
+    return coded
+
+
+def check_model(header: Header, model_id: bytes, lmbda_range: tuple[float, float], decoder: str) -> None:
+    """Refuses (:class:`BitstreamError`) a file of another model than ``model_id``, or with a λ outside the
+    model's range; ``decoder`` names what would decode it ("the checkpoint", "the export")."""
+    if header.model_id != model_id:
+        raise BitstreamError(f"file was made by model {header.model_id.hex()}, this model is {model_id.hex()}: "
+                             f"decode it with {decoder} that encoded it")
+    lo, hi = (float32(v) for v in lmbda_range)
+    if not lo <= header.lmbda <= hi:
+        raise BitstreamError(f"λ={header.lmbda:g} in the file is outside the model's range [{lo:g}, {hi:g}]")
 
 
 def pack(header: Header, streams: list[bytes]) -> bytes:

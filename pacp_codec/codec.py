@@ -9,9 +9,7 @@ Coding at a target rate instead of a λ is :mod:`pacp_codec.rate_control`.
 
 from __future__ import annotations
 
-import math
 import os
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +18,7 @@ import torch
 from . import bitstream
 from .bitstream import bits_per_pixel  # noqa: F401  (re-exported: the one bpp definition)
 from .checkpoint import load_model, model_id
-from .errors import BitstreamError, ImageError
+from .errors import ImageError
 from .image import check_size, load_image, pad_to_multiple, to_tensor, to_uint8
 from .models import STRIDE, ModulatedAutoencoder
 from .precision import resolve_precision
@@ -61,19 +59,9 @@ class Codec:
         return self.model.lmbda_range
 
     def check_lmbda(self, lmbda: float) -> float:
-        """Returns ``lmbda`` as coded (float32); outside the trained range it is clamped with a warning."""
-        if not isinstance(lmbda, (int, float)) or not math.isfinite(lmbda) or lmbda <= 0:
-            raise ValueError(f"λ must be a positive number, got {lmbda!r}")
-        lo, hi = self.lmbda_range
-        coded = bitstream.float32(lmbda)
-        lo32, hi32 = bitstream.float32(lo), bitstream.float32(hi)
-        if not lo32 <= coded <= hi32:
-            coded = min(max(coded, lo32), hi32)
-            warnings.warn(
-                f"λ={lmbda:g} is outside the model's trained range [{lo:g}, {hi:g}]; using λ={coded:g}",
-                stacklevel=3,
-            )
-        return coded
+        """Returns ``lmbda`` as coded (float32); outside the trained range it is clamped with a warning
+        (:func:`pacp_codec.bitstream.coded_lmbda`)."""
+        return bitstream.coded_lmbda(lmbda, self.lmbda_range, stacklevel=3)
 
     @staticmethod
     def as_array(image) -> np.ndarray:
@@ -107,14 +95,7 @@ class Codec:
 
     def _parse(self, data: bytes) -> tuple[bitstream.Header, list[bytes]]:
         header, streams = bitstream.unpack(data, STRIDE)
-        if header.model_id != self.model_id:
-            raise BitstreamError(
-                f"file was made by model {header.model_id.hex()}, this model is {self.model_id.hex()}: "
-                "decode it with the checkpoint that encoded it"
-            )
-        lo, hi = (bitstream.float32(v) for v in self.lmbda_range)
-        if not lo <= header.lmbda <= hi:
-            raise BitstreamError(f"λ={header.lmbda:g} in the file is outside the model's range [{lo:g}, {hi:g}]")
+        bitstream.check_model(header, self.model_id, self.lmbda_range, "the checkpoint")
         return header, streams
 
     def decompress(self, data: bytes) -> np.ndarray:

@@ -17,6 +17,7 @@ import torch
 from compressai.entropy_models import EntropyBottleneck
 from torch import Tensor
 
+from . import entropy_tables
 from .errors import BitstreamError
 from .isolated_coder import IsolatedEntropyCoder
 
@@ -62,7 +63,7 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
     """
 
     #: coding scales are rounded to multiples of 1/SCALE_GRID in log2
-    SCALE_GRID = 64
+    SCALE_GRID = entropy_tables.SCALE_GRID
 
     def __init__(self, channels: int, streams: int = 2, **kwargs) -> None:
         super().__init__(channels, **kwargs)
@@ -135,17 +136,20 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         _, likelihoods = self(y, scale, training=False)
         return -torch.log2(likelihoods).sum((0, 2, 3))
 
+    def _logits_cumulative(self, inputs: Tensor, stop_gradient: bool) -> Tensor:
+        """CompressAI's, computed by :func:`pacp_codec.entropy_tables.logits_cumulative` (what an export runs)."""
+        params = [list(self.matrices), list(self.biases), list(self.factors)]
+        if stop_gradient:
+            params = [[p.detach() for p in group] for group in params]
+        return entropy_tables.logits_cumulative(inputs, *params)
+
     def _bin_mass(self, z: Tensor, half: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """F(z + half) - F(z - half) per channel (inputs (C, 1, N)), and the two CDF logits."""
-        lower = self._logits_cumulative(z - half, stop_gradient=False)
-        upper = self._logits_cumulative(z + half, stop_gradient=False)
-        return torch.sigmoid(upper) - torch.sigmoid(lower), lower, upper
+        return entropy_tables.bin_mass(lambda x: self._logits_cumulative(x, stop_gradient=False), z, half)
 
     def coding_scale(self, scale: Tensor) -> Tensor:
         """The gain ``s`` (C,) rounded to the coding grid."""
-        grid = self.SCALE_GRID
-        log_s = torch.log2(scale.detach().reshape(-1).float().cpu())
-        return torch.exp2(torch.round(log_s * grid) / grid)
+        return entropy_tables.coding_scale(scale, self.SCALE_GRID)
 
     def tables(self, scale: Tensor) -> tuple[list, list, list]:
         """Range-coder tables (CDFs, CDF lengths, offsets) for one gain vector ``s`` (C,).
@@ -160,48 +164,24 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
             self._tables_cache = (key, self._build_tables(s))
         return self._tables_cache[1]
 
-    @torch.no_grad()
     def _build_tables(self, s: Tensor) -> tuple[list, list, list]:
-        q = self.quantiles[:, 0, :].detach()
-        medians = q[:, 1]
-        minima = torch.clamp(torch.ceil((medians - q[:, 0]) * s), min=0).long()
-        maxima = torch.clamp(torch.ceil((q[:, 2] - medians) * s), min=0).long()
-        pmf_length = minima + maxima + 1
-        max_length = int(pmf_length.max())
-        k = torch.arange(max_length, dtype=torch.float32)[None, :] - minima[:, None].float()
-        z = (medians[:, None] + k / s[:, None])[:, None, :]
-        half = (0.5 / s)[:, None, None]
-        pmf, lower, upper = self._bin_mass(z, half)
-        pmf = pmf[:, 0, :]
-        tail_mass = torch.sigmoid(lower[:, 0, :1]) + torch.sigmoid(-upper[:, 0, -1:])
-        cdf = self._pmf_to_cdf(pmf, tail_mass, pmf_length, max_length)
-        return cdf.tolist(), (pmf_length + 2).tolist(), (-minima).tolist()
+        return entropy_tables.build_tables(self.quantiles, s, lambda x: self._logits_cumulative(x, stop_gradient=True),
+                                           self._pmf_to_cdf)
 
     def _symbol_offsets(self, scale: Tensor) -> Tensor:
         """Medians ``s·μ`` (C, 1, 1) at the coding scale: ``y = symbol + offset``."""
-        return self.medians(self.coding_scale(scale).view(1, -1, 1, 1))[0]
+        return entropy_tables.symbol_offsets(self.quantiles, self.coding_scale(scale))
 
     def stream_channels(self, size: tuple[int, int]) -> list[range]:
-        """The channels of each range-coder stream of a latent of spatial ``size``.
-
-        As many streams as ``self.streams`` allows while each keeps at least
-        2 symbols (CompressAI's encoder fails on a stream of one), the channels
-        split as evenly as possible, in order.
-        """
-        h, w = size
-        count = max(1, min(self.streams, self.channels, (self.channels * h * w) // 2))
-        bounds = np.linspace(0, self.channels, count + 1).round().astype(int).tolist()
-        return [range(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        """The channels of each range-coder stream of a latent of spatial ``size``
+        (:func:`pacp_codec.entropy_tables.stream_channels`)."""
+        return entropy_tables.stream_channels(self.channels, self.streams, size)
 
     def _indexes(self, size: tuple[int, int]) -> list[list[int]]:
         """The CDF indexes (the channels) of each stream's symbols, for spatial ``size`` (last size kept)."""
         size = tuple(size)
         if self._indexes_cache is None or self._indexes_cache[0] != size:
-            streams = [
-                torch.arange(group.start, group.stop, dtype=torch.int32).view(-1, 1, 1).expand(-1, *size).reshape(-1).tolist()
-                for group in self.stream_channels(size)
-            ]
-            self._indexes_cache = (size, streams)
+            self._indexes_cache = (size, entropy_tables.stream_indexes(self.channels, self.streams, size))
         return self._indexes_cache[1]
 
     @torch.no_grad()

@@ -18,8 +18,12 @@ An export folder holds
   standalone decoder checks;
 * ``standalone_decode.py`` and ``standalone_encode.py`` (copies of
   :mod:`pacp_codec.export_templates`), which import only torch, numpy,
-  Pillow and CompressAI's rANS coder and read and write the very files
-  ``pacp encode``/``pacp decode`` do, byte for byte and pixel for pixel.
+  Pillow, CompressAI's rANS coder and ``pacp_modules/``: the modules of this
+  package that :data:`STANDALONE_MODULES` lists, copied at export time (the
+  bitstream, the range coder's tables, the isolated range decoder, image
+  reading and writing), so the scripts run pacp's own code, not a twin of it,
+  and read and write the very files ``pacp encode``/``pacp decode`` do, byte
+  for byte and pixel for pixel.
 
 The exported modules are not the model's own (TorchScript cannot compile its
 inference shortcuts, which call ``super().forward``): they are written here for
@@ -58,9 +62,16 @@ from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d
 from .models import ModulatedAutoencoder
 
 #: The export folder's format (MANIFEST.json "format"); the standalone scripts read this one only.
-EXPORT_FORMAT = "pacp-export/1"
-TEMPLATES = Path(__file__).resolve().parent / "export_templates"
+EXPORT_FORMAT = "pacp-export/2"
+HERE = Path(__file__).resolve().parent
+TEMPLATES = HERE / "export_templates"
 SCRIPTS = ("standalone_decode.py", "standalone_encode.py")
+#: The modules of pacp_codec the standalone scripts import, copied into the export's package MODULES_PACKAGE
+#: (their relative imports hold there). Each imports only the standard library, torch, numpy, Pillow and the
+#: others listed (tests/test_export.py checks it); a module a new bitstream format needs is added here.
+STANDALONE_MODULES = ("errors.py", "fileio.py", "bitstream.py", "image.py", "entropy_tables.py", "isolated_coder.py",
+                      "compressai_import.py")
+MODULES_PACKAGE = "pacp_modules"
 #: λ at which reference gains and tables go into entropy_model.npz: this many, log-spaced over the range.
 REFERENCE_LAMBDAS = 3
 
@@ -330,113 +341,103 @@ FILES = {
     "entropy_model.npz": "the entropy model as data (numpy .npz, no pickles): see entropy_model",
     "standalone_decode.py": "python standalone_decode.py IN.pacp OUT.png [--modules torchscript|pt2]",
     "standalone_encode.py": "python standalone_encode.py IN.png OUT.pacp --lmbda L [--modules torchscript|pt2]",
+    f"{MODULES_PACKAGE}/__init__.py": "the package of the pacp modules the scripts import",
+    **{f"{MODULES_PACKAGE}/{name}": f"a copy of pacp_codec/{name}" for name in STANDALONE_MODULES},
 }
+
+
+def write_scripts(folder: Path) -> None:
+    """The standalone scripts and the pacp modules they import (:data:`STANDALONE_MODULES`), copied into ``folder``."""
+    package = folder / MODULES_PACKAGE
+    package.mkdir(exist_ok=True)
+    (package / "__init__.py").write_text(f'"""Copies of pacp_codec modules, made by pacp export for the standalone scripts."""\n',
+                                         encoding="utf-8")
+    for name in STANDALONE_MODULES:
+        shutil.copyfile(HERE / name, package / name)
+    for script in SCRIPTS:
+        shutil.copyfile(TEMPLATES / script, folder / script)
 
 
 def manifest(model: ModulatedAutoencoder, source: str | None) -> dict:
     """MANIFEST.json without its "files" entry (the SHA-256 of what is written)."""
     config = model.config
-    lo, hi = bitstream.float32(config.lmbda_min), bitstream.float32(config.lmbda_max)
-    M = config.M
     return {
         "format": EXPORT_FORMAT,
         "model_id": model_id(model).hex(),
         "model_format": MODEL_FORMAT,
         "source": source,
         "architecture": {"name": "ModulatedAutoencoder", **config.to_dict()},
-        "lmbda_range": [lo, hi],
+        "lmbda_range": [bitstream.float32(config.lmbda_min), bitstream.float32(config.lmbda_max)],
         "stride": bitstream.STRIDE,
-        "bitstream": {
-            "magic": bitstream.MAGIC.decode(),
-            "version": bitstream.VERSION,
-            "max_streams": bitstream.MAX_STREAMS,
-            "max_side": bitstream.MAX_SIDE,
-            "max_pixels": bitstream.MAX_PIXELS,
-            "layout": "big-endian: magic 'PACP' | version u8 | flags u8 (0) | model id 8 bytes | lambda float32 | "
-                      "height u16 | width u16 | bottom padding u8 | right padding u8 | payload length u32 | "
-                      "stream count u8 | stream lengths u32 each | the range-coder streams | CRC-32 u32 of all before it",
-        },
+        "bitstream": {"magic": bitstream.MAGIC.decode(), "version": bitstream.VERSION,
+                      "layout": f"{MODULES_PACKAGE}/bitstream.py (a copy of pacp_codec/bitstream.py)"},
         "arithmetic": "float32: bit for bit what pacp encode/decode compute with --precision fp32 (what auto picks on "
                       "CPUs without AMX or AVX512-BF16), on the same PyTorch build; bf16 is not exported (a file made "
                       "in bf16 decodes here, to the pixels pacp decode --precision fp32 gives)",
-        "modules": {
-            "analysis": {
-                "torchscript": "analysis.pt", "pt2": "analysis.pt2",
-                "inputs": {"x": "(B, 3, H, W) float32 RGB in [0, 1] (uint8 / 255), H and W multiples of the stride: "
-                                "pad the image at the bottom and right by edge replication",
-                           "lmbda": "(1,) or (B,) float32, the header's λ"},
-                "outputs": {"y": f"(B, {M}, H/16, W/16) float32 latent", "gain": f"(B, {M}, 1, 1) float32 m3(λ)"},
-            },
-            "synthesis": {
-                "torchscript": "synthesis.pt", "pt2": "synthesis.pt2",
-                "inputs": {"y_hat": f"(B, {M}, h, w) float32: symbols + offsets", "lmbda": "(1,) or (B,) float32"},
-                "outputs": {"x_hat": "(B, 3, 16h, 16w) float32, not clamped: pixels = round(clamp(x_hat, 0, 1) · 255) "
-                                     "as uint8, cropped to the header's height and width"},
-            },
-            "latent_gain": {
-                "torchscript": "latent_gain.pt", "pt2": "latent_gain.pt2",
-                "inputs": {"lmbda": "(1,) float32"},
-                "outputs": {"gain": f"(1, {M}, 1, 1) float32 m3(λ), as the analysis returns it"},
-            },
-            "note": "the .pt2 programs take batch 1 and latent sides 1 to max_side/stride; the TorchScript modules any batch",
-        },
-        "entropy_model": {
-            "file": "entropy_model.npz",
-            "coder": "CompressAI's rANS coder (compressai.ans RansEncoder/RansDecoder, encode_with_indexes/"
-                     "decode_with_indexes): C++, not scriptable, so the export carries the tables' ingredients and "
-                     "the scripts call it; its decoder does no bounds checking (see standalone_decoder)",
-            "coding_scale": "s = exp2(round(log2(gain) · scale_grid) / scale_grid), per channel, gain from latent_gain "
-                            "(or the analysis) at the header's float32 λ",
-            "symbols": "symbol = round(y - s · median) as int32, median = quantiles[:, 0, 1]; y_hat = symbol + s · median",
-            "tables": "per channel c: minima = max(ceil((median - quantiles[:, 0, 0]) · s), 0), maxima = "
-                      "max(ceil((quantiles[:, 0, 2] - median) · s), 0), L = max over channels of minima + maxima + 1; "
-                      "z_k = median + (k - minima) / s for k < L, pmf_k = F(z_k + 0.5/s) - F(z_k - 0.5/s) with "
-                      "F = sigmoid(logits), logits the factorized density (matrix/bias/factor: CompressAI's "
-                      "EntropyBottleneck._logits_cumulative); tail = sigmoid(lower logit at k=0) + sigmoid(-upper "
-                      "logit at k=L-1); CDF = CompressAI's pmf_to_quantized_cdf(pmf[:minima+maxima+1] + [tail], "
-                      "precision), CDF length minima+maxima+3, offset -minima. Bit-exact only with the same torch "
-                      "operations on the same shapes (standalone_decode.py's EntropyModel): a channel's CDF depends "
-                      "on L, i.e. on every channel's scale, so the tables cannot be tabulated per channel",
-            "streams": "the latent (C, h, w) is coded channel-major in min(streams, C, C·h·w // 2) streams (at least 1) "
-                       "of contiguous channel groups, bounds round(linspace(0, C, count + 1)); each symbol's CDF index "
-                       "is its channel",
-            "max_symbol": 2**20,
-            "gain": "gain_* arrays: m3(λ) = exp(out(relu(fc2(relu(fc1(t)))))) with t = (ln λ - a) / (b - a), "
-                    "(a, b) = gain_log_lmbda_range; latent_gain.pt computes it bit for bit (another evaluation may "
-                    "differ in the last bits, which can move s by one grid step)",
-            "reference": "reference_lmbda (K,), reference_gain and reference_scale (K, C), referenceJ_cdf / _cdf_length "
-                         "/ _offset: the codec's gains and tables at those λ, to check a re-implementation against",
-        },
-        "standalone_decoder": {
-            "checks": [
-                "the export's files against their SHA-256 in this manifest",
-                "header: magic, format version, flags, stream count 1 to max_streams, the file's length against "
-                "what the header announces (before anything is allocated), CRC-32, image size within max_side and "
-                "max_pixels, padding consistent with the size, λ finite and within lmbda_range, stream lengths that "
-                "add up and none empty, the model id, the stream count of the latent's size",
-                "range decoding in a process of its own per stream (a fresh python -I -S that loads only "
-                "CompressAI's rANS extension), limited to its CPU time (RLIMIT_CPU: 2 s + 2 µs per symbol) and "
-                "address space (RLIMIT_AS: 512 MiB + 160 bytes per symbol), with a deadline (5 s to start, then "
-                "the CPU budget): a crash, a hang or a runaway allocation of CompressAI's decoder becomes an error",
-                "the symbols the process sends are counted and checked within ±max_symbol before use",
-                "the process re-encodes the symbols: a payload that is not exactly what the encoder writes for "
-                "them is refused before the image is written",
-            ],
-            "does_not_check": [
-                "the input file's size before it is read whole (as pacp decode)",
-                "the memory of the synthesis transform for the size a file declares (up to max_side a side: "
-                "several GB), which runs while the re-encoding check does (as pacp decode)",
-                "the export folder itself: the TorchScript and .pt2 files are code, loaded as they are; their "
-                "SHA-256 detects damage, not tampering (the manifest can be edited too)",
-                "anything on systems other than POSIX ones (Linux, macOS): the isolated decoder needs select() on "
-                "pipes and resource limits, and the script refuses to decode elsewhere rather than decode unisolated",
-                "the decoding processes' other effects: they run as the same user, with the same rights",
-            ],
-        },
+        "modules": _modules_entry(config.M),
+        "entropy_model": ENTROPY_MODEL,
+        "standalone_decoder": STANDALONE_DECODER,
         "torch_version": torch.__version__,
         "numpy_version": np.__version__,
         "compressai_version": _compressai_version(),
     }
+
+
+def _modules_entry(M: int) -> dict:
+    """MANIFEST.json "modules": each exported module's files, inputs and outputs (``M`` latent channels)."""
+    lmbda = "(1,) or (B,) float32, the header's λ"
+    return {
+        "analysis": {"torchscript": "analysis.pt", "pt2": "analysis.pt2",
+                     "inputs": {"x": "(B, 3, H, W) float32 RGB in [0, 1] (uint8 / 255), H and W multiples of the "
+                                     "stride: the image padded at the bottom and right by edge replication",
+                                "lmbda": lmbda},
+                     "outputs": {"y": f"(B, {M}, H/16, W/16) float32 latent", "gain": f"(B, {M}, 1, 1) float32 m3(λ)"}},
+        "synthesis": {"torchscript": "synthesis.pt", "pt2": "synthesis.pt2",
+                      "inputs": {"y_hat": f"(B, {M}, h, w) float32: symbols + offsets", "lmbda": lmbda},
+                      "outputs": {"x_hat": "(B, 3, 16h, 16w) float32, not clamped: pixels = round(clamp(x_hat, 0, 1) "
+                                           "· 255) as uint8, cropped to the header's height and width"}},
+        "latent_gain": {"torchscript": "latent_gain.pt", "pt2": "latent_gain.pt2", "inputs": {"lmbda": "(1,) float32"},
+                        "outputs": {"gain": f"(1, {M}, 1, 1) float32 m3(λ), as the analysis returns it"}},
+        "note": "the .pt2 programs take batch 1 and latent sides 1 to max_side/stride; the TorchScript modules any batch",
+    }
+
+
+#: MANIFEST.json "entropy_model": what entropy_model.npz holds and where the code that reads it is.
+ENTROPY_MODEL = {
+    "file": "entropy_model.npz",
+    "coder": "CompressAI's rANS coder (compressai.ans, C++: not scriptable, so the export carries the tables' "
+             "ingredients and the scripts call it), its decoder isolated (see standalone_decoder)",
+    "tables": f"{MODULES_PACKAGE}/entropy_tables.py (a copy of pacp_codec/entropy_tables.py) builds the coding scale, "
+              "the symbols' offsets, the CDF tables and the streams' channels from the arrays: quantiles (C, 1, 3), "
+              "matrixI/biasI/factorI (the factorized density), precision, scale_grid, streams",
+    "gain": "gain_* arrays: m3(λ) = exp(out(relu(fc2(relu(fc1(t)))))) with t = (ln λ - a) / (b - a), "
+            "(a, b) = gain_log_lmbda_range; latent_gain.pt computes it bit for bit (another evaluation may differ in "
+            "the last bits, which can move the coding scale by one grid step)",
+    "reference": "reference_lmbda (K,), reference_gain and reference_scale (K, C), referenceJ_cdf / _cdf_length / "
+                 "_offset: the codec's gains and tables at those λ, to check a re-implementation against",
+}
+
+#: MANIFEST.json "standalone_decoder": what standalone_decode.py checks, and what it does not.
+STANDALONE_DECODER = {
+    "checks": [
+        "the export's entropy model and modules against their SHA-256 in this manifest",
+        "the file as pacp decode checks it (pacp_modules/bitstream.py): header, length, CRC-32, sizes, padding, λ "
+        "within lmbda_range, stream lengths, the model id, the stream count of the latent's size",
+        "range decoding as pacp decode does it (pacp_modules/isolated_coder.py): each stream in a child process of "
+        "its own, limited in CPU time and by a deadline; its symbols counted and range-checked before use, and "
+        "re-encoded: a payload that is not exactly what the encoder writes for them is refused before the image is "
+        "written",
+    ],
+    "does_not_check": [
+        "the input file's size before it is read whole (as pacp decode)",
+        "the memory of the range decoder's processes and of the synthesis transform for the size a file declares "
+        "(up to max_side a side: several GB; as pacp decode)",
+        "the export folder itself: the TorchScript and .pt2 files and pacp_modules/ are code, loaded as they are; "
+        "their SHA-256 detects damage, not tampering (the manifest can be edited too)",
+        "anything on systems other than POSIX ones (Linux, macOS): the isolated decoder forks",
+        "the decoding processes' other effects: they run as the same user, with the same rights",
+    ],
+}
 
 
 def _compressai_version() -> str | None:
@@ -449,13 +450,17 @@ def _compressai_version() -> str | None:
 
 
 def load_scripts(folder: str | os.PathLike) -> tuple:
-    """``standalone_decode.py`` and ``standalone_encode.py`` of ``folder`` as modules, in this process.
+    """``standalone_decode.py`` and ``standalone_encode.py`` of ``folder`` (an export, or a folder
+    :func:`write_scripts` wrote) as modules, in this process.
 
-    Neither stays in ``sys.modules``, and ``sys.path`` is left as it was
-    (the encoder imports the decoder by name from its own folder).
+    ``sys.path`` and ``sys.modules`` are left as they were: the scripts' own names (``standalone_decode``,
+    ``pacp_modules``) are removed after loading, so scripts of several folders load side by side.
     """
     import importlib.util
     import sys
+
+    def own(name: str) -> bool:
+        return name == "standalone_decode" or name.split(".")[0] == MODULES_PACKAGE
 
     def load(name: str, file: str):
         spec = importlib.util.spec_from_file_location(name, Path(folder) / file)
@@ -463,17 +468,18 @@ def load_scripts(folder: str | os.PathLike) -> tuple:
         spec.loader.exec_module(module)
         return module
 
-    path, previous = list(sys.path), sys.modules.get("standalone_decode")
-    decoder = load("standalone_decode", "standalone_decode.py")
-    sys.modules["standalone_decode"] = decoder
+    path, previous = list(sys.path), {k: v for k, v in sys.modules.items() if own(k)}
+    for name in previous:
+        del sys.modules[name]
     try:
+        decoder = load("standalone_decode", "standalone_decode.py")
+        sys.modules["standalone_decode"] = decoder
         encoder = load("standalone_encode", "standalone_encode.py")
     finally:
         sys.path[:] = path
-        if previous is None:
-            del sys.modules["standalone_decode"]
-        else:
-            sys.modules["standalone_decode"] = previous
+        for name in [k for k in sys.modules if own(k)]:
+            del sys.modules[name]
+        sys.modules.update(previous)
     return decoder, encoder
 
 
@@ -502,7 +508,7 @@ def self_check(folder: Path, model: ModulatedAutoencoder) -> None:
             try:
                 mine = standalone_encode.encode(encoder, image, lmbda)
                 pixels = standalone.decode(decoder, data)
-            except standalone.Refused as exc:
+            except standalone.PacpError as exc:
                 raise ExportError(f"the export's {kind} scripts fail on a test image: {exc}") from None
             if mine != data:
                 raise ExportError(f"the export's {kind} encoder does not write the codec's bytes (λ={lmbda:g}, "
@@ -541,8 +547,7 @@ def write_export(model: ModulatedAutoencoder, out: str | os.PathLike, source: st
         lo, hi = (bitstream.float32(v) for v in model.lmbda_range)
         reference = [bitstream.float32(v) for v in np.geomspace(lo, hi, REFERENCE_LAMBDAS)]
         np.savez_compressed(tmp / "entropy_model.npz", **entropy_arrays(model, reference))
-        for script in SCRIPTS:
-            shutil.copyfile(TEMPLATES / script, tmp / script)
+        write_scripts(tmp)
         info["files"] = {}
         for name, what in FILES.items():
             path = tmp / name

@@ -161,6 +161,22 @@ class _DecoderProcess:
         os.close(self.replies)
 
 
+class RansCoder:
+    """CompressAI's rANS encoder and decoder (the C++ module ``compressai.ans``) as one coder, with the interface of
+    CompressAI's ``_EntropyCoder``: what an export's standalone scripts isolate (they load no CompressAI Python)."""
+
+    name = "ans"
+
+    def __init__(self, ans) -> None:
+        self._encoder, self._decoder = ans.RansEncoder(), ans.RansDecoder()
+
+    def encode_with_indexes(self, *args) -> bytes:
+        return self._encoder.encode_with_indexes(*args)
+
+    def decode_with_indexes(self, *args) -> list:
+        return self._decoder.decode_with_indexes(*args)
+
+
 def _close_all(workers: list[_DecoderProcess]) -> None:
     for worker in workers:
         worker.close()

@@ -23,8 +23,10 @@ import pytest
 import torch
 
 from pacp_codec import bitstream
-from pacp_codec.errors import BitstreamError
-from pacp_codec.export import SCRIPTS, TEMPLATES, build_modules, entropy_arrays, load_scripts
+from pacp_codec.errors import PacpError
+from pacp_codec.export import (
+    MODULES_PACKAGE, SCRIPTS, STANDALONE_MODULES, TEMPLATES, build_modules, entropy_arrays, load_scripts, write_scripts,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 # PyTorch 2.14 marks TorchScript deprecated; the export writes it on purpose (and torch.export programs beside it)
@@ -44,9 +46,11 @@ def _jit_roundtrip(module):
 
 
 @pytest.fixture(scope="module")
-def scripts():
-    """The templates' (standalone_decode, standalone_encode) modules."""
-    return load_scripts(TEMPLATES)
+def scripts(tmp_path_factory):
+    """The scripts' (standalone_decode, standalone_encode) modules, beside the pacp modules copied for them."""
+    folder = tmp_path_factory.mktemp("scripts")
+    write_scripts(folder)
+    return load_scripts(folder)
 
 
 @pytest.fixture(scope="module")
@@ -72,11 +76,13 @@ def test_scripted_modules_compute_the_codec_bit_for_bit(codec, exported_modules,
         assert torch.equal(model.latent_gain(0.01), exported_modules["latent_gain"](one))
 
 
-def test_quantized_cdf_is_compressais(scripts):
-    """The scripts' port of CompressAI's pmf_to_quantized_cdf, on pmfs with empty bins (the stealing) and without."""
+def test_quantized_cdf_is_compressais():
+    """The numpy port of CompressAI's pmf_to_quantized_cdf (what the standalone scripts quantise the CDFs with), on
+    pmfs with empty bins (the stealing) and without."""
     from compressai._CXX import pmf_to_quantized_cdf
 
-    decode, _ = scripts
+    from pacp_codec.entropy_tables import quantized_cdf
+
     rng = np.random.default_rng(1)
     cases = [np.array([1e-9, 0.5, 0.5, 1e-9]), np.array([0.25, 0.25, 0.5]), np.array([1.0, 0.0, 0.0, 0.0, 1e-6])]
     for n in (3, 40, 700):
@@ -87,9 +93,9 @@ def test_quantized_cdf_is_compressais(scripts):
         cases.append(np.exp(-0.5 * np.linspace(-12, 12, n) ** 2))
     for p in cases:
         p = p.astype(np.float32)
-        assert decode.quantized_cdf(p, 16).tolist() == pmf_to_quantized_cdf(p.tolist(), 16)
-    with pytest.raises(decode.Refused):
-        decode.quantized_cdf(np.array([0.5, -0.1], dtype=np.float32), 16)
+        assert quantized_cdf(p, 16).tolist() == pmf_to_quantized_cdf(p.tolist(), 16)
+    with pytest.raises(PacpError, match="invalid probability"):
+        quantized_cdf(np.array([0.5, -0.1], dtype=np.float32), 16)
 
 
 def test_tables_and_offsets_are_the_codecs(codec, scripts, tmp_path):
@@ -118,90 +124,6 @@ def test_tables_and_offsets_are_the_codecs(codec, scripts, tmp_path):
     for size in ((1, 1), (3, 5), (17, 30)):
         assert entropy.stream_channels(size) == eb.stream_channels(size)
         assert entropy.indexes(size) == eb._indexes(size)
-
-
-def test_bitstream_is_pacps(scripts, codec, sample_image):
-    """The scripts' constants, pack and unpack are those of pacp_codec.bitstream, defects included."""
-    decode, _ = scripts
-    for name in ("MAGIC", "VERSION", "CRC_SIZE", "MAX_STREAMS", "MAX_SIDE", "MAX_PIXELS"):
-        assert getattr(decode, name) == getattr(bitstream, name), name
-    assert decode.HEADER.format == bitstream._HEADER.format
-    from pacp_codec.image import PNG_COMPRESS_LEVEL
-
-    assert decode.PNG_COMPRESS_LEVEL == PNG_COMPRESS_LEVEL
-    from pacp_codec.isolated_coder import DECODE_BASE_S, DECODE_S_PER_SYMBOL, MAX_SYMBOL
-
-    assert (decode.MAX_SYMBOL, decode.DECODE_BASE_S, decode.DECODE_S_PER_SYMBOL) == (
-        MAX_SYMBOL, DECODE_BASE_S, DECODE_S_PER_SYMBOL)
-    data = codec.compress(sample_image[:40, :56], 0.01)
-    header, streams = bitstream.unpack(data, bitstream.STRIDE)
-    fields = (header.model_id, header.lmbda, header.height, header.width, header.pad_bottom, header.pad_right)
-    assert decode.unpack(data, bitstream.STRIDE) == (fields, streams)
-    assert decode.pack(*fields, streams) == data
-
-    damaged = [b"", data[:3], b"JUNK" + data[4:], data[:20], data[:-1], data + b"\0", data[:-1] + b"\1",
-               recrc(data[:4] + b"\x07" + data[5:]), recrc(data[:5] + b"\x01" + data[6:]),
-               recrc(data[:18] + struct.pack(">HH", 9000, 16) + data[22:]), recrc(data[:22] + b"\x05" + data[23:]),
-               recrc(data[:14] + struct.pack(">f", float("nan")) + data[18:]),
-               recrc(data[:29] + struct.pack(">I", 0) + data[33:])]
-    for bad in damaged:
-        with pytest.raises(BitstreamError) as pacp_error:
-            bitstream.unpack(bad, bitstream.STRIDE)
-        with pytest.raises(decode.Refused) as script_error:
-            decode.unpack(bad, bitstream.STRIDE)
-        assert str(script_error.value).split(" (")[0] == str(pacp_error.value).split(" (")[0].replace("this build", "this script")
-
-
-@pytest.fixture(scope="module")
-def coded(codec, sample_image):
-    """A 64x48 file of the shipped model, its streams, and the tables and stream groups of its latent."""
-    data = codec.compress(sample_image[:48, :64], 0.01)
-    header, streams = bitstream.unpack(data, bitstream.STRIDE)
-    eb = codec.model.entropy_bottleneck
-    size = header.latent_size(bitstream.STRIDE)
-    with torch.no_grad():
-        tables = eb.tables(codec.model.latent_gain(header.lmbda)[-1])
-    return {"streams": streams, "tables": tables, "groups": eb.stream_channels(size), "plane": size[0] * size[1],
-            "symbols": torch.round(codec.model.analysis(
-                torch.from_numpy(sample_image[:48, :64].copy()).permute(2, 0, 1)[None].float() / 255, header.lmbda)[0]
-                - eb._symbol_offsets(codec.model.latent_gain(header.lmbda)[-1])).int().reshape(-1).numpy()}
-
-
-def _isolated_decode(decode, coded, streams=None):
-    decoder = decode.IsolatedDecoder(coded["groups"], coded["plane"])
-    try:
-        return decoder.decode(coded["streams"] if streams is None else streams, coded["tables"], lambda v: v.copy())
-    finally:
-        decoder.close()
-
-
-@pytest.mark.slow
-def test_isolated_decoder_gives_the_symbols_and_refuses_what_it_cannot_check(scripts, coded, monkeypatch):
-    """The scripts' range decoder processes: the latent's symbols for a real file; for a crafted payload, a
-    process that dies, one that hangs and one over its memory limit, a one-line Refused and no process left."""
-    decode, _ = scripts
-    assert np.array_equal(_isolated_decode(decode, coded), coded["symbols"])
-    rng = np.random.default_rng(3)
-    crafted = [rng.integers(0, 256, len(s), dtype=np.uint8).tobytes() for s in coded["streams"]]
-    with pytest.raises(decode.Refused, match="corrupt payload"):
-        _isolated_decode(decode, coded, crafted)
-    spawned = []
-    popen = decode.subprocess.Popen
-
-    def recording_popen(*args, **kwargs):
-        spawned.append(popen(*args, **kwargs))
-        return spawned[-1]
-
-    monkeypatch.setattr(decode.subprocess, "Popen", recording_popen)
-    child = decode._CHILD
-    for code, message in (("import os; os.abort()", "failed on it"), ("import time; time.sleep(60)", "did not finish"),
-                          (child, "failed on it")):
-        monkeypatch.setattr(decode, "_CHILD", code)
-        monkeypatch.setattr(decode, "CHILD_START_S", 0.5)
-        monkeypatch.setattr(decode, "CHILD_BASE_BYTES", (1 << 20) if code is child else decode.CHILD_BASE_BYTES)
-        with pytest.raises(decode.Refused, match=message):
-            _isolated_decode(decode, coded)
-    assert spawned and all(p.poll() is not None for p in spawned)
 
 
 def test_export_of_a_bad_checkpoint_is_one_line(tmp_path, capsys):
@@ -287,12 +209,14 @@ def test_cli_export_writes_what_the_manifest_says(export_dir, codec):
     assert manifest["stride"] == bitstream.STRIDE and manifest["bitstream"]["version"] == bitstream.VERSION
     assert manifest["lmbda_range"] == [bitstream.float32(v) for v in codec.lmbda_range]
     assert manifest["source"] == "pacp_codec/pretrained/mae_default.safetensors"
-    assert sorted(p.name for p in export_dir.iterdir()) == sorted([*FILES, "MANIFEST.json"])
+    assert sorted(p.name for p in export_dir.iterdir()) == sorted({*(name.split("/")[0] for name in FILES), "MANIFEST.json"})
     for name, entry in manifest["files"].items():
         assert _sha256(export_dir / name) == entry["sha256"] and (export_dir / name).stat().st_size == entry["bytes"]
     for script in SCRIPTS:
         assert (export_dir / script).read_bytes() == (TEMPLATES / script).read_bytes()
         assert os.access(export_dir / script, os.X_OK)
+    for name in STANDALONE_MODULES:  # pacp's own modules, not twins
+        assert (export_dir / MODULES_PACKAGE / name).read_bytes() == (REPO / "pacp_codec" / name).read_bytes()
     assert [p.name for p in export_dir.parent.iterdir()] == ["mae"]  # no temporary folder left
     assert manifest["standalone_decoder"]["does_not_check"]
 
@@ -391,9 +315,18 @@ def test_export_force_replaces_an_export(export_dir, tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ["mae"]
 
 
-def test_scripts_import_only_torch_numpy_pillow_compressai_and_each_other():
+def test_scripts_and_their_modules_import_only_torch_numpy_pillow_compressai_and_each_other():
+    import ast
+
     from test_layering import imported_names
 
-    allowed = {"torch", "numpy", "PIL", "compressai", "standalone_decode"} | set(sys.stdlib_module_names)
+    allowed = {"torch", "numpy", "PIL", "compressai", "standalone_decode", MODULES_PACKAGE} | set(sys.stdlib_module_names)
     for script in SCRIPTS:
         assert imported_names(TEMPLATES / script) - allowed == set(), script
+    copied = {name.removesuffix(".py") for name in STANDALONE_MODULES}
+    for name in STANDALONE_MODULES:
+        path = REPO / "pacp_codec" / name
+        assert imported_names(path) - allowed == set(), name
+        relative = {node.module or node.names[0].name for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+                    if isinstance(node, ast.ImportFrom) and node.level}
+        assert relative <= copied, (name, relative - copied)
