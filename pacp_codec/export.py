@@ -26,9 +26,13 @@ An export folder holds
   for byte and pixel for pixel.
 
 The exported modules are not the model's own (TorchScript cannot compile its
-inference shortcuts, which call ``super().forward``): they are written here for
-inference, with the model's parameters and the same operations in the same
-order on tensors of the same layout (channels-last weights and activations, as
+layers' forwards, which branch on autograd and call CompressAI's training
+passes through ``super().forward``): they hold the model's parameters and call
+the inference functions the model's own inference path calls
+(:func:`~pacp_codec.layers.modulation_scales`,
+:func:`~pacp_codec.layers.gdn_inference`,
+:func:`~pacp_codec.layers.subpixel_conv`), in the same order on tensors of the
+same layout (channels-last weights and activations, as
 :class:`~pacp_codec.codec.Codec` runs), so that they compute what the codec
 computes in float32 bit for bit. :func:`write_export` checks that before it
 writes anything. The arithmetic is float32: bf16 (``--precision bf16``, what
@@ -51,14 +55,13 @@ from typing import List, Tuple
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from . import bitstream
 from .checkpoint import MODEL_FORMAT, model_id
 from .errors import ConfigError, PacpError
 from .fileio import recorded_path
-from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d
+from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d, gdn_inference, modulation_scales, subpixel_conv
 from .models import ModulatedAutoencoder
 
 #: The export folder's format (MANIFEST.json "format"); the standalone scripts read this one only.
@@ -95,9 +98,8 @@ class Modulation(nn.Module):
         lo = self.log_lmbda_range[0]
         hi = self.log_lmbda_range[1]
         t = (torch.log(lmbda.reshape(-1, 1).to(self.fc1.weight.dtype)) - lo) / (hi - lo)
-        h = torch.relu(self.fc2(torch.relu(self.fc1(t))))
-        scales = torch.exp(self.out(h))
-        return [s[:, :, None, None] for s in torch.split(scales, self.channels, dim=1)]
+        return modulation_scales(t, self.fc1.weight, self.fc1.bias, self.fc2.weight, self.fc2.bias, self.out.weight,
+                                 self.out.bias, self.channels)
 
 
 class GDN(nn.Module):
@@ -112,9 +114,7 @@ class GDN(nn.Module):
         self.inverse: bool = bool(gdn.inverse)
 
     def forward(self, x: Tensor) -> Tensor:
-        norm = F.conv2d(x * x, self.gamma, self.beta)
-        norm = norm.sqrt_() if self.inverse else norm.rsqrt_()
-        return norm.mul_(x)
+        return gdn_inference(x, self.gamma, self.beta, self.inverse)
 
 
 def _copy(layer: nn.Module) -> nn.Module:
@@ -169,7 +169,7 @@ class SubpixelConv(nn.Module):
         self.padding: int = int(layer.padding[0]) // int(layer.stride[0])
 
     def forward(self, x: Tensor) -> Tensor:
-        return F.pixel_shuffle(F.conv2d(x, self.weight, self.bias, padding=self.padding), self.stride)
+        return subpixel_conv(x, self.weight, self.bias, self.padding, self.stride)
 
 
 class Analysis(nn.Module):

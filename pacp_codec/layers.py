@@ -14,7 +14,7 @@ from __future__ import annotations
 from . import compressai_import  # noqa: F401,I001  (first: the compressai imports below skip compressai/__init__.py)
 
 import math
-from typing import Sequence
+from typing import List, Optional, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -31,6 +31,33 @@ def deconv(in_channels: int, out_channels: int, kernel_size: int = 5, stride: in
     """The transposed convolution that undoes :func:`conv`'s down-sampling, as ``compressai.models.utils.deconv``."""
     return nn.ConvTranspose2d(in_channels, out_channels, kernel_size, stride=stride,
                               output_padding=stride - 1, padding=kernel_size // 2)
+
+
+# Inference operations as plain functions that TorchScript and torch.export compile: the model's inference
+# path calls them, and so do the export's modules (pacp_codec.export), which cannot script the model's own
+# forwards (they branch on autograd and run CompressAI's training passes).
+
+
+def modulation_scales(t: Tensor, fc1_w: Tensor, fc1_b: Tensor, fc2_w: Tensor, fc2_b: Tensor, out_w: Tensor,
+                      out_b: Tensor, channels: List[int]) -> List[Tensor]:
+    """The modulation network on the normalised λ ``t`` (B, 1): one positive (B, C_k, 1, 1) scale per stage."""
+    h = torch.relu(F.linear(torch.relu(F.linear(t, fc1_w, fc1_b)), fc2_w, fc2_b))
+    scales = torch.exp(F.linear(h, out_w, out_b))
+    return [s[:, :, None, None] for s in torch.split(scales, channels, dim=1)]
+
+
+def gdn_inference(x: Tensor, gamma: Tensor, beta: Tensor, inverse: bool) -> Tensor:
+    """GDN (IGDN with ``inverse``) ``x / sqrt(β + γ * x²)`` with the reparametrised ``gamma`` (C, C, 1, 1) and
+    ``beta``, the square root and the product computed in the normalisation's own buffer."""
+    norm = F.conv2d(x * x, gamma, beta)
+    norm = norm.sqrt_() if inverse else norm.rsqrt_()
+    return norm.mul_(x)
+
+
+def subpixel_conv(x: Tensor, weight: Tensor, bias: Optional[Tensor], padding: int, stride: int) -> Tensor:
+    """A transposed convolution in its sub-pixel form (see :class:`SubpixelConvTranspose2d`): a convolution with
+    the phase-split ``weight``, then a pixel shuffle."""
+    return F.pixel_shuffle(F.conv2d(x, weight, bias, padding=padding), stride)
 
 
 class ModulationNetwork(nn.Module):
@@ -114,9 +141,8 @@ class ModulationNetwork(nn.Module):
     def forward(self, lmbda: torch.Tensor) -> list[torch.Tensor]:
         """``lmbda``: shape (B,). Returns one (B, C_k, 1, 1) tensor per stage."""
         t = self.normalise(lmbda.reshape(-1, 1).to(self.fc1.weight.dtype))
-        h = torch.relu(self.fc2(torch.relu(self.fc1(t))))
-        scales = torch.exp(self.out(h))
-        return [s[:, :, None, None] for s in torch.split(scales, self.channels, dim=1)]
+        return modulation_scales(t, self.fc1.weight, self.fc1.bias, self.fc2.weight, self.fc2.bias, self.out.weight,
+                                 self.out.bias, self.channels)
 
 
 class SubpixelConvTranspose2d(nn.ConvTranspose2d):
@@ -166,13 +192,8 @@ class SubpixelConvTranspose2d(nn.ConvTranspose2d):
         # Each phase needs taps - 1 - padding/s input pixels before and padding/s after; with an
         # odd kernel k = 2·padding + 1 and padding = q·s, taps = 2q + 1, so both are q and the
         # convolution pads x itself.
-        out = F.conv2d(
-            x,
-            self._subpixel_weight(),
-            None if self.bias is None else self.bias.repeat_interleave(s * s),
-            padding=self.padding[0] // s,
-        )
-        return F.pixel_shuffle(out, s)
+        bias = None if self.bias is None else self.bias.repeat_interleave(s * s)
+        return subpixel_conv(x, self._subpixel_weight(), bias, self.padding[0] // s, s)
 
 
 class InPlaceGDN(GDN):
@@ -190,6 +211,4 @@ class InPlaceGDN(GDN):
             return super().forward(x)
         channels = x.shape[1]
         gamma = self.gamma_reparam(self.gamma).reshape(channels, channels, 1, 1)
-        norm = F.conv2d(x * x, gamma, self.beta_reparam(self.beta))
-        norm = norm.sqrt_() if self.inverse else norm.rsqrt_()
-        return norm.mul_(x)
+        return gdn_inference(x, gamma, self.beta_reparam(self.beta), self.inverse)
