@@ -13,6 +13,12 @@ fitted to the scenario's camera size.
 
 Sender i's camera c shows frame number ``i · cameras + c`` of the list, so with
 enough frames every camera of every sender sees a frame of its own.
+
+Over several frame intervals (:func:`camera_streams`) each camera shows a stream
+of consecutive frames of its own: stream k of S starts at frame
+``floor(k · (total - N + 1) / S)`` of the source's ``total`` and runs N frames
+(for N = 1, the frames :func:`camera_frames` spaces evenly). A source with fewer
+than N frames is refused.
 """
 
 from __future__ import annotations
@@ -44,7 +50,8 @@ def fit_to_camera(image: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.ascontiguousarray(resized[y0 : y0 + height, x0 : x0 + width])
 
 
-def _video_frames(video: Path, count: int) -> tuple[list[np.ndarray], list[str]]:
+def _video_frames(video: Path, pick) -> tuple[list[np.ndarray], list[str]]:
+    """The frames ``pick(total)`` (sorted frame numbers) of ``video``, in order, and their names."""
     cap = cv2.VideoCapture(str(video))
     try:
         width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
@@ -52,7 +59,7 @@ def _video_frames(video: Path, count: int) -> tuple[list[np.ndarray], list[str]]
         if not cap.isOpened() or width <= 0 or height <= 0 or total <= 0:
             raise ImageError(f"{video}: not a video OpenCV can read")
         check_size(width, height, str(video))
-        wanted = sorted({int(k * total / count) for k in range(count)})
+        wanted = pick(total)
         frames, names, index = {}, {}, 0
         for target in wanted:
             while index <= target:
@@ -87,7 +94,7 @@ def camera_frames(source: str | Path | None, count: int, width: int, height: int
     else:
         source = Path(source)
         if source.is_file() and source.suffix.lower() in VIDEO_SUFFIXES:
-            images, names = _video_frames(source, count)
+            images, names = _video_frames(source, lambda total: sorted({int(k * total / count) for k in range(count)}))
             images = [fit_to_camera(im, width, height) for im in images]
             return [images[k % len(images)] for k in range(count)], [names[k % len(names)] for k in range(count)]
         if not source.exists():
@@ -99,3 +106,49 @@ def camera_frames(source: str | Path | None, count: int, width: int, height: int
     cache: dict[Path, np.ndarray] = {}
     images = [cache.setdefault(p, fit_to_camera(load_image(p), width, height)) if p not in cache else cache[p] for p in paths]
     return images, [p.name for p in paths]
+
+
+def _stream_starts(total: int, streams: int, intervals: int, what: str) -> list[int]:
+    if total < intervals:
+        raise ConfigError(f"--intervals {intervals}: {what} has only {total} frames, and each camera shows "
+                          f"{intervals} consecutive ones")
+    return [k * (total - intervals + 1) // streams for k in range(streams)]
+
+
+def camera_streams(source: str | Path | None, streams: int, intervals: int, width: int,
+                   height: int) -> tuple[list[list[np.ndarray]], list[list[str]]]:
+    """``streams`` streams of ``intervals`` consecutive frames of ``width`` x ``height`` each (``[stream][interval]``,
+    see the module docstring) and their names; one interval is :func:`camera_frames`'s frames.
+
+    Raises :class:`~pacp_codec.errors.ConfigError` when the source has fewer frames than ``intervals``, or as
+    :func:`camera_frames` does.
+    """
+    if intervals < 1:
+        raise ConfigError(f"--intervals must be at least 1, got {intervals}")
+    if intervals == 1:
+        images, names = camera_frames(source, streams, width, height)
+        return [[im] for im in images], [[n] for n in names]
+    source = Path(source) if source is not None else None
+    if source is not None and source.is_file() and source.suffix.lower() in VIDEO_SUFFIXES:
+        starts: list[int] = []
+
+        def pick(total: int) -> list[int]:
+            starts.extend(_stream_starts(total, streams, intervals, f"--frames {source}"))
+            return sorted({s + t for s in starts for t in range(intervals)})
+
+        images, names = _video_frames(source, pick)
+        wanted = sorted({s + t for s in starts for t in range(intervals)})
+        if len(images) < len(wanted):
+            raise ImageError(f"{source}: only {len(images)} of the {len(wanted)} frames asked for could be decoded")
+        fitted = dict(zip(wanted, (fit_to_camera(im, width, height) for im in images)))
+        label = dict(zip(wanted, names))
+    else:
+        if source is not None and not source.is_dir():
+            camera_frames(source, 1, width, height)  # the same one-line error for a missing or unreadable source
+        paths = sorted(SAMPLES.glob(SAMPLE_GLOB)) if source is None else list_images(source)
+        starts = _stream_starts(len(paths), streams, intervals, "the bundled samples" if source is None else f"--frames {source}")
+        wanted = sorted({s + t for s in starts for t in range(intervals)})
+        fitted = {k: fit_to_camera(load_image(paths[k]), width, height) for k in wanted}
+        label = {k: paths[k].name for k in wanted}
+    return ([[fitted[s + t] for t in range(intervals)] for s in starts],
+            [[label[s + t] for t in range(intervals)] for s in starts])

@@ -69,18 +69,54 @@ def _scatter_methods(doc: dict, ax1, ax2) -> list[float]:
         colour, marker = COLOURS.get(name, "k"), MARKERS.get(name, "o")
         ax1.scatter(budget, achieved, s=26, color=colour, marker=marker, alpha=0.75, label=f"{name} ({len(links)} links)", zorder=3)
         ax1.scatter(budget, channel, s=30, marker="_", color=colour, zorder=2)
-        ax2.scatter(budget, [l["psnr"] for l in links], s=26, color=colour, marker=marker, alpha=0.75, label=name, zorder=3)
+        ax2.scatter(budget, [l["psnr"] if l["psnr"] is not None else float("nan") for l in links], s=26, color=colour, marker=marker, alpha=0.75, label=name, zorder=3)
     return seen
 
 
+#: Line styles and markers of the codecs in the delivered-quality panels.
+CODEC_STYLES = {"mae": ("-", "o"), "avif": ("--", "s"), "webp": ("-.", "^"), "jpeg": (":", "v"), "jxl": ("--", "D"),
+                "jpeg-cv": (":", "x")}
+
+
+def _delivered_panels(doc: dict, ax3, ax4) -> None:
+    """Delivered P-weighted PSNR per method × codec over every interval (bars, left) and per interval (lines, right)."""
+    methods = [m for m, per in doc["delivered"].items() if any(v["frames"] for v in per.values())]
+    codecs = doc["codecs"]
+    width = 0.8 / max(len(codecs), 1)
+    for k, codec in enumerate(codecs):
+        values = [doc["delivered"][m][codec]["psnr_weighted"] or 0.0 for m in methods]
+        ax3.bar([i + (k - (len(codecs) - 1) / 2) * width for i in range(len(methods))], values, width,
+                label=codec, hatch=["", "//", "..", "xx", "\\\\", "--"][k % 6], color=[COLOURS.get(m, "k") for m in methods],
+                alpha=0.55 + 0.45 * (k == 0), edgecolor="k", linewidth=0.4)
+    ax3.set_xticks(range(len(methods)), methods)
+    top = [v["psnr_weighted"] for m in methods for v in doc["delivered"][m].values() if v["psnr_weighted"]]
+    if top:
+        ax3.set_ylim(min(top) - 2, max(top) + 1)
+    ax3.set_ylabel("delivered PSNR, P-weighted (dB)")
+    ax3.set_title("over every interval; bars: codecs in order " + ", ".join(codecs), fontsize=8)
+    ax3.grid(alpha=0.3, axis="y")
+    for m in methods:
+        for codec in codecs:
+            line, marker = CODEC_STYLES.get(codec, ("-", "o"))
+            ys = [e["methods"][m]["codecs"][codec]["psnr_weighted"] for e in doc["intervals"]]
+            ax4.plot(range(len(ys)), [y if y is not None else float("nan") for y in ys], ls=line, marker=marker,
+                     markersize=3, color=COLOURS.get(m, "k"), label=f"{m} {codec}")
+    ax4.set_xlabel("frame interval")
+    ax4.set_ylabel("delivered PSNR, P-weighted (dB)")
+    ax4.legend(fontsize=6, ncol=2)
+    ax4.grid(alpha=0.3)
+
+
 def render(doc: dict) -> bytes:
-    """``pipeline.png``: per link, budget against achieved bits (left) and PSNR against budget (right), by method."""
+    """``pipeline.png``: per link of the first interval, budget against achieved bits and PSNR against budget, by
+    method (top); the delivered quality per method × codec over every interval and per interval (bottom)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4), dpi=130)
+    fig, ((ax1, ax2), (ax3, ax4)) = plt.subplots(2, 2, figsize=(11, 8.8), dpi=130)
+    _delivered_panels(doc, ax3, ax4)
     seen = _scatter_methods(doc, ax1, ax2)
     lo, top = (min(seen), max(seen)) if seen else (0.0, 1.0)
     pad = 0.05 * (top - lo or top or 1.0)
@@ -96,7 +132,8 @@ def render(doc: dict) -> bytes:
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=7)
     fig.suptitle(f"{doc['scenario']['name']}: {doc['mode']} mode, {doc['cameras']['count']} cameras of "
-                 f"{doc['cameras']['width_px']}x{doc['cameras']['height_px']}, T = {doc['frame_interval']:g} s", fontsize=9)
+                 f"{doc['cameras']['width_px']}x{doc['cameras']['height_px']}, T = {doc['frame_interval']:g} s, "
+                 f"{len(doc['intervals'])} interval(s); top: the first interval, codec {doc['codecs'][0]}", fontsize=9)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

@@ -65,65 +65,105 @@ from pacp_codec.lambda_table import LambdaTable
 from pacp_codec.metrics import ms_ssim, psnr
 from pacp_codec.rate_control import BUDGET_TOLERANCE, BudgetResult, compress_to_budget, load_table_for
 from pacp_codec.runtime import torch_threads
+from pacp_eval.codecs import ClassicalCodec, QualityFit, fit_quality, select
 from pacp_optimizer.algorithm import pacp
 from pacp_optimizer.baselines import BASELINES
 from pacp_optimizer.output import json_bytes, json_number, reading_params
 from pacp_optimizer.problem import Allocation, Problem, build_problem
 from pacp_optimizer.scenario import Scenario, load_scenario
 from pacp_optimizer.verify import verify
+from pacp_optimizer.world import World
 
-from .camera import camera_frames
+from .camera import camera_streams
 from .outputs import DEFINITIONS, FORMAT, UNITS, links_csv, render, weighted_mean
+
+#: The learned codec's name among ``--codecs``.
+MAE = "mae"
 
 
 @dataclass
 class Instance:
-    """What every stage reads: the scenario, its problem, the codec and its λ table, the cameras' frames."""
+    """What every stage reads: the scenario, its problem, the codec and its λ table, the classical codecs, and each
+    camera's stream of frames (``streams[sender * count + camera][interval]``)."""
 
     scn: Scenario
     problem: Problem
     codec: Codec
     table: LambdaTable
-    images: list[np.ndarray]
-    names: list[str]
+    streams: list[list[np.ndarray]]
+    names: list[list[str]]
+    classical: dict[str, ClassicalCodec] = field(default_factory=dict)
 
 
 @dataclass
 class CodedFrame:
-    """One camera frame coded into a share of a link's budget, decoded and measured."""
+    """One camera frame coded into a share of a link's budget by one codec, decoded and measured; ``data`` is None
+    for a frame no setting of a classical codec fits (not sent)."""
 
-    result: BudgetResult
-    psnr: float
-    ms_ssim: float
-    decode_s: float
+    data: bytes | None
+    setting: float | None  # λ (the MAE) or quality
+    encodes: int
+    encode_s: float
+    fits: bool
+    reached: bool
+    psnr: float | None
+    ms_ssim: float | None
+    decode_s: float | None
+    memory: BudgetResult | int | None  # what the link's next frame starts from
 
 
 @dataclass
 class Coder:
-    """Codes frames into shares of link budgets; a frame and share that several links (or methods) send is coded
-    once. ``files`` collects every link's files (path under the output folder -> bytes)."""
+    """Codes frames into shares of link budgets, each link starting from what its last frame cost (rate control
+    with memory, per codec, method, link and camera); a frame and share that several links (or methods) send in
+    the same interval is coded once. ``files`` collects the first interval's files (path -> bytes)."""
 
     inst: Instance
     exact: bool
-    frames: dict[tuple[int, int, int], CodedFrame] = field(default_factory=dict)
+    frames: dict[tuple, CodedFrame] = field(default_factory=dict)
+    memory: dict[tuple, BudgetResult | int] = field(default_factory=dict)
     files: dict[str, bytes] = field(default_factory=dict)
 
-    def code(self, sender: int, camera: int, share: int) -> CodedFrame:
-        """Sender ``sender``'s camera ``camera`` coded into at most ``share`` bytes, decoded by the receiver."""
-        key = (sender, camera, share)
+    def code(self, codec: str, interval: int, sender: int, camera: int, share: int, link: tuple) -> CodedFrame:
+        """Sender ``sender``'s camera ``camera`` in ``interval`` coded by ``codec`` into at most ``share`` bytes,
+        starting from ``link``'s memory, decoded by the receiver."""
+        key = (codec, interval, sender, camera, share)
         if key not in self.frames:
-            codec, image = self.inst.codec, self.inst.images[sender * self.inst.scn.cameras.count + camera]
-            res = compress_to_budget(codec, image, share, exact=self.exact, lut=self.inst.table)
-            t0 = time.perf_counter()
-            decoded = codec.decompress(res.data)
-            dt = time.perf_counter() - t0
-            self.frames[key] = CodedFrame(res, psnr(image, decoded), ms_ssim(image, decoded), dt)
-        return self.frames[key]
+            image = self.inst.streams[sender * self.inst.scn.cameras.count + camera][interval]
+            self.frames[key] = self._code(codec, image, share, self.memory.get((codec, *link, camera)))
+        coded = self.frames[key]
+        if coded.memory is not None:
+            self.memory[(codec, *link, camera)] = coded.memory
+        return coded
+
+    def _code(self, codec: str, image: np.ndarray, share: int, last) -> CodedFrame:
+        if codec == MAE:
+            mae = self.inst.codec
+            res = compress_to_budget(mae, image, share, exact=self.exact, lut=self.inst.table, last=last)
+            if not res.fits:  # even the smallest λ is over the share: not sent, as for a classical codec
+                return CodedFrame(None, res.lmbda, res.encodes, res.seconds, False, False, None, None, None, res)
+            data, decode = res.data, mae.decompress
+            head = (res.lmbda, res.encodes, res.seconds, res.fits, res.reached, res)
+        else:
+            fit: QualityFit = fit_quality(self.inst.classical[codec], image, share, start=last)
+            if not fit.sent:
+                return CodedFrame(None, None, fit.encodes, fit.seconds, False, False, None, None, None, None)
+            data, decode = fit.data, self.inst.classical[codec].decode
+            head = (fit.quality, fit.encodes, fit.seconds, True, True, fit.quality)
+        t0 = time.perf_counter()
+        decoded = decode(data)
+        dt = time.perf_counter() - t0
+        setting, encodes, seconds, fits, reached, memory = head
+        return CodedFrame(data, setting, encodes, seconds, fits, reached, psnr(image, decoded), ms_ssim(image, decoded),
+                          dt, memory)
 
 
-def load_instance(scenario, *, checkpoint, precision: str, lut, frames) -> Instance:
+def load_instance(scenario, *, checkpoint, precision: str, lut, frames, intervals: int = 1,
+                  codecs: tuple[str, ...] = (MAE,)) -> Instance:
     """Stage 1: the scenario (refused unless codec-coupled), the model, its λ table (refused when from another
-    model), the optimisation problem and the cameras' frames."""
+    model), the classical codecs of ``codecs`` (refused when unknown, without a quality scale or missing here),
+    the optimisation problem and each camera's stream of ``intervals`` frames."""
+    classical = _classical(codecs)
     scn = load_scenario(scenario, table=lut)
     cm, cams = scn.compression, scn.cameras
     if cm.ratios != "codec":
@@ -134,8 +174,36 @@ def load_instance(scenario, *, checkpoint, precision: str, lut, frames) -> Insta
     codec = Codec.from_checkpoint(checkpoint, precision)
     table = load_table_for(codec, cm.table)
     problem = build_problem(scn)
-    images, names = camera_frames(frames, problem.n * cams.count, cams.width_px, cams.height_px)
-    return Instance(scn, problem, codec, table, images, names)
+    streams, names = camera_streams(frames, problem.n * cams.count, intervals, cams.width_px, cams.height_px)
+    return Instance(scn, problem, codec, table, streams, names, classical)
+
+
+def _classical(codecs: tuple[str, ...]) -> dict[str, ClassicalCodec]:
+    """The classical codecs among ``codecs``, checked: each known, with a quality to search, installed here."""
+    if not codecs:
+        raise ConfigError("--codecs needs at least one codec")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a codec this installation lacks is an error here, not a skip
+        try:
+            chosen = select([c for c in codecs if c != MAE])
+        except UserWarning as exc:
+            raise ConfigError(str(exc)) from None
+    unsearchable = [c.name for c in chosen if c.param != "quality"]
+    if unsearchable:
+        raise ConfigError(f"--codecs {', '.join(unsearchable)}: no quality setting to fit a budget with")
+    return {c.name: c for c in chosen}
+
+
+def moved(world: World, seconds: float) -> World:
+    """The world ``seconds`` later: every connected vehicle moved along its heading at its speed (the rest stays)."""
+    from dataclasses import replace
+
+    n = world.n_vehicles
+    step = world.speed_kmh / 3.6 * seconds
+    x, y = world.x.copy(), world.y.copy()
+    x[:n] += step * np.cos(world.theta[:n])
+    y[:n] += step * np.sin(world.theta[:n])
+    return replace(world, x=x, y=y)
 
 
 def allocate(problem: Problem) -> dict[str, Allocation]:
@@ -149,90 +217,125 @@ def allocate(problem: Problem) -> dict[str, Allocation]:
     return allocations
 
 
-def _frame_record(coded: CodedFrame, camera: int, name: str, share: int) -> dict:
-    res = coded.result
+def _frame_record(coded: CodedFrame, codec: str, interval: int, camera: int, name: str, share: int) -> dict:
     return {
-        "camera": camera, "frame": name, "budget_bits": 8 * share, "achieved_bits": 8 * res.size,
-        "lmbda": json_number(res.lmbda, 12), "encodes": res.encodes, "fits": res.fits,
-        "reached": res.reached, "psnr": json_number(coded.psnr, 4), "ms_ssim": json_number(coded.ms_ssim, 6),
-        "encode_s": json_number(res.seconds, 4), "decode_s": json_number(coded.decode_s, 4),
+        "interval": interval, "codec": codec, "camera": camera, "frame": name, "budget_bits": 8 * share,
+        "achieved_bits": 8 * len(coded.data) if coded.data is not None else 0, "sent": coded.data is not None,
+        ("lmbda" if codec == MAE else "quality"): json_number(coded.setting, 12) if coded.setting is not None else None,
+        "encodes": coded.encodes, "fits": coded.fits, "reached": coded.reached,
+        "psnr": json_number(coded.psnr, 4), "ms_ssim": json_number(coded.ms_ssim, 6),
+        "encode_s": json_number(coded.encode_s, 4), "decode_s": json_number(coded.decode_s, 4),
     }
 
 
-def code_link(coder: Coder, method: str, alloc: Allocation, l: int) -> dict:
-    """Stage 3: the chosen link ``l`` of ``method``'s allocation: its sender's frames coded into equal shares of the
-    budget u·T, decoded and measured; returns the link's record (its files go to ``coder.files``)."""
+def _mean(values: list, nd: int) -> float | None:
+    kept = [v for v in values if v is not None]
+    return json_number(np.mean(kept), nd) if kept else None
+
+
+def code_link(coder: Coder, codec: str, method: str, problem: Problem, alloc: Allocation, l: int, interval: int) -> dict:
+    """Stage 3: the chosen link ``l`` of ``method``'s allocation in ``interval``: its sender's frames coded by
+    ``codec`` into equal shares of the budget u·T, decoded and measured; returns the link's record (the first
+    interval's files go to ``coder.files``)."""
     inst = coder.inst
-    problem, count, T = inst.problem, inst.scn.cameras.count, inst.scn.frame_interval_s
+    count, T = inst.scn.cameras.count, inst.scn.frame_interval_s
     i, j = int(problem.tx[l]), int(problem.rx[l])
     u, r = float(alloc.u[l]), float(alloc.r[l])
     allocated = u * 1e6 * T
     share = int(allocated // (8 * count))  # bytes per frame: the link's budget shared equally
     per_frame, link_files = [], []
     for c in range(count):
-        coded = coder.code(i, c, share)
-        fname = f"links/{method.replace(' ', '_')}/tx{i}_rx{j}_cam{c}.pacp"
-        coder.files[fname] = coded.result.data
-        link_files.append(fname)
-        per_frame.append(_frame_record(coded, c, inst.names[i * count + c], share))
+        coded = coder.code(codec, interval, i, c, share, (method, i, j))
+        if interval == 0 and coded.data is not None:
+            fname = f"links/{method.replace(' ', '_')}/tx{i}_rx{j}_cam{c}.{'pacp' if codec == MAE else codec}"
+            coder.files[fname] = coded.data
+            link_files.append(fname)
+        per_frame.append({"method": method, "tx": i, "rx": j, "distance": json_number(problem.distance[l], 3),
+                          "P": json_number(alloc.P[l]),
+                          **_frame_record(coded, codec, interval, c, inst.names[i * count + c][interval], share)})
     achieved = sum(f["achieved_bits"] for f in per_frame)
     channel = float(problem.C[l]) * 1e6 * T
-    lmbdas = [f["lmbda"] for f in per_frame]
-    lo, hi = inst.table.ratio_range
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        lmbda_table = inst.table.lmbda_for_ratio(r)
-    return {
-        "method": method, "tx": i, "rx": j, "distance": json_number(problem.distance[l], 3),
-        "C": json_number(problem.C[l]), "u": json_number(u), "r": json_number(r, 12), "P": json_number(alloc.P[l]),
+    link = {
+        "method": method, "codec": codec, "interval": interval, "tx": i, "rx": j,
+        "distance": json_number(problem.distance[l], 3), "C": json_number(problem.C[l]), "u": json_number(u),
+        "r": json_number(r, 12), "P": json_number(alloc.P[l]),
         "allocated_bits": json_number(allocated, 1), "channel_bits": json_number(channel, 1),
-        "achieved_bits": achieved, "fill": json_number(achieved / allocated, 6),
+        "achieved_bits": achieved, "fill": json_number(achieved / allocated, 6), "sent": sum(f["sent"] for f in per_frame),
         "fits": achieved <= channel, "within_budget": achieved <= allocated, "reached": all(f["reached"] for f in per_frame),
-        "clamped": not (lo * (1 - 1e-9) <= r <= hi * (1 + 1e-9)),
-        "lmbda_table": json_number(lmbda_table, 12),
-        "lmbda": json_number(math.exp(sum(math.log(v) for v in lmbdas) / len(lmbdas)), 12),
-        "psnr": json_number(np.mean([f["psnr"] for f in per_frame]), 4),
-        "ms_ssim": (None if any(f["ms_ssim"] is None for f in per_frame)
-                    else json_number(np.mean([f["ms_ssim"] for f in per_frame]), 6)),
+        "psnr": _mean([f["psnr"] for f in per_frame], 4),
+        "ms_ssim": None if any(f["ms_ssim"] is None for f in per_frame) else _mean([f["ms_ssim"] for f in per_frame], 6),
         "encodes": sum(f["encodes"] for f in per_frame), "files": link_files, "frames": per_frame,
     }
+    if codec == MAE:
+        lo, hi = inst.table.ratio_range
+        lmbdas = [f["lmbda"] for f in per_frame]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            link["lmbda_table"] = json_number(inst.table.lmbda_for_ratio(r), 12)
+        link["lmbda"] = json_number(math.exp(sum(math.log(v) for v in lmbdas) / len(lmbdas)), 12)
+        link["clamped"] = not (lo * (1 - 1e-9) <= r <= hi * (1 + 1e-9))
+    else:
+        link["quality"] = _mean([f["quality"] for f in per_frame], 2)
+    return link
 
 
 def summarise(alloc: Allocation, links: list[dict], count: int) -> dict:
-    """Stage 4: a method's record: its solver, utility, links and what its receivers get (priority-weighted)."""
+    """Stage 4: a method's record in one interval for one codec: its solver, utility, links and what its receivers
+    get (priority-weighted)."""
     weights = [l["P"] for l in links]
-    spread = [l["lmbda_table"] for l in links]
+    spread = [l["lmbda_table"] for l in links if "lmbda_table" in l]
     return {
         "solver": alloc.solver, "utility": json_number(alloc.utility), "links": links,
         "summary": {
-            "links": len(links), "frames": len(links) * count,
+            "links": len(links), "frames": len(links) * count, "frames_sent": sum(l["sent"] for l in links),
             "air_bits": sum(l["achieved_bits"] for l in links),
             "allocated_bits": json_number(sum(l["allocated_bits"] for l in links), 1),
             "psnr_weighted": weighted_mean([l["psnr"] for l in links], weights, 4),
             "ms_ssim_weighted": weighted_mean([l["ms_ssim"] for l in links], weights, 6),
-            "psnr_mean": json_number(np.mean([l["psnr"] for l in links]), 4) if links else None,
-            "lmbda_range": [json_number(min(spread), 12), json_number(max(spread), 12)] if links else None,
+            "psnr_mean": _mean([l["psnr"] for l in links], 4),
+            "lmbda_range": [json_number(min(spread), 12), json_number(max(spread), 12)] if spread else None,
             "fits": sum(l["fits"] for l in links), "within_budget": sum(l["within_budget"] for l in links),
-            "reached": sum(l["reached"] for l in links), "clamped": sum(l["clamped"] for l in links),
+            "reached": sum(l["reached"] for l in links), "clamped": sum(l.get("clamped", False) for l in links),
             "utility": json_number(alloc.utility),
         },
     }
 
 
+def delivered(frames: list[dict], utilities: list[float]) -> dict:
+    """A method × codec over every interval: frames sent, air bits, fill, P-weighted PSNR and MS-SSIM of the
+    frames received (weights P of each frame's link), utility (mean over the intervals), encodes and times."""
+    sent = [f for f in frames if f["sent"]]
+    later = [f["encodes"] for f in frames if f["interval"] > 0]
+    budget = sum(f["budget_bits"] for f in frames)
+    air = sum(f["achieved_bits"] for f in frames)
+    return {
+        "frames": len(frames), "frames_sent": len(sent), "air_bits": air, "budget_bits": budget,
+        "fill": json_number(air / budget, 6) if budget else None,
+        "over_budget": sum(f["achieved_bits"] > f["budget_bits"] for f in frames),
+        "psnr_weighted": weighted_mean([f["psnr"] for f in sent], [f["P"] for f in sent], 4),
+        "ms_ssim_weighted": weighted_mean([f["ms_ssim"] for f in sent], [f["P"] for f in sent], 6),
+        "utility": json_number(np.mean(utilities), 6) if utilities else None,
+        "encodes_per_frame": _mean([f["encodes"] for f in frames], 3),
+        "encodes_per_frame_after_first": _mean(later, 3),
+        "encode_s_per_frame": _mean([f["encode_s"] for f in frames], 4),
+        "decode_s_per_frame": _mean([f["decode_s"] for f in sent], 4),
+    }
+
+
 def _timing(coder: Coder) -> dict:
-    coded = list(coder.frames.values())
-    results = [f.result for f in coded]
+    coded = [f for (codec, *_), f in coder.frames.items() if codec == MAE]
     return {
         "frames_coded": len(coded),
-        "encode_s_per_frame": json_number(np.mean([r.seconds for r in results]), 4) if coded else None,
-        "encodes_per_frame": json_number(np.mean([r.encodes for r in results]), 3) if coded else None,
-        "decode_s_per_frame": json_number(np.mean([f.decode_s for f in coded]), 4) if coded else None,
+        "encode_s_per_frame": _mean([f.encode_s for f in coded], 4),
+        "encodes_per_frame": _mean([f.encodes for f in coded], 3),
+        "decode_s_per_frame": _mean([f.decode_s for f in coded], 4),
         "total_s": None,
     }
 
 
-def document(coder: Coder, methods: dict, frames) -> dict:
-    """Stage 5: the ``pipeline.json`` record (its ``timing.total_s`` is filled in last)."""
+def document(coder: Coder, methods: dict, frames, history: dict) -> dict:
+    """Stage 5: the ``pipeline.json`` record (its ``timing.total_s`` is filled in last); ``history`` holds the
+    intervals' records (``codecs``, ``intervals``, ``delivered``, ``records``)."""
     inst = coder.inst
     scn, problem, table, cams = inst.scn, inst.problem, inst.table, inst.scn.cameras
     lo, hi = table.ratio_range
@@ -257,6 +360,7 @@ def document(coder: Coder, methods: dict, frames) -> dict:
         "allocation": {"candidate_links": problem.m, "feasible_links": int(problem.feasible.sum()), "K": problem.K},
         "links": methods["PACP"]["links"],
         "methods": methods,
+        **history,
         "timing": _timing(coder),
     }
 
@@ -272,34 +376,66 @@ def write(out: Path, doc: dict, files: dict[str, bytes], png: bytes) -> None:
 
 
 def run_pipeline(scenario, out: Path, *, checkpoint=None, precision: str = "auto", lut=None, exact: bool = False,
-                 threads: int = 1, frames=None, progress=None) -> dict:
-    """Runs the pipeline on ``scenario`` (a YAML path) and writes ``out``/pipeline.json, pipeline.csv, pipeline.png
-    and every link's files atomically once every link is done; returns the pipeline.json record.
+                 threads: int = 1, frames=None, intervals: int = 1, codecs: tuple[str, ...] = (MAE,), move: bool = False,
+                 progress=None) -> dict:
+    """Runs the pipeline on ``scenario`` (a YAML path) over ``intervals`` frame intervals and writes
+    ``out``/pipeline.json, pipeline.csv, pipeline.png and the first interval's files atomically once every
+    interval is done; returns the pipeline.json record.
 
     ``lut`` replaces the scenario's λ table, ``frames`` is the cameras' source (a video or a folder; None: the
-    bundled samples), ``progress`` (optional) is called with a line of text after each link.
+    bundled samples), ``codecs`` the codecs every allocation is coded with (:data:`MAE` and classical ones of
+    :mod:`pacp_eval.codecs` with a quality scale), ``move`` moves the vehicles at their speeds by one frame
+    interval per interval (the problem rebuilt and re-allocated each time), ``progress`` (optional) is called with
+    a line of text after each interval.
     """
     t_start = time.perf_counter()
-    inst = load_instance(scenario, checkpoint=checkpoint, precision=precision, lut=lut, frames=frames)
+    inst = load_instance(scenario, checkpoint=checkpoint, precision=precision, lut=lut, frames=frames,
+                         intervals=intervals, codecs=tuple(dict.fromkeys(codecs)))
+    codecs = tuple(dict.fromkeys(codecs))
     coder = Coder(inst, exact)
-    methods = {}
+    first: dict = {}
+    records: list[dict] = []
+    per_interval: list[dict] = []
+    utilities: dict[str, list[float]] = {}
     with torch_threads(threads), warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="MS-SSIM is undefined")  # small test cameras: reported as null
-        for name, alloc in allocate(inst.problem).items():
-            links = []
-            for l in np.flatnonzero(alloc.s):
-                links.append(code_link(coder, name, alloc, int(l)))
-                if progress is not None:
-                    link = links[-1]
-                    progress(f"{name} {link['tx']}→{link['rx']}: {link['achieved_bits'] / 1e3:.1f} of "
-                             f"{link['allocated_bits'] / 1e3:.1f} kbit, PSNR {link['psnr']:.2f} dB")
-            methods[name] = summarise(alloc, links, inst.scn.cameras.count)
-    unreachable = sum(not all(f["fits"] for f in link["frames"]) for m in methods.values() for link in m["links"])
-    doc = document(coder, methods, frames)
-    if unreachable:
-        warnings.warn(f"{unreachable} link(s) have a frame whose smallest file is above its share of the budget "
-                      "(frames unlike the λ table's); flagged within_budget = false", stacklevel=2)
+        problem = inst.problem
+        for t in range(intervals):
+            t0 = time.perf_counter()
+            if move and t > 0:
+                problem = build_problem(inst.scn, world=moved(inst.problem.world, t * inst.scn.frame_interval_s))
+            allocations = allocate(problem)
+            entry = {"interval": t, "optimiser_s": json_number(time.perf_counter() - t0, 4), "methods": {}}
+            for name, alloc in allocations.items():
+                utilities.setdefault(name, []).append(float(alloc.utility))
+                entry["methods"][name] = {"utility": json_number(alloc.utility), "links": int(alloc.s.sum()), "codecs": {}}
+                for codec in codecs:
+                    links = [code_link(coder, codec, name, problem, alloc, int(l), t) for l in np.flatnonzero(alloc.s)]
+                    method = summarise(alloc, links, inst.scn.cameras.count)
+                    if t == 0 and codec == codecs[0]:
+                        first[name] = method
+                    records += [f for link in links for f in link["frames"]]
+                    keep = ("frames_sent", "air_bits", "psnr_weighted", "ms_ssim_weighted")
+                    entry["methods"][name]["codecs"][codec] = {k: method["summary"][k] for k in keep}
+            per_interval.append(entry)
+            if progress is not None:
+                progress(f"interval {t + 1}/{intervals}: " + ", ".join(
+                    f"{m} {c} {v['psnr_weighted']:.2f} dB" for m, e in entry["methods"].items()
+                    for c, v in e["codecs"].items() if v["psnr_weighted"] is not None))
+    history = {
+        "codecs": list(codecs),
+        "intervals": per_interval,
+        "delivered": {m: {c: delivered([f for f in records if f["method"] == m and f["codec"] == c], utilities[m])
+                          for c in codecs} for m in utilities},
+        "records": records,
+    }
+    unsent = sum(not f["sent"] for f in records)
+    doc = document(coder, first, frames, history)
+    if unsent:
+        warnings.warn(f"{unsent} of {len(records)} coded frame(s) not sent: even the codec's smallest file is above "
+                      "the frame's share of its link's budget", stacklevel=2)
     png = render(doc)
     doc["timing"]["total_s"] = json_number(time.perf_counter() - t_start, 3)
+    doc["timing"]["optimiser_s_per_interval"] = _mean([e["optimiser_s"] for e in per_interval], 4)
     write(out, doc, coder.files, png)
     return doc

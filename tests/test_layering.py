@@ -21,13 +21,14 @@ REPO = Path(__file__).resolve().parents[1]
 FOLDERS = {"pacp_codec": "pacp_codec", "pacp_training": "training", "pacp_eval": "eval",
            "pacp_optimizer": "optimizer", "pacp_pipeline": "pipeline", "pacp_cli": "cli"}
 #: package -> the project packages it may import. The pipeline runs the optimiser's allocations through the
-#: codec: it stands above both, and only the CLI imports it; training, evaluation and the optimiser are peers.
+#: codec and the classical codecs of the evaluation: it stands above them, and only the CLI imports it;
+#: training, evaluation and the optimiser are peers.
 ALLOWED = {
     "pacp_codec": set(),
     "pacp_training": {"pacp_codec"},
     "pacp_eval": {"pacp_codec"},
     "pacp_optimizer": {"pacp_codec"},
-    "pacp_pipeline": {"pacp_codec", "pacp_optimizer"},
+    "pacp_pipeline": {"pacp_codec", "pacp_eval", "pacp_optimizer"},
     "pacp_cli": {"pacp_codec", "pacp_training", "pacp_eval", "pacp_optimizer", "pacp_pipeline"},
 }
 PROJECT = set(FOLDERS) | {"pacp_configs", "pacp_samples"}

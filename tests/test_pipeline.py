@@ -258,3 +258,102 @@ def test_fit_to_camera_covers_and_crops_without_stretching():
     square = fit_to_camera(image, 200, 200)  # scaled to 200 high, the middle 200 columns kept
     assert square.shape == (200, 200, 3) and square[:, :90].max() < 10 and square[:, 110:].min() > 245
     assert fit_to_camera(image, 480, 270) is image
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory) -> Path:
+    """Eight consecutive frames of a moving camera: a window of a bundled sample sliding 3 px a frame."""
+    from pacp_codec.image import load_image, save_image
+
+    folder = tmp_path_factory.mktemp("clip")
+    image = load_image(ROOT / "samples" / "dashcam_000.png")
+    for k in range(8):
+        save_image(np.ascontiguousarray(image[40:240, 60 + 3 * k:260 + 3 * k]), folder / f"f{k:02d}.png")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def over_time(tiny, clip, tmp_path_factory):
+    return _run(tiny, tmp_path_factory, "--exact", "--frames", clip, "--intervals", 3,
+                "--codecs", "mae", "webp", "jpeg", "avif", "jxl")
+
+
+@pytest.mark.slow
+def test_no_frame_of_any_codec_is_over_its_budget_and_each_codec_codes_the_same_allocations(over_time):
+    _, doc, stdout = over_time
+    assert doc["codecs"] == ["mae", "webp", "jpeg", "avif", "jxl"] and len(doc["intervals"]) == 3
+    records = doc["records"]
+    assert {f["codec"] for f in records} == set(doc["codecs"])
+    for f in records:
+        assert {"interval", "codec", "method", "tx", "rx", "camera", "budget_bits", "achieved_bits", "encodes",
+                "psnr", "ms_ssim", "encode_s", "decode_s"} <= set(f) and ("lmbda" in f or "quality" in f)
+        assert f["achieved_bits"] <= f["budget_bits"]
+        assert f["sent"] == (f["psnr"] is not None) and (f["achieved_bits"] > 0) == f["sent"]
+    for t in range(3):
+        for method in ("PACP", "DMDDA", "FTS"):
+            per_codec = {c: sorted((f["tx"], f["rx"], f["camera"], f["budget_bits"]) for f in records
+                                   if f["interval"] == t and f["method"] == method and f["codec"] == c) for c in doc["codecs"]}
+            assert all(v == per_codec["mae"] for v in per_codec.values())  # same links, same budgets
+    for method, per in doc["delivered"].items():
+        for codec, d in per.items():
+            mine = [f for f in records if f["method"] == method and f["codec"] == codec]
+            sent = [f for f in mine if f["sent"]]
+            assert d["frames"] == len(mine) and d["frames_sent"] == len(sent) and d["over_budget"] == 0
+            assert d["air_bits"] == sum(f["achieved_bits"] for f in mine)
+            if sent:
+                weighted = sum(f["P"] * f["psnr"] for f in sent) / sum(f["P"] for f in sent)
+                assert d["psnr_weighted"] == pytest.approx(weighted, abs=1e-3)
+    assert all(e["optimiser_s"] > 0 for e in doc["intervals"])
+    assert "delivered over 3 interval(s)" in stdout
+
+
+@pytest.mark.slow
+def test_memory_lowers_the_encodes_per_frame_on_consecutive_frames(over_time):
+    _, doc, _ = over_time
+    mae = [f for f in doc["records"] if f["codec"] == "mae" and f["sent"]]
+    first = np.mean([f["encodes"] for f in mae if f["interval"] == 0])
+    later = np.mean([f["encodes"] for f in mae if f["interval"] > 0])
+    assert later < first, (first, later)
+    assert all(0.97 * f["budget_bits"] <= f["achieved_bits"] <= f["budget_bits"] for f in mae)  # exact mode
+    webp = [f for f in doc["records"] if f["codec"] == "webp" and f["sent"]]
+    assert np.mean([f["encodes"] for f in webp if f["interval"] > 0]) < np.mean([f["encodes"] for f in webp if f["interval"] == 0])
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--codecs", "mae", "h266"], "unknown codec(s) h266"),
+        (["--codecs", "jpeg2000"], "no quality setting"),
+        (["--intervals", "5"], "--intervals 5: the bundled samples has only 4 frames"),
+        (["--intervals", "0"], "--intervals must be at least 1"),
+    ],
+)
+def test_an_unknown_codec_or_more_intervals_than_frames_exit_2(tmp_path, tiny, extra, message):
+    out = tmp_path / "out"
+    rc, _, stderr = run_pipeline("--scenario", tiny, "--out", out, *extra)
+    lines = stderr.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and message in lines[0] and not out.exists(), stderr
+
+
+def test_camera_streams_are_consecutive_frames_of_their_own(clip):
+    from pacp_pipeline.camera import camera_streams
+
+    streams, names = camera_streams(clip, 3, 4, 64, 64)
+    assert names == [[f"f{k:02d}.png" for k in range(s, s + 4)] for s in (0, 1, 3)]  # starts k * (8 - 4 + 1) // 3
+    assert all(len(s) == 4 and s[0].shape == (64, 64, 3) for s in streams)
+
+
+@pytest.mark.slow
+def test_moving_vehicles_are_re_allocated_every_interval(tiny, tmp_path_factory):
+    """--move: the second interval's links are those of vehicles 0.1 s further on (other distances), allocated
+    afresh; without it the allocation is the same in every interval."""
+    _, moving, stdout = _run(tiny, tmp_path_factory, "--intervals", 2, "--move")
+    _, still, _ = _run(tiny, tmp_path_factory, "--intervals", 2)
+
+    def links(doc, t):
+        return {(f["method"], f["tx"], f["rx"]): (f["distance"], f["budget_bits"]) for f in doc["records"] if f["interval"] == t}
+
+    assert links(still, 0) == links(still, 1)
+    assert links(moving, 0) != links(moving, 1)
+    assert any(v[0] != links(moving, 0)[k][0] for k, v in links(moving, 1).items() if k in links(moving, 0))
+    assert all(e["optimiser_s"] > 0 for e in moving["intervals"]) and "vehicles moved" in stdout
