@@ -11,13 +11,13 @@ them.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from pacp_codec.errors import ConfigError
+from pacp_codec.untrusted import MAX_RECORD_BYTES, excerpt, read_json
 
 from .bd import bd_delta
 
@@ -29,11 +29,11 @@ GRID_PER_LOG_UNIT = 2000
 
 def mean_curve(path: str | Path, codec: str) -> list[dict]:
     """The mean curve of ``codec`` in the ``rd.json`` at ``path``; :class:`ConfigError` if there is none."""
+    record = read_json(path, "pacp eval rd.json", max_bytes=MAX_RECORD_BYTES)
     try:
-        record = json.loads(Path(path).read_text(encoding="utf-8"))
         return record["codecs"][codec]["mean"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ConfigError(f"{path}: no '{codec}' curve in a pacp eval rd.json ({exc})") from None
+    except (KeyError, TypeError) as exc:
+        raise ConfigError(f"{path}: no '{codec}' curve in a pacp eval rd.json ({excerpt(exc)})") from None
 
 
 def compare_runs(anchor: str | Path, test: str | Path, codec: str = "mae") -> list[dict]:

@@ -25,6 +25,7 @@ import numpy as np
 
 from pacp_codec.codec import Codec
 from pacp_codec.errors import ConfigError
+from pacp_codec.untrusted import MAX_RECORD_BYTES, excerpt, read_json
 from pacp_codec.fileio import atomic_write_bytes, atomic_write_text, recorded_path
 
 from .evaluate import MAE, QUALITY_METRICS, Evaluation, published_quality
@@ -66,16 +67,16 @@ def checkpoint_info(codec: Codec) -> dict:
 def load_reference(path: str | Path) -> dict:
     """Reads published reference curves: ``{"source": str, "curves": {name: {bpp, psnr_rgb, ms_ssim}}}``."""
     path = Path(path)
+    data = read_json(path, "reference R-D file", max_bytes=MAX_RECORD_BYTES)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
         curves = {}
         for name, c in data["curves"].items():
             bpp, psnr_rgb, ssim = (list(map(float, c[k])) for k in ("bpp", "psnr_rgb", "ms_ssim"))
             if not len(bpp) == len(psnr_rgb) == len(ssim):
                 raise ValueError(f"curve {name!r}: bpp, psnr_rgb and ms_ssim differ in length")
             curves[str(name)] = {"bpp": bpp, "psnr_rgb": psnr_rgb, "ms_ssim": ssim}
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise ConfigError(f"{path}: not a reference R-D file ({exc})") from None
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        raise ConfigError(f"{path}: not a reference R-D file ({excerpt(exc)})") from None
     return {"path": recorded_path(path), "source": str(data.get("source", "")), "curves": curves}
 
 

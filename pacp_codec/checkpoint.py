@@ -29,6 +29,7 @@ from safetensors.torch import load_file, safe_open, save_file
 from .errors import CheckpointError
 from .fileio import atomic_write, recorded_paths
 from .models import MAEConfig, ModulatedAutoencoder
+from .untrusted import parse_json
 
 #: Version 2: the entropy bottleneck's density scales with the latent gain (ScaledEntropyBottleneck).
 MODEL_FORMAT = "pacp-mae/2"
@@ -110,8 +111,10 @@ def load_model(path: str | os.PathLike) -> tuple[ModulatedAutoencoder, dict]:
         if "format" not in metadata and "config" not in metadata:
             raise CheckpointError(f"{path}: not a pacp model file (its metadata names no pacp format or architecture)")
         check_format(metadata.get("format"), path)
-        config = json.loads(metadata["config"])
-        provenance = json.loads(metadata.get("provenance", "{}"))
+        config = parse_json(metadata["config"], f"{path}: its metadata's config", CheckpointError)
+        provenance = parse_json(metadata.get("provenance", "{}"), f"{path}: its metadata's provenance", CheckpointError)
+        if not isinstance(provenance, dict):
+            raise CheckpointError(f"{path}: its metadata's provenance is not a JSON object")
         weights = load_file(str(path))
     except CheckpointError:
         raise

@@ -63,6 +63,7 @@ from .errors import ConfigError, PacpError
 from .fileio import recorded_path
 from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d, gdn_inference, modulation_scales, subpixel_conv
 from .models import ModulatedAutoencoder
+from .untrusted import read_json
 
 #: The export folder's format (MANIFEST.json "format"); the standalone scripts read this one only.
 EXPORT_FORMAT = "pacp-export/2"
@@ -583,10 +584,10 @@ def _check_target(out: Path, force: bool) -> bool:
     if not any(out.iterdir()):
         return False
     try:
-        fmt = json.loads((out / "MANIFEST.json").read_text(encoding="utf-8")).get("format")
-    except (OSError, ValueError, AttributeError):
-        fmt = None
-    if fmt != EXPORT_FORMAT:
+        manifest = read_json(out / "MANIFEST.json", "export manifest")
+    except ConfigError:
+        manifest = None
+    if not isinstance(manifest, dict) or manifest.get("format") != EXPORT_FORMAT:
         raise ConfigError(f"--out {out}: exists and is not an empty folder or a pacp export: choose another folder")
     if not force:
         raise ConfigError(f"--out {out}: holds an export already (--force replaces it)")

@@ -45,6 +45,7 @@ from pathlib import Path
 
 from .errors import ConfigError
 from .fileio import atomic_write_text
+from .untrusted import excerpt, is_number, read_json
 
 #: Raw bits per pixel of an 8-bit RGB image: the denominator of the compression ratio.
 RAW_BITS_PER_PIXEL = 24
@@ -86,7 +87,7 @@ SHIPPED_TABLE = Path(__file__).resolve().parent / "pretrained" / "mae_default_lu
 
 def positive(value: float, what: str) -> float:
     """``value`` as a float; :class:`ValueError` naming ``what`` unless it is a finite positive number."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if not is_number(value) or value <= 0:
         raise ValueError(f"{what} must be a positive number, got {value!r}")
     return float(value)
 
@@ -137,8 +138,7 @@ LEFT_OUT_RULES = ("rate", "psnr", "hull", "gain", "above")
 
 def check_min_gain(min_gain: float | None, name: str = "min_gain") -> float | None:
     """``min_gain`` unchanged, or :class:`LutError` naming ``name`` unless it is None or a finite number ≥ 0."""
-    if min_gain is not None and (isinstance(min_gain, bool) or not isinstance(min_gain, (int, float))
-                                 or not math.isfinite(min_gain) or min_gain < 0):
+    if min_gain is not None and (not is_number(min_gain) or min_gain < 0):
         raise LutError(f"{name} must be a finite number >= 0 dB per bpp, got {min_gain!r}")
     return min_gain
 
@@ -214,11 +214,11 @@ class LambdaTable:
         if self.psnrs is not None and len(self.psnrs) != len(self.lmbdas):
             raise LutError(f"λ table: {len(self.psnrs)} PSNR values for {len(self.lmbdas)} points")
         for name, values in (("λ", self.lmbdas), ("bpp", self.bpps)):
-            if not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in values):
+            if not all(is_number(v) and v > 0 for v in values):
                 raise LutError(f"λ table: every {name} must be a positive number")
             if any(b <= a for a, b in zip(values, values[1:])):
                 raise LutError(f"λ table: {name} values must be strictly increasing")
-        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in self.psnrs or ()):
+        if not all(map(is_number, self.psnrs or ())):
             raise LutError("λ table: every PSNR must be a finite number")
         object.__setattr__(self, "_log_l", [math.log(v) for v in self.lmbdas])
         object.__setattr__(self, "_log_b", [math.log(v) for v in self.bpps])
@@ -320,27 +320,65 @@ class LambdaTable:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> LambdaTable:
-        """Reads a table written by :meth:`save`; raises :class:`LutError` on anything else."""
+        """Reads a table written by :meth:`save` (:func:`pacp_codec.untrusted.read_json`: size and nesting
+        bounded); raises :class:`LutError` naming the file and the first bad field on anything else."""
         path = Path(path)
-        if not path.is_file():
-            raise LutError(f"{path}: no such λ table")
+        data = read_json(path, "λ table", LutError)
         try:
-            return cls._from_dict(json.loads(path.read_text(encoding="utf-8")), path)
+            return cls._from_dict(data, path)
         except LutError as exc:
             raise LutError(f"{path}: {exc}") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise LutError(f"{path}: unreadable λ table ({exc})") from None
 
     @classmethod
-    def _from_dict(cls, data: dict, path: Path) -> LambdaTable:
+    def _from_dict(cls, data: object, path: Path) -> LambdaTable:
+        """The table of a parsed JSON file, every field it uses checked by type and range first."""
+        if not isinstance(data, dict):
+            raise LutError(f"not a pacp λ table (a JSON {type(data).__name__}, not an object)")
         if data.get("format") != LUT_FORMAT or data.get("version") != LUT_VERSION:
-            raise LutError(f"not a pacp λ table (format {data.get('format')!r}, version {data.get('version')!r})")
-        points = data["points"]
+            raise LutError(f"not a pacp λ table (format {excerpt(data.get('format'))}, "
+                           f"version {excerpt(data.get('version'))})")
+        model = data.get("model_id")
+        if not (isinstance(model, str) and 0 < len(model) <= 64 and all(c in "0123456789abcdef" for c in model)):
+            raise LutError(f"model_id is {excerpt(model)}, expected a model id (hexadecimal digits)")
+        points = _points(data.get("points"), "points", ("lmbda", "bpp"), ("psnr",))
+        if "cut" in data:
+            _check_cut(data["cut"])
         skip = ("format", "version", "model_id", "points", "definition")
         return cls(
-            model_id=str(data["model_id"]),
+            model_id=model,
             lmbdas=tuple(float(p["lmbda"]) for p in points),
             bpps=tuple(float(p["bpp"]) for p in points),
             psnrs=tuple(float(p["psnr"]) for p in points) if all("psnr" in p for p in points) else None,
             info={k: v for k, v in data.items() if k not in skip} | {"path": str(path)},
         )
+
+
+#: Most points a table file may list.
+MAX_POINTS = 1024
+
+
+def _points(value: object, where: str, numbers: tuple[str, ...], optional: tuple[str, ...] = ()) -> list[dict]:
+    """``value`` as a list of at most :data:`MAX_POINTS` objects whose keys ``numbers`` (and ``optional``
+    ones, where present) are finite numbers; :class:`LutError` naming ``where`` otherwise."""
+    if not isinstance(value, list) or len(value) > MAX_POINTS:
+        raise LutError(f"{where} is {excerpt(value)}, expected a list of at most {MAX_POINTS} points")
+    for i, point in enumerate(value):
+        if not isinstance(point, dict):
+            raise LutError(f"{where}[{i}] is {excerpt(point)}, expected an object")
+        for key in numbers + tuple(k for k in optional if k in point):
+            if not is_number(point.get(key)):
+                raise LutError(f"{where}[{i}].{key} is {excerpt(point.get(key))}, expected a number")
+    return value
+
+
+def _check_cut(cut: object) -> None:
+    """The ``cut`` record of a table file (what :meth:`LambdaTable.clamp_bpp` and ``left_out_lines`` read)."""
+    if not isinstance(cut, dict) or not (cut.get("min_gain_db_per_bpp") is None or is_number(cut["min_gain_db_per_bpp"])):
+        raise LutError(f"cut is {excerpt(cut)}, expected {{min_gain_db_per_bpp: a number or null, left_out: [...]}}")
+    left_out = _points(cut.get("left_out", []), "cut.left_out", ("lmbda", "bpp", "psnr"))
+    for i, entry in enumerate(left_out):
+        if entry.get("rule") not in LEFT_OUT_RULES or not isinstance(entry.get("why"), str):
+            raise LutError(f"cut.left_out[{i}] is {excerpt(entry)}, expected a rule of {', '.join(LEFT_OUT_RULES)} "
+                           "and a why")
+        if entry["rule"] == "gain" and cut.get("min_gain_db_per_bpp") is None:
+            raise LutError(f"cut.left_out[{i}] is cut by the gain rule, but cut.min_gain_db_per_bpp is not a number")

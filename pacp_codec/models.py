@@ -29,6 +29,7 @@ from .bitstream import STRIDE
 from .entropy import ScaledEntropyBottleneck
 from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d, conv, deconv
 from .precision import PRECISIONS, native_bf16
+from .untrusted import excerpt, is_number
 
 #: bf16 runs only where the latent has at least this many rows and columns; smaller ones
 #: run in float32. oneDNN's bf16 (AMX) strided convolutions in PyTorch 2.14.1 return wrong
@@ -36,6 +37,9 @@ from .precision import PRECISIONS, native_bf16
 #: more rows high, as the analysis' last layer is for an image 16 px wide
 #: (scripts/probe_bf16_conv.py lists the failing shapes).
 MIN_BF16_LATENT_SIDE = 2
+#: Widest stage an architecture may have (N, M, hidden): it bounds what a model file's metadata can make
+#: the loader allocate (about 160 MB of weights at 512).
+MAX_CHANNELS = 512
 
 
 @dataclass(frozen=True)
@@ -51,12 +55,12 @@ class MAEConfig:
     def __post_init__(self) -> None:
         for name in ("N", "M", "hidden"):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"model.{name} must be a positive integer, got {value!r}")
-        if not (0 < self.lmbda_min < self.lmbda_max):
+            if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_CHANNELS:
+                raise ValueError(f"model.{name} must be an integer from 1 to {MAX_CHANNELS}, got {excerpt(value)}")
+        if not (is_number(self.lmbda_min) and is_number(self.lmbda_max) and 0 < self.lmbda_min < self.lmbda_max):
             raise ValueError(
                 f"model λ range must satisfy 0 < lmbda_min < lmbda_max, "
-                f"got {self.lmbda_min}, {self.lmbda_max}"
+                f"got {excerpt(self.lmbda_min)}, {excerpt(self.lmbda_max)}"
             )
 
     def to_dict(self) -> dict:
@@ -64,10 +68,13 @@ class MAEConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> MAEConfig:
+        """The architecture of a parsed mapping; :class:`ValueError` for anything but known keys with valid values."""
+        if not isinstance(data, dict):
+            raise ValueError(f"a model architecture is a mapping of settings, got {excerpt(data)}")
         known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
+        unknown = set(map(str, data)) - known
         if unknown:
-            raise ValueError(f"unknown model settings: {sorted(unknown)} (known: {sorted(known)})")
+            raise ValueError(f"unknown model settings: {excerpt(sorted(unknown))} (known: {sorted(known)})")
         return cls(**data)
 
 

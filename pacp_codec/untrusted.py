@@ -22,6 +22,8 @@ from .errors import ConfigError, PacpError
 
 #: Largest JSON text :func:`read_json` reads (bytes): a λ table or a manifest is a few kB.
 MAX_JSON_BYTES = 1 << 20
+#: Largest result record read (rd.json of an evaluation, published reference curves): rd.json is under 1 MB.
+MAX_RECORD_BYTES = 64 << 20
 #: Deepest nesting of ``[`` and ``{`` accepted: the project's files nest 4 deep at most.
 MAX_JSON_DEPTH = 32
 #: Characters of a bad value a message quotes at most.

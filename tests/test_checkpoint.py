@@ -74,3 +74,26 @@ def test_failed_write_keeps_previous_file(tmp_path):
         save_training_state({"step": 2, "bad": lambda: 0}, path)  # a lambda cannot be pickled
     assert load_training_state(path)["step"] == 1
     assert [p.name for p in tmp_path.iterdir()] == ["state.pt"]
+
+
+@pytest.mark.parametrize("config, provenance, message", [
+    ("[" * 100_000, "{}", "its metadata's config: JSON nested 100000 deep"),
+    ('{"N": 1e999}', "{}", "model.N must be an integer from 1 to 512, got inf"),
+    ('{"N": 100000, "M": 100000}', "{}", "model.N must be an integer from 1 to 512, got 100000"),
+    ('{"lmbda_min": "a"}', "{}", "model λ range must satisfy"),
+    ("[1, 2]", "{}", "a model architecture is a mapping"),
+    ('{"N": 16}', "[" * 40, "its metadata's provenance: JSON nested 40 deep"),
+    ('{"N": 16}', "3", "provenance is not a JSON object"),
+    ('{"N": 16}', '"' + "x" * (2 << 20) + '"', "provenance: 2,097,154 bytes of JSON, more than"),
+])
+def test_crafted_model_metadata_is_refused_before_any_model_is_built(tmp_path, config, provenance, message):
+    from safetensors.torch import save_file
+
+    from pacp_codec.checkpoint import MODEL_FORMAT
+
+    path = tmp_path / "crafted.safetensors"
+    save_file({"w": torch.zeros(2)}, str(path), metadata={"format": MODEL_FORMAT, "config": config,
+                                                          "provenance": provenance})
+    with pytest.raises(CheckpointError, match=message) as info:
+        load_model(path)
+    assert "\n" not in str(info.value) and len(str(info.value)) < 400

@@ -106,7 +106,7 @@ def test_user_errors_exit_2_with_one_line(tmp_path, capsys, data):
     assert "no image files" in _error(capsys, ["eval", "--data", str(empty), "--out", str(tmp_path / "o")])
     assert "not a folder" in _error(capsys, ["eval", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "o")])
     assert "unknown codec" in _error(capsys, ["eval", "--data", str(data), "--out", str(tmp_path / "o"), "--codecs", "h265"])
-    assert "not a reference" in _error(capsys, ["eval", "--data", str(data), "--out", str(tmp_path / "o"),
+    assert "no such reference R-D file" in _error(capsys, ["eval", "--data", str(data), "--out", str(tmp_path / "o"),
                                                 "--codecs", "jpeg", "--reference", str(tmp_path / "missing.json")])
     assert "--lmbdas" in _error(capsys, ["eval", "--data", str(data), "--out", str(tmp_path / "o"),
                                          "--codecs", "jpeg", "--lmbdas", "0.01"])

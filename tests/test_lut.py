@@ -178,11 +178,40 @@ def test_load_errors(tmp_path):
         LambdaTable.load(tmp_path / "missing.json")
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    with pytest.raises(LutError, match="unreadable"):
+    with pytest.raises(LutError, match="bad.json: not valid JSON"):
         LambdaTable.load(bad)
     bad.write_text(json.dumps({"format": "something else"}))
     with pytest.raises(LutError, match="not a pacp λ table"):
         LambdaTable.load(bad)
+
+
+def _table_json(**changes) -> str:
+    data = SYNTHETIC.to_dict() | {"cut": {"min_gain_db_per_bpp": 1.0, "left_out": []}}
+    return json.dumps(data | changes)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("7", "not a pacp λ table \\(a JSON int"),
+    ("[" * 100_000, "JSON nested 100000 deep, more than the 32"),
+    ('{"a": NaN}', "not valid JSON|NaN is not a number JSON allows"),
+    (_table_json(points=3), "points is 3, expected a list"),
+    (_table_json(points=[{"lmbda": 0.01}, {"lmbda": 0.02, "bpp": 0.5}]), "points\\[0\\].bpp is None"),
+    (_table_json(points=[{"lmbda": 0.01, "bpp": 1}, {"lmbda": 0.02, "bpp": 10**400}]), "points\\[1\\].bpp is 1000"),
+    (_table_json(points=[{"lmbda": 0.01, "bpp": True}, {"lmbda": 0.02, "bpp": 2}]), "points\\[0\\].bpp is True"),
+    (_table_json(model_id=["x"] * 1000), "model_id is <list of 1000 entries>"),
+    (_table_json(format="x" * 10**5), "format 'xxx.*\\.\\.\\., version 1\\)$"),
+    (_table_json(cut=[]), "cut is \\[\\], expected"),
+    (_table_json(cut={"min_gain_db_per_bpp": None, "left_out": [{"lmbda": 1, "bpp": 1, "psnr": 1, "rule": "gain",
+                                                                  "why": "x"}]}), "not a number"),
+    (_table_json(cut={"min_gain_db_per_bpp": 1, "left_out": [{"lmbda": 1, "bpp": 1, "psnr": 1}]}), "expected a rule"),
+    (" " * (2 << 20), "more than the 1,048,576 a λ table may have"),
+])
+def test_a_crafted_table_file_is_refused_with_one_short_line(tmp_path, text, message):
+    bad = tmp_path / "bad.json"
+    bad.write_text(text)
+    with pytest.raises(LutError, match=message) as info:
+        LambdaTable.load(bad)
+    assert str(info.value).startswith(f"{bad}: ") and "\n" not in str(info.value) and len(str(info.value)) < 300
 
 
 def test_default_table_lives_beside_the_checkpoint(codec):
