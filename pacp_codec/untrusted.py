@@ -14,6 +14,7 @@ import json
 import math
 import os
 import re
+import reprlib
 from pathlib import Path
 
 import numpy as np
@@ -34,20 +35,19 @@ _NOT_BRACKET = re.compile(rb"[^\[\]{}]")
 
 
 def excerpt(value: object, limit: int = EXCERPT_CHARS) -> str:
-    """``repr(value)`` cut to ``limit`` characters (with ``...`` and the full length when cut): what a message
-    quotes of a value read from a file, so a huge or deeply nested one never makes a huge message.
-
-    Containers are summarised before ``repr`` runs on them: a list or dict of a million entries costs
-    nothing."""
-    if isinstance(value, (list, tuple, dict)) and len(value) > limit:
-        return f"<{type(value).__name__} of {len(value)} entries>"
-    if isinstance(value, (str, bytes)) and len(value) > 4 * limit:
-        value = value[: 4 * limit]
+    """``value`` as a message quotes a value read from a file: its ``repr`` cut to ``limit`` characters (ending
+    in ``...`` when cut), built by :mod:`reprlib` so that a huge, deeply nested or alias-expanded value
+    (YAML's "billion laughs") costs no more than a short one: three levels, a few items of each."""
     try:
-        text = repr(value)
-    except RecursionError:
-        return f"<deeply nested {type(value).__name__}>"
+        text = _REPR.repr(value)
+    except ValueError:  # an integer of more digits than Python converts to text
+        return f"<{type(value).__name__} too long to show>"
     return text if len(text) <= limit else f"{text[: limit - 3]}..."
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxtuple, _REPR.maxdict, _REPR.maxset = 3, 6, 6, 6, 6
+_REPR.maxstring, _REPR.maxlong, _REPR.maxother = 4 * EXCERPT_CHARS, 4 * EXCERPT_CHARS, 4 * EXCERPT_CHARS
 
 
 def nesting_depth(data: bytes) -> int:

@@ -198,7 +198,7 @@ def _table_json(**changes) -> str:
     (_table_json(points=[{"lmbda": 0.01}, {"lmbda": 0.02, "bpp": 0.5}]), "points\\[0\\].bpp is None"),
     (_table_json(points=[{"lmbda": 0.01, "bpp": 1}, {"lmbda": 0.02, "bpp": 10**400}]), "points\\[1\\].bpp is 1000"),
     (_table_json(points=[{"lmbda": 0.01, "bpp": True}, {"lmbda": 0.02, "bpp": 2}]), "points\\[0\\].bpp is True"),
-    (_table_json(model_id=["x"] * 1000), "model_id is <list of 1000 entries>"),
+    (_table_json(model_id=["x"] * 1000), "model_id is \\['x', 'x', 'x', 'x', 'x', 'x', \\.\\.\\.\\], expected"),
     (_table_json(format="x" * 10**5), "format 'xxx.*\\.\\.\\., version 1\\)$"),
     (_table_json(cut=[]), "cut is \\[\\], expected"),
     (_table_json(cut={"min_gain_db_per_bpp": None, "left_out": [{"lmbda": 1, "bpp": 1, "psnr": 1, "rule": "gain",

@@ -29,10 +29,14 @@ def test_parse_json_checks_size_and_depth_before_parsing_and_keeps_messages_shor
 
 
 def test_excerpt_and_is_number():
-    assert excerpt("abc") == "'abc'" and excerpt(list(range(10**6))) == "<list of 1000000 entries>"
+    assert excerpt("abc") == "'abc'" and excerpt(list(range(10**6))) == "[0, 1, 2, 3, 4, 5, ...]"
     assert len(excerpt("x" * 10**7)) == EXCERPT_CHARS and excerpt("x" * 10**7).endswith("...")
     nested: list = []
     for _ in range(100_000):
         nested = [nested]
-    assert excerpt(nested) == "<deeply nested list>"
+    assert excerpt(nested) == "[[[[...]]]]" and excerpt(10**5000) == "<int too long to show>"
+    laughs: list = ["lol"]
+    for _ in range(9):
+        laughs = [laughs] * 9  # 9**9 strings if expanded
+    assert len(excerpt(laughs)) == EXCERPT_CHARS
     assert [is_number(v) for v in (1, 2.5, True, float("inf"), 10**400, "1", None)] == [True, True] + [False] * 5
