@@ -56,7 +56,7 @@ class MAEConfig:
         for name in ("N", "M", "hidden"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_CHANNELS:
-                raise ValueError(f"model.{name} must be an integer from 1 to {MAX_CHANNELS}, got {excerpt(value)}")
+                raise ValueError(f"model.{name} must be a positive integer up to {MAX_CHANNELS}, got {excerpt(value)}")
         if not (is_number(self.lmbda_min) and is_number(self.lmbda_max) and 0 < self.lmbda_min < self.lmbda_max):
             raise ValueError(
                 f"model λ range must satisfy 0 < lmbda_min < lmbda_max, "

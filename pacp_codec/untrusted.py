@@ -17,21 +17,23 @@ import re
 import reprlib
 from pathlib import Path
 
-import numpy as np
 
 from .errors import ConfigError, PacpError
 
 #: Largest JSON text :func:`read_json` reads (bytes): a λ table or a manifest is a few kB.
 MAX_JSON_BYTES = 1 << 20
 #: Largest result record read (rd.json of an evaluation, published reference curves): rd.json is under 1 MB.
-MAX_RECORD_BYTES = 64 << 20
+MAX_RECORD_BYTES = 4 << 20
 #: Deepest nesting of ``[`` and ``{`` accepted: the project's files nest 4 deep at most.
 MAX_JSON_DEPTH = 32
 #: Characters of a bad value a message quotes at most.
 EXCERPT_CHARS = 60
 
-_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"')  # a JSON string (unrolled loop: linear, no backtracking)
-_NOT_BRACKET = re.compile(rb"[^\[\]{}]")
+#: A JSON string, or an unterminated one to the end of the text: it always matches where it starts, so the
+#: scan is linear (a pattern that could fail would retry from every later quote: quadratic).
+_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*(?:"|\\?\Z)', re.S)
+_ONE_KIND = bytes.maketrans(b"{}", b"[]")
+_NOT_BRACKET = bytes(sorted(set(range(256)) - set(b"[]{}")))
 
 
 def excerpt(value: object, limit: int = EXCERPT_CHARS) -> str:
@@ -50,13 +52,15 @@ _REPR.maxlevel, _REPR.maxlist, _REPR.maxtuple, _REPR.maxdict, _REPR.maxset = 3, 
 _REPR.maxstring, _REPR.maxlong, _REPR.maxother = 4 * EXCERPT_CHARS, 4 * EXCERPT_CHARS, 4 * EXCERPT_CHARS
 
 
-def nesting_depth(data: bytes) -> int:
-    """The deepest nesting of ``[``/``{`` in JSON text, strings skipped (an upper bound for invalid text)."""
-    brackets = np.frombuffer(_NOT_BRACKET.sub(b"", _STRING.sub(b'""', data)), np.uint8)
-    if brackets.size == 0:
-        return 0
-    steps = np.where((brackets == ord("[")) | (brackets == ord("{")), 1, -1)
-    return int(np.cumsum(steps).max())
+def nesting_depth(data: bytes, stop: int = MAX_JSON_DEPTH) -> int:
+    """The deepest nesting of ``[``/``{`` in JSON text, strings skipped: exact for valid JSON, an upper
+    bound for any other text; the count stops a little above ``stop`` (so a deep text costs little)."""
+    brackets = _STRING.sub(b"", data).translate(_ONE_KIND, _NOT_BRACKET)
+    matched = 0
+    while b"[]" in brackets and matched <= stop:  # each pass removes the innermost pairs: one level
+        brackets = brackets.replace(b"[]", b"")
+        matched += 1
+    return matched + brackets.count(b"[")  # the opened ones never closed can add to any level
 
 
 def _no_constant(name: str) -> None:
@@ -72,7 +76,7 @@ def parse_json(data: bytes | str, what: str, error: type[PacpError] = ConfigErro
         data = data.encode("utf-8", "surrogatepass")
     if len(data) > max_bytes:
         raise error(f"{what}: {len(data):,} bytes of JSON, more than the {max_bytes:,} accepted")
-    depth = nesting_depth(data)
+    depth = nesting_depth(data, max_depth)
     if depth > max_depth:
         raise error(f"{what}: JSON nested {depth} deep, more than the {max_depth} accepted")
     try:

@@ -78,8 +78,8 @@ def test_failed_write_keeps_previous_file(tmp_path):
 
 @pytest.mark.parametrize("config, provenance, message", [
     ("[" * 100_000, "{}", "its metadata's config: JSON nested 100000 deep"),
-    ('{"N": 1e999}', "{}", "model.N must be an integer from 1 to 512, got inf"),
-    ('{"N": 100000, "M": 100000}', "{}", "model.N must be an integer from 1 to 512, got 100000"),
+    ('{"N": 1e999}', "{}", "model.N must be a positive integer up to 512, got inf"),
+    ('{"N": 100000, "M": 100000}', "{}", "model.N must be a positive integer up to 512, got 100000"),
     ('{"lmbda_min": "a"}', "{}", "model λ range must satisfy"),
     ("[1, 2]", "{}", "a model architecture is a mapping"),
     ('{"N": 16}', "[" * 40, "its metadata's provenance: JSON nested 40 deep"),
