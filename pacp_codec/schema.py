@@ -9,7 +9,8 @@ and a description, which the messages quote.
 
 :func:`validate` builds a model and turns a :class:`pydantic.ValidationError` into the project's
 :class:`~pacp_codec.errors.ConfigError` (or a subclass), whose text is :func:`describe`'s: the key's dotted
-path and what is wrong with it, quoting at most :data:`EXCERPT` characters of a bad value, e.g.
+path and what is wrong with it, quoting at most a short excerpt of a bad value
+(:func:`pacp_codec.untrusted.excerpt`), e.g.
 ``channel.tx_power_mW = -1 mW: must be > 0``, ``optim.lr must be a number, got 'fast'``,
 ``channel.tx_power_mW is missing (unit: mW; P_t)``, ``channel: unknown key(s) tx_power_W (known: ...)``.
 A validator's own ``ValueError`` text names its key relative to where it stands: a field validator's
@@ -26,22 +27,14 @@ from typing import Annotated, TypeVar
 from pydantic import AllowInfNan, BaseModel, ConfigDict, Strict, ValidationError
 
 from .errors import ConfigError
+from .untrusted import excerpt
 
 #: Every config section's pydantic settings: unknown keys refused, no conversion, finite numbers.
 STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
 #: A finite number (an integer is accepted and becomes a float); a whole number; text; true or false.
 Real = Annotated[float, Strict(), AllowInfNan(False)]
 Whole = Annotated[int, Strict()]
-#: The most characters of a bad value a message quotes.
-EXCERPT = 60
-
 M = TypeVar("M", bound=BaseModel)
-
-
-def excerpt(value) -> str:
-    """``repr(value)``, cut to :data:`EXCERPT` characters."""
-    text = repr(value)
-    return text if len(text) <= EXCERPT else text[: EXCERPT - 3] + "..."
 
 
 def _inner(annotation):

@@ -89,21 +89,28 @@ def parse_json(data: bytes | str, what: str, error: type[PacpError] = ConfigErro
         raise error(f"{what}: unreadable JSON ({excerpt(str(exc))})") from None
 
 
-def read_json(path: str | os.PathLike, what: str, error: type[PacpError] = ConfigError,
-              max_bytes: int = MAX_JSON_BYTES) -> object:
-    """The value of the JSON file ``path`` (:func:`parse_json`), its size checked before it is read;
-    ``error`` "PATH: no such WHAT" if it is missing."""
+def read_bounded(path: str | os.PathLike, what: str, error: type[PacpError] = ConfigError,
+                 max_bytes: int = MAX_JSON_BYTES) -> bytes:
+    """The bytes of the regular file ``path``; ``error`` naming it if it is missing, not a regular file (a
+    device or a pipe could be endless), or larger than ``max_bytes`` (checked before reading, and the read
+    stops there)."""
     path = Path(path)
     try:
         if not path.is_file():
             raise error(f"{path}: no such {what}")
-        size = path.stat().st_size
-        if size > max_bytes:
-            raise error(f"{path}: {size:,} bytes, more than the {max_bytes:,} a {what} may have")
-        data = path.read_bytes()
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
     except OSError as exc:
         raise error(f"{path}: cannot read the {what} ({exc.strerror or exc})") from None
-    return parse_json(data, str(path), error, max_bytes)
+    if len(data) > max_bytes:
+        raise error(f"{path}: more than the {max_bytes:,} bytes a {what} may have")
+    return data
+
+
+def read_json(path: str | os.PathLike, what: str, error: type[PacpError] = ConfigError,
+              max_bytes: int = MAX_JSON_BYTES) -> object:
+    """The value of the JSON file ``path`` (:func:`parse_json`), read by :func:`read_bounded`."""
+    return parse_json(read_bounded(path, what, error, max_bytes), str(path), error, max_bytes)
 
 
 def is_number(value: object) -> bool:

@@ -62,7 +62,7 @@ from .fileio import atomic_write_bytes
 from .lambda_table import LambdaTable, LutError
 from .models import ModulatedAutoencoder
 from .parameter_sets import PARAMETER_SETS, matches, parse_sets  # noqa: F401  (PARAMETER_SETS re-exported)
-from .untrusted import excerpt, is_number, parse_json
+from .untrusted import excerpt, is_number, parse_json, read_bounded
 
 UPDATE_FORMAT = "pacp-update"
 UPDATE_VERSION = 2
@@ -398,17 +398,9 @@ def write_update(path: str | os.PathLike, update: Update) -> int:
 def read_update(path: str | os.PathLike) -> bytes:
     """An update file's bytes; :class:`UpdateError` if missing, larger than :data:`MAX_UPDATE_BYTES` (checked
     before reading) or not an update."""
-    path = Path(path)
+    data = read_bounded(path, "update file", UpdateError, MAX_UPDATE_BYTES)
     try:
-        if not path.is_file():
-            raise UpdateError("no such update file")
-        size = path.stat().st_size
-        if size > MAX_UPDATE_BYTES:
-            raise UpdateError(f"{size:,} bytes, more than the {MAX_UPDATE_BYTES:,} an update file may have")
-        data = path.read_bytes()
         peek_ids(data)
-    except OSError as exc:
-        raise UpdateError(f"{path}: cannot read the update ({exc.strerror or exc})") from None
     except UpdateError as exc:
         raise UpdateError(f"{path}: {exc}") from None
     return data

@@ -204,7 +204,7 @@ def _table_json(**changes) -> str:
     (_table_json(cut={"min_gain_db_per_bpp": None, "left_out": [{"lmbda": 1, "bpp": 1, "psnr": 1, "rule": "gain",
                                                                   "why": "x"}]}), "not a number"),
     (_table_json(cut={"min_gain_db_per_bpp": 1, "left_out": [{"lmbda": 1, "bpp": 1, "psnr": 1}]}), "expected a rule"),
-    (" " * (2 << 20), "more than the 1,048,576 a λ table may have"),
+    (" " * (2 << 20), "more than the 1,048,576 bytes a λ table may have"),
 ])
 def test_a_crafted_table_file_is_refused_with_one_short_line(tmp_path, text, message):
     bad = tmp_path / "bad.json"

@@ -80,7 +80,7 @@ def test_malformed_scenarios_are_rejected(edit, pattern):
 
 
 def test_unreadable_files(tmp_path):
-    with pytest.raises(ScenarioError, match="cannot read scenario"):
+    with pytest.raises(ScenarioError, match="missing.yaml: no such scenario"):
         load_scenario(tmp_path / "missing.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text("road: [unclosed\n")
