@@ -36,7 +36,7 @@ import warnings
 import zlib
 from dataclasses import dataclass
 
-from .errors import BitstreamError
+from .errors import BitstreamError, ValueOutOfRange
 
 MAGIC = b"PACP"
 VERSION = 2
@@ -77,9 +77,9 @@ def float32(value: float) -> float:
 
 def coded_lmbda(lmbda: float, lmbda_range: tuple[float, float], stacklevel: int = 2) -> float:
     """``lmbda`` as a header stores it (float32); outside the model's ``lmbda_range`` it is clamped to the nearer
-    end with a warning. ValueError unless it is a positive number."""
+    end with a warning. :class:`ValueOutOfRange` unless it is a positive number."""
     if isinstance(lmbda, bool) or not isinstance(lmbda, (int, float)) or not math.isfinite(lmbda) or lmbda <= 0:
-        raise ValueError(f"λ must be a positive number, got {lmbda!r}")
+        raise ValueOutOfRange(f"λ must be a positive number, got {lmbda!r}")
     lo, hi = lmbda_range
     coded, lo32, hi32 = float32(lmbda), float32(lo), float32(hi)
     if not lo32 <= coded <= hi32:

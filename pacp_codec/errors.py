@@ -17,5 +17,10 @@ class ConfigError(PacpError):
     """A configuration file or option is invalid."""
 
 
+class ValueOutOfRange(ConfigError, ValueError):
+    """A value given to the codec that it cannot use (λ, a rate, a budget): a ValueError to a Python caller,
+    a one-line error on the command line."""
+
+
 class CheckpointError(PacpError):
     """A checkpoint is missing, unreadable, or not a pacp model."""

@@ -27,7 +27,7 @@ from typing import Callable, TypeVar
 
 import numpy as np
 
-from .errors import BitstreamError
+from .errors import BitstreamError, ValueOutOfRange
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -211,7 +211,7 @@ class IsolatedEntropyCoder:
         interpreter ("double free or corruption") on a one-symbol stream.
         """
         if not _in_range(symbols):
-            raise ValueError(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
+            raise ValueOutOfRange(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
         if symbols.size < 2:
             raise ValueError("a range-coder stream needs at least 2 symbols (the latent is too small to code)")
         return self._coder.encode_with_indexes(symbols.tolist(), indexes, cdfs, cdf_lengths, offsets)

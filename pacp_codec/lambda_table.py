@@ -43,7 +43,7 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import ConfigError
+from .errors import ConfigError, ValueOutOfRange
 from .fileio import atomic_write_text
 from .untrusted import excerpt, is_number, read_json
 
@@ -86,9 +86,10 @@ SHIPPED_TABLE = Path(__file__).resolve().parent / "pretrained" / "mae_default_lu
 
 
 def positive(value: float, what: str) -> float:
-    """``value`` as a float; :class:`ValueError` naming ``what`` unless it is a finite positive number."""
+    """``value`` as a float; :class:`~pacp_codec.errors.ValueOutOfRange` naming ``what`` unless it is a finite
+    positive number."""
     if not is_number(value) or value <= 0:
-        raise ValueError(f"{what} must be a positive number, got {value!r}")
+        raise ValueOutOfRange(f"{what} must be a positive number, got {value!r}")
     return float(value)
 
 

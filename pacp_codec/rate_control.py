@@ -32,8 +32,11 @@ import time
 import warnings
 from dataclasses import dataclass
 
+import numpy as np
+
 from .bitstream import bits_per_pixel
 from .codec import Codec
+from .errors import ValueOutOfRange
 from .lambda_table import (
     MIN_GAIN_DB_PER_BPP,
     LambdaTable,
@@ -367,85 +370,105 @@ def compress_to_budget(
     """
     budget_bytes = int(budget_bytes)
     if budget_bytes <= 0:
-        raise ValueError(f"budget must be a positive number of bytes, got {budget_bytes!r}")
+        raise ValueOutOfRange(f"budget must be a positive number of bytes, got {budget_bytes!r}")
     if not 0 < tolerance < 1:
         raise ValueError(f"tolerance must be in (0, 1), got {tolerance!r}")
-    array = codec.as_array(image)
-    h, w = array.shape[:2]
-    table = load_table_for(codec, lut, required=not exact)
-    lo_l, hi_l = search_range(codec, table)
-    target = budget_bytes * 8 / (h * w)
-    start = time.perf_counter()
-    tried: dict[float, bytes] = {}
+    search = _BudgetSearch(codec, codec.as_array(image), budget_bytes, load_table_for(codec, lut, required=not exact),
+                           tolerance, last)
+    return search.exact() if exact else search.table_mode()
 
-    def encode(lmbda: float) -> int:
-        lmbda = codec.check_lmbda(min(max(lmbda, lo_l), hi_l))
-        if lmbda not in tried:
-            tried[lmbda] = codec.compress(array, lmbda)
-        return len(tried[lmbda])
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RateTargetWarning)  # a λ or target beyond the table: its end
-        # what the link's last frame cost over what the table predicts at its λ (1: the table as measured)
-        scale = (bits_per_pixel(last.data, h, w) / table.bpp_for_lmbda(last.lmbda)
-                 if last is not None and table is not None else 1.0)
+class _BudgetSearch:
+    """One :func:`compress_to_budget` call: the files tried (λ -> bytes) and the two ways of choosing λ."""
 
-    def guess(bpp: float) -> float:
+    def __init__(self, codec: Codec, array: np.ndarray, budget_bytes: int, table: LambdaTable | None,
+                 tolerance: float, last: BudgetResult | None) -> None:
+        self.codec, self.array, self.budget, self.table, self.tolerance, self.last = (
+            codec, array, budget_bytes, table, tolerance, last)
+        h, w = array.shape[:2]
+        self.lo_l, self.hi_l = search_range(codec, table)
+        self.target = budget_bytes * 8 / (h * w)
+        self.start = time.perf_counter()
+        self.tried: dict[float, bytes] = {}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RateTargetWarning)  # a λ or target beyond the table: its end
+            # what the link's last frame cost over what the table predicts at its λ (1: the table as measured)
+            self.scale = (bits_per_pixel(last.data, h, w) / table.bpp_for_lmbda(last.lmbda)
+                          if last is not None and table is not None else 1.0)
+
+    def clamp(self, lmbda: float) -> float:
+        """``lmbda`` as coded, within the search range."""
+        return self.codec.check_lmbda(min(max(lmbda, self.lo_l), self.hi_l))
+
+    def encode(self, lmbda: float) -> int:
+        lmbda = self.clamp(lmbda)
+        if lmbda not in self.tried:
+            self.tried[lmbda] = self.codec.compress(self.array, lmbda)
+        return len(self.tried[lmbda])
+
+    def guess(self, bpp: float) -> float:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RateTargetWarning)  # a target beyond the table: its end is the guess
-            return table.lmbda_for_bpp(bpp / scale)
+            return self.table.lmbda_for_bpp(bpp / self.scale)
 
-    def result(mode: str) -> BudgetResult:
-        fitting = [l for l, d in tried.items() if len(d) <= budget_bytes]
+    def result(self, mode: str) -> BudgetResult:
+        tried = self.tried
+        fitting = [l for l, d in tried.items() if len(d) <= self.budget]
         lmbda = max(fitting, key=lambda l: len(tried[l])) if fitting else min(tried, key=lambda l: len(tried[l]))
-        return BudgetResult(tried[lmbda], lmbda, budget_bytes, mode, len(tried), time.perf_counter() - start, tolerance)
+        return BudgetResult(tried[lmbda], lmbda, self.budget, mode, len(tried), time.perf_counter() - self.start,
+                            self.tolerance)
 
-    if not exact:
-        aim = target * (BUDGET_CORRECTION_MARGIN if last is not None else 1.0)
-        lmbda = codec.check_lmbda(min(max(guess(aim), lo_l), hi_l))
-        size = encode(lmbda)
-        while size > budget_bytes and len(tried) < EXACT_MAX_ENCODES and lmbda > lo_l:
-            aim *= budget_bytes / size * BUDGET_CORRECTION_MARGIN
-            nxt = codec.check_lmbda(min(max(guess(aim), lo_l), hi_l))
+    def table_mode(self) -> BudgetResult:
+        """The table's λ for the budget, corrected from the measured size while the file is over it."""
+        aim = self.target * (BUDGET_CORRECTION_MARGIN if self.last is not None else 1.0)
+        lmbda = self.clamp(self.guess(aim))
+        size = self.encode(lmbda)
+        while size > self.budget and len(self.tried) < EXACT_MAX_ENCODES and lmbda > self.lo_l:
+            aim *= self.budget / size * BUDGET_CORRECTION_MARGIN
+            nxt = self.clamp(self.guess(aim))
             if nxt >= lmbda:  # the table's bottom: it predicts no smaller λ, so halve
-                nxt = codec.check_lmbda(max(lo_l, lmbda / 2))
+                nxt = self.codec.check_lmbda(max(self.lo_l, lmbda / 2))
             lmbda = nxt
-            size = encode(lmbda)
-        return result("table")
+            size = self.encode(lmbda)
+        return self.result("table")
 
-    lo, hi = math.log(lo_l), math.log(hi_l)
-    small, large = -math.inf, math.inf  # log λ of the largest fitting and the smallest too-large file
+    def exact(self) -> BudgetResult:
+        """The largest λ whose file fits, within the tolerance under the budget: bracketing, then bisection in log λ."""
+        lo, hi = math.log(self.lo_l), math.log(self.hi_l)
+        small, large = -math.inf, math.inf  # log λ of the largest fitting and the smallest too-large file
 
-    def probe(x: float) -> bool:
-        """Encodes at log λ ``x``, narrows the bracket; True when the file fits within the tolerance."""
-        nonlocal small, large
-        size = encode(math.exp(x))
-        if size <= budget_bytes:
-            small = max(small, x)
-            return size >= (1 - tolerance) * budget_bytes
-        large = min(large, x)
-        return False
+        def probe(x: float) -> bool:
+            """Encodes at log λ ``x``, narrows the bracket; True when the file fits within the tolerance."""
+            nonlocal small, large
+            size = self.encode(math.exp(x))
+            if size <= self.budget:
+                small = max(small, x)
+                return size >= (1 - self.tolerance) * self.budget
+            large = min(large, x)
+            return False
 
-    if table is not None:
-        x = math.log(min(max(guess(target * (1 - tolerance / 2 if last is not None else 1.0)), lo_l), hi_l))
-    else:
-        x = math.log(min(max(last.lmbda, lo_l), hi_l)) if last is not None else 0.5 * (lo + hi)
-    step = MEMORY_STEP if last is not None else EXACT_FIRST_STEP if table is not None else 0.25 * (hi - lo)
-    if probe(x):
-        return result("exact")
-    while not (math.isfinite(small) and math.isfinite(large)) and len(tried) < EXACT_MAX_ENCODES:
-        if math.isinf(large):  # every file so far fits: go up
-            if x >= hi:
-                return result("exact")  # the top λ fits: the budget is more than the image needs
-            x = min(x + step, hi)
-        else:  # every file so far is too large: go down
-            if x <= lo:
-                return result("exact")  # even the smallest λ is too large
-            x = max(x - step, lo)
-        step *= 2
+        last, table = self.last, self.table
+        if table is not None:
+            aim = self.target * (1 - self.tolerance / 2 if last is not None else 1.0)
+            x = math.log(min(max(self.guess(aim), self.lo_l), self.hi_l))
+        else:
+            x = math.log(min(max(last.lmbda, self.lo_l), self.hi_l)) if last is not None else 0.5 * (lo + hi)
+        step = MEMORY_STEP if last is not None else EXACT_FIRST_STEP if table is not None else 0.25 * (hi - lo)
         if probe(x):
-            return result("exact")
-    while len(tried) < EXACT_MAX_ENCODES and large - small > 1e-6:
-        if probe(0.5 * (small + large)):
-            break
-    return result("exact")
+            return self.result("exact")
+        while not (math.isfinite(small) and math.isfinite(large)) and len(self.tried) < EXACT_MAX_ENCODES:
+            if math.isinf(large):  # every file so far fits: go up
+                if x >= hi:
+                    return self.result("exact")  # the top λ fits: the budget is more than the image needs
+                x = min(x + step, hi)
+            else:  # every file so far is too large: go down
+                if x <= lo:
+                    return self.result("exact")  # even the smallest λ is too large
+                x = max(x - step, lo)
+            step *= 2
+            if probe(x):
+                return self.result("exact")
+        while len(self.tried) < EXACT_MAX_ENCODES and large - small > 1e-6:
+            if probe(0.5 * (small + large)):
+                break
+        return self.result("exact")

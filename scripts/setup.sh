@@ -20,7 +20,9 @@ if ! .venv/bin/python -c "import torch" >/dev/null 2>&1; then
     exit 1
   fi
 fi
-# PyTorch first and pinned, so that no other requirement pulls a different build.
+# PyTorch first and pinned, so that no other requirement pulls a different build. pacp itself does not
+# import torchvision (only scripts/bench_codec.py's CompressAI reference model does); CompressAI requires it,
+# and pinning it here keeps that requirement from pulling another PyTorch.
 .venv/bin/python -m pip install --quiet "torch==2.14.1" "torchvision==0.29.1"
 .venv/bin/python -m pip install --quiet -e ".[test]"
 # -W: torch_geometric, which CompressAI imports, warns that torch.jit.script is deprecated.

@@ -58,25 +58,19 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--exact and --lut go with --ratio or --bpp, not with --lmbda")
     pairs, folder = file_pairs(args.inputs, args.output, list_images, ".pacp")
     codec = Codec.from_checkpoint(args.checkpoint, args.precision)
-    try:
-        if args.lmbda is not None:
-            lmbda = codec.check_lmbda(args.lmbda)
-        else:
-            table = load_table_for(codec, args.lut, required=not args.exact)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+    if args.lmbda is not None:  # a bad λ, bpp or ratio is a ValueOutOfRange: one line, status 2
+        lmbda = codec.check_lmbda(args.lmbda)
+    else:
+        table = load_table_for(codec, args.lut, required=not args.exact)
     for source, output in pairs:
         with _warnings_naming(source):
             image = load_image(source)
             note = ""
-            try:
-                if args.lmbda is not None:
-                    data = codec.compress(image, lmbda)
-                else:
-                    result = compress_to_rate(codec, image, bpp=args.bpp, ratio=args.ratio, exact=args.exact, lut=table)
-                    data, lmbda, note = result.data, result.lmbda, f"; {result.describe()}"
-            except ValueError as exc:
-                raise ConfigError(str(exc)) from None
+            if args.lmbda is not None:
+                data = codec.compress(image, lmbda)
+            else:
+                result = compress_to_rate(codec, image, bpp=args.bpp, ratio=args.ratio, exact=args.exact, lut=table)
+                data, lmbda, note = result.data, result.lmbda, f"; {result.describe()}"
         try:
             if folder is not None:
                 folder.mkdir(parents=True, exist_ok=True)
