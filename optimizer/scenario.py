@@ -427,6 +427,15 @@ def scenario_from_dict(data, source: str = "<dict>", base_dir: Path | None = Non
     return scn
 
 
+def scenario_cameras(path: str | Path) -> CameraConfig:
+    """The ``cameras`` section of the scenario file ``path``, checked, without the rest (its λ table may not exist
+    yet: ``pacp lut --scenario`` builds it from these cameras); :class:`ScenarioError` when there is none."""
+    data = load_yaml(path, "scenario", ScenarioError)
+    if not isinstance(data, dict) or "cameras" not in data:
+        raise ScenarioError(f"{path}: no cameras section (count, width_px, height_px)")
+    return validate(CameraConfig, data["cameras"], f"{path}: cameras", ScenarioError)
+
+
 def load_scenario(path: str | Path, table: str | Path | None = None) -> Scenario:
     """Reads and checks a scenario YAML file; raises :class:`ScenarioError` on any problem.
 

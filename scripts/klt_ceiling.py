@@ -22,46 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from pacp_codec.errors import PacpError
-
-BLOCK = 16
-
-
-def blocks(image: np.ndarray) -> np.ndarray:
-    """Non-overlapping BLOCKxBLOCK RGB blocks of ``image`` (H, W, 3) as rows of 3·BLOCK² values."""
-    h, w = image.shape[0] // BLOCK * BLOCK, image.shape[1] // BLOCK * BLOCK
-    a = image[:h, :w].reshape(h // BLOCK, BLOCK, w // BLOCK, BLOCK, 3)
-    return a.transpose(0, 2, 1, 3, 4).reshape(-1, BLOCK * BLOCK * 3)
-
-
-def learn_klt(images: list[np.ndarray], seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Mean block and principal directions (columns, by falling variance) of the images' blocks.
-
-    Each image contributes its blocks at one random offset, so block edges fall
-    anywhere in the image, as the MAE's stride-16 grid does.
-    """
-    rng = np.random.default_rng(seed)
-    total, outer, count = np.zeros(BLOCK * BLOCK * 3), np.zeros((BLOCK * BLOCK * 3,) * 2), 0
-    for image in images:
-        oy, ox = rng.integers(0, BLOCK, 2)
-        b = blocks(image[oy:, ox:].astype(np.float64))
-        total += b.sum(0)
-        outer += b.T @ b
-        count += len(b)
-    if count < 2:
-        raise PacpError(f"need at least two {BLOCK}x{BLOCK} blocks to learn a transform, got {count}")
-    mean = total / count
-    cov = outer / count - np.outer(mean, mean)
-    _, vectors = np.linalg.eigh(cov)
-    return mean, vectors[:, ::-1]
-
-
-def klt_psnr(image: np.ndarray, mean: np.ndarray, vectors: np.ndarray, keep: int) -> float:
-    """PSNR (dB, 8-bit) of ``image`` cut to whole blocks, rebuilt from its first ``keep`` coefficients."""
-    b = blocks(image.astype(np.float64))
-    basis = vectors[:, :keep]
-    rebuilt = np.clip(np.round((b - mean) @ basis @ basis.T + mean), 0, 255)
-    mse = float(np.mean((rebuilt - b) ** 2))
-    return float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
+from pacp_eval.ceilings import BLOCK, klt_psnr, learn_klt
 
 
 def main() -> None:

@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pacp_eval.adaptation import SERVED, bd, break_even, json_safe
+
 REPO = Path(__file__).resolve().parents[1]
 #: (name, parameter sets, training budget in seconds), in the order they run.
 #: The headline run (also on Kodak).
@@ -47,7 +49,6 @@ RUNS = [
     ("all_30s", "all", 30),
 ]
 QUICK_RUNS = [("all_q", "all", 8), ("decoder_q", "decoder", 8)]
-SERVED = (25, 100, 250)
 GAP_BPPS = (0.1, 0.2, 0.3, 0.5)
 #: The paper (appendix "The Evaluation of R-D Performance"): fine-tuned PACP over JPEG.
 PAPER_CLAIM = {"psnr_over_jpeg_db": [2.0, 5.0], "ms_ssim_over_jpeg_db_high_rates": 1.0,
@@ -110,37 +111,6 @@ def evaluate_models(name: str, checkpoint: Path | None, images, lmbdas_n: int, w
     return result
 
 
-def curve(points: list[dict], metric: str, extra_bpp: float = 0.0) -> tuple[list[float], list[float]]:
-    return [p["bpp"] + extra_bpp for p in points], [p[metric] for p in points]
-
-
-def bd(anchor: list[dict], test: list[dict], metric: str, extra_bpp: float = 0.0) -> dict:
-    from pacp_eval.bd import bd_delta
-
-    return bd_delta(*curve(anchor, metric), *curve(test, metric, extra_bpp))
-
-
-def break_even(anchor: list[dict], test: list[dict], bits: float, pixels: int, metric: str = "psnr") -> float | None:
-    """The smallest number of frames over which the update's bits, spread, leave the net BD-rate against the
-    anchor at or below 0 (bisection on a real count); None when the gross BD-rate is not negative."""
-    gross = bd(anchor, test, metric)["bd_rate"]
-    if not (math.isfinite(gross) and gross < 0):
-        return None
-
-    def net(n: float) -> float:
-        return bd(anchor, test, metric, bits / (n * pixels))["bd_rate"]
-
-    lo, hi = 1e-3, 1.0
-    while not net(hi) <= 0:
-        hi *= 2
-        if hi > 1e9:
-            return None
-    for _ in range(60):
-        mid = math.sqrt(lo * hi)
-        lo, hi = (mid, hi) if not net(mid) <= 0 else (lo, mid)
-    return hi
-
-
 def gaps(test: list[dict], anchor: list[dict], metric: str, bpps=GAP_BPPS) -> dict:
     """Quality of ``test`` minus ``anchor`` at each rate inside both curves (linear in log bpp)."""
     out = {}
@@ -152,19 +122,6 @@ def gaps(test: list[dict], anchor: list[dict], metric: str, bpps=GAP_BPPS) -> di
             vals.append(float(np.interp(math.log(b), xs, ys)) if xs[0] <= math.log(b) <= xs[-1] else math.nan)
         out[str(b)] = vals[0] - vals[1] if all(map(math.isfinite, vals)) else None
     return out
-
-
-def finite(x):
-    return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else x
-
-
-def clean(obj):
-    """NaN as null, for JSON."""
-    if isinstance(obj, dict):
-        return {k: clean(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [clean(v) for v in obj]
-    return finite(obj) if isinstance(obj, float) else obj
 
 
 def kodak_base_points(rd_path: Path, model_hex: str, lmbdas: list[float], names: list[str]) -> list[dict] | None:
@@ -302,9 +259,9 @@ def main(argv: list[str] | None = None) -> int:
         "command": recorded_paths(sys.argv),
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.out / "experiment.json", json.dumps(clean(record), indent=1) + "\n")
+    atomic_write_text(args.out / "experiment.json", json.dumps(json_safe(record), indent=1) + "\n")
     log(f"wrote {args.out / 'experiment.json'}")
-    print(tables(clean(record)))
+    print(tables(json_safe(record)))
     return 0
 
 

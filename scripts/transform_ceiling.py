@@ -46,68 +46,7 @@ import sys
 import warnings
 from pathlib import Path
 
-import numpy as np
-
-
-#: Adam's step size for ``--fit-latent``, in latent units (a quantisation step is 1/m3(λ) of them).
-FIT_LR = 0.05
-
-
-def fitted_latent(model, x, y, lmbda: float, size: tuple[int, int], steps: int):
-    """y refined by Adam for ``steps`` steps on the MSE between the synthesis' output (cropped to ``size``) and x."""
-    import torch
-    import torch.nn.functional as F
-
-    h, w = size
-    z = y.detach().clone().requires_grad_(True)
-    optimiser = torch.optim.Adam([z], lr=FIT_LR)
-    with torch.enable_grad():
-        for _ in range(steps):
-            loss = F.mse_loss(model.synthesis(z, lmbda)[..., :h, :w], x[..., :h, :w])
-            (z.grad,) = torch.autograd.grad(loss, z)  # the model's own gradients are not needed
-            optimiser.step()
-    return z.detach()
-
-
-def ceiling(codec, arrays: list[np.ndarray], lmbdas: list[float], fit_steps: int = 0) -> list[dict]:
-    import torch
-
-    from pacp_codec.entropy import DEAD_CHANNEL_SHARE
-    from pacp_codec.image import pad_to_multiple, to_tensor, to_uint8
-    from pacp_codec.metrics import psnr
-    from pacp_codec.models import STRIDE
-
-    model, eb = codec.model, codec.model.entropy_bottleneck
-    rows = []
-    with torch.no_grad():
-        for lmbda in lmbdas:
-            rounded, unquantised, fitted, live = [], [], [], []
-            for array in arrays:
-                h, w = array.shape[:2]
-                x, _ = pad_to_multiple(to_tensor(array), STRIDE)
-                y, gain = model.analysis(x.contiguous(memory_format=torch.channels_last), lmbda)
-                offsets = eb._symbol_offsets(gain[0])  # as the range coder rounds
-                bits = eb.channel_bits(y, gain)
-                live.append(int((bits >= DEAD_CHANNEL_SHARE * bits.sum()).sum()))
-                latents = [(torch.round(y - offsets) + offsets, rounded), (y, unquantised)]
-                if fit_steps:
-                    latents.append((fitted_latent(model, x, y, lmbda, (h, w), fit_steps), fitted))
-                for latent, scores in latents:
-                    x_hat = model.synthesis(latent, lmbda).clamp(0, 1)[..., :h, :w]
-                    scores.append(psnr(array, to_uint8(x_hat)))
-            rows.append({"lmbda": lmbda, "rounded_psnr": float(np.mean(rounded)),
-                         "unquantised_psnr": float(np.mean(unquantised)), "live_channels": float(np.mean(live)),
-                         **({"fitted_psnr": float(np.mean(fitted))} if fit_steps else {})})
-    return rows
-
-
-def centre_crop(array: np.ndarray, size: int | None) -> np.ndarray:
-    """The central ``size`` x ``size`` pixels (fewer along a side that is shorter); the whole image for None."""
-    if size is None:
-        return array
-    h, w = array.shape[:2]
-    top, left = max(0, (h - size) // 2), max(0, (w - size) // 2)
-    return array[top : top + size, left : left + size]
+from pacp_eval.ceilings import centre_crop, ceiling
 
 
 def main() -> int:

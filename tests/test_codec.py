@@ -15,16 +15,36 @@ from pacp_codec.image import load_image
 from pacp_codec.metrics import psnr
 
 
+def reference_decode(codec, image: np.ndarray, lmbda: float) -> np.ndarray:
+    """The pixels a lossless entropy coder must give back: the image padded, analysed, its latent rounded around
+    the medians as the coder rounds it, synthesised and cropped, with no range coding and no .pacp file."""
+    import torch
+
+    from pacp_codec.image import pad_to_multiple, to_tensor, to_uint8
+    from pacp_codec.models import STRIDE
+
+    model, h, w = codec.model, *image.shape[:2]
+    with torch.no_grad():
+        x, _ = pad_to_multiple(to_tensor(image), STRIDE)
+        y, gain = model.analysis(x.contiguous(memory_format=torch.channels_last), lmbda)
+        offsets = model.entropy_bottleneck._symbol_offsets(gain[0])
+        y_hat = (torch.round(y - offsets) + offsets).contiguous(memory_format=torch.channels_last)
+        return to_uint8(model.synthesis(y_hat, lmbda).clamp(0, 1)[..., :h, :w])
+
+
 @pytest.mark.parametrize("size", [(270, 480), (17, 33), (1, 1), (16, 16), (100, 7)])
 def test_round_trip_any_size(codec, sample_image, size):
+    """Every size decodes to the reference decode's pixels (padding, range coding and cropping lose nothing) at a
+    quality no size falls under (the shipped model at λ = 0.01: 31.2 to 41.5 dB on these crops)."""
     h, w = size
     image = np.ascontiguousarray(sample_image[:h, :w])
     data = codec.compress(image, 0.01)
-    out = codec.decompress(data)
-    assert out.shape == image.shape and out.dtype == np.uint8
     header = codec.read_header(data)
     assert (header.height, header.width) == (h, w)
     assert header.pad_bottom == (-h) % 16 and header.pad_right == (-w) % 16
+    out = codec.decompress(data)
+    assert np.array_equal(out, reference_decode(codec, image, header.lmbda))
+    assert psnr(image, out) > 30.0
 
 
 def _save(tmp_path, name, img: Image.Image):
@@ -115,22 +135,20 @@ def test_lambda_outside_range_is_clamped_with_warning(codec, sample_image):
 
 
 @pytest.mark.slow
-def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, tmp_path):
-    """scripts/transform_ceiling.py: its 'rounded' PSNR is that of a real file; a missing folder is a clean error."""
-    import importlib.util
+def test_transform_ceiling_rounds_as_real_files_do(codec, sample_image, tmp_path):
+    """pacp_eval.ceilings.ceiling: its 'rounded' PSNR is that of a real file; scripts/transform_ceiling.py refuses a
+    missing folder cleanly."""
     import subprocess
     import sys
     from pathlib import Path
 
     from pacp_codec.metrics import psnr
+    from pacp_eval import ceilings
 
     script = Path(__file__).resolve().parents[1] / "scripts" / "transform_ceiling.py"
-    spec = importlib.util.spec_from_file_location("transform_ceiling", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     image = sample_image[:64, :96].copy()
     lo, hi = codec.lmbda_range
-    rows = module.ceiling(codec, [image], [lo, hi])
+    rows = ceilings.ceiling(codec, [image], [lo, hi])
     for row in rows:
         real = psnr(image, codec.decompress(codec.compress(image, row["lmbda"])))
         assert abs(row["rounded_psnr"] - real) < 0.01, (row, real)
@@ -140,12 +158,12 @@ def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, t
     assert rows[1]["rounded_psnr"] > rows[0]["rounded_psnr"]
     assert all(1 <= row["live_channels"] <= codec.model.config.M for row in rows)
     # --fit-latent: a latent fitted to the image decodes better than the encoder's own
-    fitted = module.ceiling(codec, [image], [lo, hi], fit_steps=5)
+    fitted = ceilings.ceiling(codec, [image], [lo, hi], fit_steps=5)
     for row, plain in zip(fitted, rows):
         assert row["unquantised_psnr"] == plain["unquantised_psnr"]
         assert row["fitted_psnr"] > row["unquantised_psnr"], row
-    assert module.centre_crop(sample_image, 50).shape == (50, 50, 3)
-    assert module.centre_crop(image, 80).shape == (64, 80, 3)
+    assert ceilings.centre_crop(sample_image, 50).shape == (50, 50, 3)
+    assert ceilings.centre_crop(image, 80).shape == (64, 80, 3)
     bad = subprocess.run([sys.executable, str(script), "--data", str(tmp_path / "none")], capture_output=True, text=True)
     assert bad.returncode == 2 and "none" in bad.stderr and "Traceback" not in bad.stderr
     bad = subprocess.run([sys.executable, str(script), "--data", "x", "--fit-latent", "-1"], capture_output=True, text=True)
@@ -153,24 +171,22 @@ def test_transform_ceiling_script_rounds_as_real_files_do(codec, sample_image, t
 
 
 @pytest.mark.slow
-def test_klt_ceiling_script_rebuilds_blocks_from_their_first_coefficients(tmp_path):
-    """scripts/klt_ceiling.py: every coefficient rebuilds the blocks exactly, fewer cost PSNR; bad --keep is a clean error."""
-    import importlib.util
+def test_klt_rebuilds_blocks_from_their_first_coefficients(tmp_path):
+    """pacp_eval.ceilings' KLT: every coefficient rebuilds the blocks exactly, fewer cost PSNR; scripts/klt_ceiling.py
+    refuses a bad --keep cleanly."""
     import subprocess
     import sys
     from pathlib import Path
 
     from pacp_codec.image import load_image
+    from pacp_eval import ceilings
 
     repo = Path(__file__).resolve().parents[1]
     script = repo / "scripts" / "klt_ceiling.py"
-    spec = importlib.util.spec_from_file_location("klt_ceiling", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     images = [load_image(path) for path in sorted((repo / "samples").glob("*.png"))]
-    mean, vectors = module.learn_klt(images[1:])
+    mean, vectors = ceilings.learn_klt(images[1:])
     held_out = images[0]
-    psnrs = [module.klt_psnr(held_out, mean, vectors, keep) for keep in (16, 96, 768)]
+    psnrs = [ceilings.klt_psnr(held_out, mean, vectors, keep) for keep in (16, 96, 768)]
     assert psnrs[0] < psnrs[1] < psnrs[2] and psnrs[2] > 60, psnrs
     bad = subprocess.run([sys.executable, str(script), "--train", str(repo / "samples"), "--data", str(repo / "samples"),
                           "--keep", "0"], capture_output=True, text=True)

@@ -220,3 +220,55 @@ def test_the_command_reports_an_unreadable_video_without_traceback(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "pacp_cli", "finetune", "--frames", str(bad), "--num-frames", "8",
                            "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 2 and "not a video OpenCV can read" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_heldout_frames_give_the_gain_net_of_the_update_and_its_break_even(tuned, base_file, tmp_path, capsys):
+    """pacp finetune --heldout: both models on frames not adapted on; each figure is re-derived here from the curves
+    (net = the update's bits spread over N frames added to every point's bpp; break-even: the net BD-rate crosses 0
+    there) and one point's bpp from a real file; finetune.json gets the record."""
+    import argparse
+    import shutil
+
+    from pacp_cli.commands.finetune import _report_heldout
+    from pacp_codec.bitstream import bits_per_pixel
+    from pacp_eval.adaptation import bd, json_safe
+
+    held = tmp_path / "held"
+    held.mkdir()
+    for name in ("dashcam_120.png", "dashcam_180.png"):
+        save_image(load_image(REPO / "samples" / name)[:176, :192], held / name)
+    run = tmp_path / "run"
+    shutil.copytree(tuned, run)
+    summary = json.loads((run / SUMMARY_NAME).read_text())
+    args = argparse.Namespace(out=str(run), heldout=str(held), heldout_frames=2, heldout_start=0, heldout_every=1,
+                              heldout_lmbdas=4, over=[10, 1000])
+    _report_heldout(args, str(base_file), summary)
+    record = json.loads((run / SUMMARY_NAME).read_text())
+    gain = record["heldout"]
+    assert record["steps"] == summary["steps"] and gain["frames"] == ["dashcam_120.png", "dashcam_180.png"]
+    bits, pixels = 8 * summary["update_bytes"], 176 * 192
+    assert set(gain["vs_base"]) == {"psnr", "ms_ssim_db"} and gain["served"] == [10, 1000]
+    for metric in gain["vs_base"]:
+        for n, net in gain["net_vs_base"].items():
+            assert net[metric] == json_safe(bd(gain["base"], gain["adapted"], metric, bits / (int(n) * pixels)))
+    adapted = Codec.from_checkpoint(run / summary["model"], "fp32")
+    frames = [load_image(held / name) for name in gain["frames"]]
+    lmbda = gain["adapted"][0]["param"]
+    real = np.mean([bits_per_pixel(adapted.compress(f, lmbda), 176, 192) for f in frames])
+    assert gain["adapted"][0]["bpp"] == pytest.approx(real)
+    assert "held-out frames" in capsys.readouterr().out
+
+
+def test_break_even_is_where_the_net_bd_rate_crosses_zero():
+    """An adapted curve at 80 % of the base's bits (BD-rate -20 %) pays an update of B bits back after the N frames
+    where B / (N · pixels) bpp more make up for that; one without a gross gain never does."""
+    from pacp_eval.adaptation import bd, break_even
+
+    base = [{"bpp": b, "psnr": 20 + 8 * np.log2(b)} for b in (0.1, 0.2, 0.4, 0.8)]
+    adapted = [{"bpp": 0.8 * p["bpp"], "psnr": p["psnr"]} for p in base]
+    assert bd(base, adapted, "psnr")["bd_rate"] == pytest.approx(-20.0, abs=1e-6)
+    bits, pixels = 1e6, 1000 * 1000
+    n = break_even(base, adapted, bits, pixels)
+    assert bd(base, adapted, "psnr", bits / (n * pixels))["bd_rate"] == pytest.approx(0.0, abs=1e-6)
+    assert bd(base, adapted, "psnr", bits / (0.9 * n * pixels))["bd_rate"] > 0
+    assert break_even(base, base, bits, pixels) is None

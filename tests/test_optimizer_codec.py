@@ -52,7 +52,7 @@ def test_codec_scenario_takes_its_ratio_range_from_its_table():
 
 
 def test_the_scenario_table_was_measured_with_the_shipped_model():
-    """Rebuild it with scripts/scenario_lut.py when a new model ships (the pipeline refuses another model's table)."""
+    """`pacp rebuild` rebuilds it when a new model ships (the pipeline refuses another model's table)."""
     assert TABLE.model_id == LambdaTable.load(SHIPPED_TABLE).model_id
 
 

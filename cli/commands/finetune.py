@@ -10,6 +10,13 @@ its λ table measured on the frames (``model_lut.json``, so ``--ratio`` and
 difference from BASE, which ``pacp apply`` turns back into the adapted model),
 ``finetune.json`` (what was done, its times, the update's size) and the
 TensorBoard log (``tb/``).
+
+With ``--heldout SOURCE`` (frames of the same camera it did not adapt on, e.g.
+the same video from ``--heldout-start``), it also measures both models on
+those frames and reports what the adaptation is worth with the update's bits
+counted (:func:`pacp_eval.adaptation.heldout_gain`): BD-rate and BD-PSNR against
+the base, gross and net of the update spread over each ``--over`` frame count,
+and the break-even frame count; ``finetune.json`` gets them as ``heldout``.
 """
 
 from __future__ import annotations
@@ -53,7 +60,40 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the crops, the λ draws and the noise (default 0)")
     p.add_argument("--precision", choices=PRECISION_CHOICES, default="fp32",
                    help="arithmetic of the transforms in training (default fp32)")
+    held = p.add_argument_group("held-out frames (break-even and net gain)")
+    held.add_argument("--heldout", metavar="SOURCE", help="a video or folder of the camera's frames not adapted on")
+    held.add_argument("--heldout-frames", type=int, default=18, metavar="N", help="how many (default 18)")
+    held.add_argument("--heldout-start", type=int, default=0, help="first held-out frame (default 0)")
+    held.add_argument("--heldout-every", type=int, default=1, metavar="N", help="every N-th from there (default 1)")
+    held.add_argument("--heldout-lmbdas", type=int, default=6, metavar="N", help="λ per R-D curve (default 6)")
+    held.add_argument("--over", type=int, nargs="+", default=[25, 100, 250], metavar="N",
+                      help="frame counts the update's bits are spread over (default 25 100 250)")
     add_threads_argument(p)
+
+
+def _report_heldout(args: argparse.Namespace, base: str, summary: dict) -> None:
+    """Both models on the held-out frames: the figures of pacp_eval.adaptation, printed and added to finetune.json."""
+    import json
+    from pathlib import Path
+
+    from pacp_codec.codec import Codec
+    from pacp_codec.fileio import atomic_write_text
+    from pacp_eval.adaptation import heldout_gain, json_safe
+    from pacp_training.finetune import SUMMARY_NAME, load_frames
+
+    frames, names = load_frames(args.heldout, args.heldout_frames, args.heldout_start, args.heldout_every)
+    out = Path(args.out)
+    gain = heldout_gain(Codec.from_checkpoint(base, "fp32"), Codec.from_checkpoint(out / summary["model"], "fp32"),
+                        frames, names, summary["update_bytes"], args.heldout_lmbdas, tuple(args.over))
+    atomic_write_text(out / SUMMARY_NAME, json.dumps(json_safe(summary | {"heldout": gain}), indent=1) + "\n")
+    print(f"on {len(frames)} held-out frames ({names[0]} ... {names[-1]}), against the base:")
+    for metric, label in (("psnr", "PSNR"), ("ms_ssim_db", "MS-SSIM")):
+        if metric not in gain["vs_base"]:
+            continue
+        g, even = gain["vs_base"][metric], gain["break_even_frames"][metric]
+        nets = ", ".join(f"over {n}: {v[metric]['bd_rate']:+.2f} %" for n, v in gain["net_vs_base"].items())
+        print(f"  {label}: BD-rate {g['bd_rate']:+.2f} % (BD {g['bd_quality']:+.3f} dB) gross; net of the update {nets}; "
+              + (f"break-even after {even:.1f} frames" if even is not None else "no break-even (no gross gain)"))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
     check_min_gain(args.lut_min_gain, "--lut-min-gain")
     if args.threads < 1:
         raise ConfigError(f"--threads must be at least 1, got {args.threads}")
+    if args.heldout is not None and (args.heldout_lmbdas < 2 or min(args.over) < 1):
+        raise ConfigError("--heldout-lmbdas must be at least 2 and every --over at least 1")
     settings = FineTuneSettings(
         adapt=parse_sets(args.adapt), steps=args.steps, budget_s=args.budget_s, crop=args.crop,
         batch_size=args.batch_size, lr=args.lr, seed=args.seed, lut_points=args.lut_points,
@@ -86,4 +128,6 @@ def run(args: argparse.Namespace) -> int:
           f"({s['table_bpp'][0]:.4f} to {s['table_bpp'][1]:.4f} bpp on the frames)")
     print(f"{args.out}/{s['update']}: {s['update_bytes']:,} bytes for base {s['base_model_id']} "
           f"({8 * s['update_bytes'] / s['frames']['size'][0] / s['frames']['size'][1]:.4f} bits per pixel of one frame)")
+    if args.heldout is not None:
+        _report_heldout(args, base, s)
     return 0

@@ -65,7 +65,7 @@ energy:
 
 compression:
   ratios: codec                  # r_min, r_max from the codec's lambda table; (5): r >= eta * r_max * e^-L
-  table: v2v_sidelink_lut.json   # measured on the clip's frames at 960 x 540 (scripts/scenario_lut.py)
+  table: v2v_sidelink_lut.json   # measured on the clip's frames at 960 x 540 (pacp lut --scenario v2v_sidelink; pacp rebuild)
   eta: 0.8                       # choice: a near link needs at least 0.8 r_max, one at 150 m 0.29 r_max
   blur_m: 0.5                    # choice (as paper_default): BEV blur std blur_m * (r_max/r - 1)
 

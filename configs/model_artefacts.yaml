@@ -1,0 +1,26 @@
+# Every shipped file stamped with the shipped model's id, and the command that rebuilds it from its declared
+# inputs (paths relative to the repository root). `pacp rebuild` runs the tables' commands (minutes);
+# `pacp rebuild --measurements` the measurements' too (hours); `pacp rebuild --list` prints them all.
+# Rebuild after a new model ships: tests/test_rebuild.py checks that every tracked file naming the
+# model's id is declared here, and tests/test_optimizer_codec.py that the tables carry the shipped id.
+tables:
+  - out: pacp_codec/pretrained/mae_default_lut.json
+    command: [pacp, lut, --data, ../shared/data/cid22/val, --out, pacp_codec/pretrained/mae_default_lut.json,
+              --precision, fp32, --threads, "2"]
+  - out: configs/scenarios/v2v_sidelink_lut.json
+    command: [pacp, lut, --scenario, v2v_sidelink, --frames, ../shared/data/dashcam/solidWhiteRight.mp4,
+              --count, "16", --trim, "1", --out, configs/scenarios/v2v_sidelink_lut.json, --precision, fp32,
+              --threads, "1"]
+measurements:
+  - out: results/kodak/rd.json
+    also: [results/kodak/report.html]
+    command: [pacp, eval, --data, ../shared/data/kodak, --out, results/kodak,
+              --reference, ../shared/reference/kodak_published_rd.json, --threads, "2"]
+  - out: results/cid22_val/rd.json
+    also: [results/cid22_val/report.html]
+    command: [pacp, eval, --data, ../shared/data/cid22/val, --out, results/cid22_val, --threads, "1"]
+  - out: results/rate_control_kodak.json
+    command: [python, scripts/bench_rate_control.py, --data, ../shared/data/kodak, --json, results/rate_control_kodak.json]
+  - out: results/rsu_dashcam/experiment.json
+    also: [results/rsu_dashcam/all_600s/finetune.json]
+    command: [python, scripts/rsu_experiment.py]
