@@ -1,6 +1,6 @@
 """``pacp rebuild``: rebuild every shipped file stamped with the shipped model's id, from its declared inputs.
 
-The files and their commands are declared in ``configs/model_artefacts.yaml``
+The files and their commands are declared in ``configs/rebuild/artefacts.yaml``
 (package data ``pacp_configs``): ``tables`` (the shipped λ table, each
 codec-coupled scenario's table built by ``pacp lut --scenario`` from that
 scenario's own cameras) and ``measurements`` (the evaluations in ``results/``,
@@ -26,7 +26,7 @@ from pydantic import BaseModel, Field
 from pacp_codec.schema import STRICT
 
 #: The declarations of the installed (or checked-out) pacp.
-ARTEFACTS = Path(str(files("pacp_configs"))) / "model_artefacts.yaml"
+ARTEFACTS = Path(str(files("pacp_configs"))) / "rebuild" / "artefacts.yaml"
 
 
 class Artefact(BaseModel):
@@ -57,7 +57,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--only", nargs="+", metavar="OUT", help="only the entries writing these files")
     p.add_argument("--list", action="store_true", help="print the entries and their commands, run nothing")
     p.add_argument("--artefacts", default=str(ARTEFACTS), metavar="YAML",
-                   help="the declarations (default: configs/model_artefacts.yaml)")
+                   help="the declarations (default: configs/rebuild/artefacts.yaml)")
     p.add_argument("--root", metavar="DIR", help="where the commands run (default: the repository root)")
 
 
