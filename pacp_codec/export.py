@@ -74,7 +74,7 @@ SCRIPTS = ("standalone_decode.py", "standalone_encode.py")
 #: (their relative imports hold there). Each imports only the standard library, torch, numpy, Pillow and the
 #: others listed (tests/test_export.py checks it); a module a new bitstream format needs is added here.
 STANDALONE_MODULES = ("errors.py", "fileio.py", "bitstream.py", "image.py", "entropy_tables.py", "isolated_coder.py",
-                      "compressai_import.py")
+                      "compressai_import.py", "untrusted.py")
 MODULES_PACKAGE = "pacp_modules"
 #: λ at which reference gains and tables go into entropy_model.npz: this many, log-spaced over the range.
 REFERENCE_LAMBDAS = 3

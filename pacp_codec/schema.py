@@ -27,7 +27,7 @@ from typing import Annotated, TypeVar
 from pydantic import AllowInfNan, BaseModel, ConfigDict, Strict, ValidationError
 
 from .errors import ConfigError
-from .untrusted import excerpt
+from .untrusted import excerpt, key_names
 
 #: Every config section's pydantic settings: unknown keys refused, no conversion, finite numbers.
 STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
@@ -66,7 +66,7 @@ def _walk(model: type[BaseModel] | None, loc: tuple) -> tuple[type[BaseModel] | 
 def _path(loc: tuple) -> str:
     out = ""
     for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+        out += f"[{part}]" if isinstance(part, int) else (f".{key_names([part])}" if out else key_names([part]))
     return out
 
 
@@ -81,11 +81,11 @@ _KINDS = {"int_type": "an integer", "int_parsing": "an integer", "int_from_float
 
 def _unknown(errors: list[dict], model: type[BaseModel] | None, root: str) -> str:
     parent = errors[0]["loc"][:-1]
-    keys = [str(e["loc"][-1]) for e in errors if e["loc"][:-1] == parent]
+    keys = [e["loc"][-1] for e in errors if e["loc"][:-1] == parent]
     node, _ = _walk(model, parent)
     known = f" (known: {', '.join(node.model_fields)})" if node is not None else ""
     where = f"{_path(parent)}: " if parent else ""
-    return f"{where}unknown {'key' if parent else root}(s) {', '.join(keys)}{known}"
+    return f"{where}unknown {'key' if parent else root}(s) {key_names(keys)}{known}"
 
 
 def describe(exc: ValidationError, model: type[BaseModel] | None = None, root: str = "key") -> str:

@@ -47,6 +47,14 @@ def excerpt(value: object, limit: int = EXCERPT_CHARS) -> str:
     return text if len(text) <= limit else f"{text[: limit - 3]}..."
 
 
+def key_names(keys, limit: int = 8) -> str:
+    """Mapping keys read from a file as a message lists them: each itself when it is a short printable name,
+    else its :func:`excerpt`; at most ``limit`` of them, then how many more."""
+    keys = list(keys)
+    shown = [k if isinstance(k, str) and k.isprintable() and 0 < len(k) <= 40 else excerpt(k, 30) for k in keys[:limit]]
+    return ", ".join(shown) + (f" and {len(keys) - limit} more" if len(keys) > limit else "")
+
+
 _REPR = reprlib.Repr()
 _REPR.maxlevel, _REPR.maxlist, _REPR.maxtuple, _REPR.maxdict, _REPR.maxset = 3, 6, 6, 6, 6
 _REPR.maxstring, _REPR.maxlong, _REPR.maxother = 4 * EXCERPT_CHARS, 4 * EXCERPT_CHARS, 4 * EXCERPT_CHARS

@@ -3,6 +3,8 @@ pacp_codec.yamlio.load_yaml with one short line, before anything large is built.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from pacp_optimizer.scenario import load_scenario
@@ -50,3 +52,19 @@ def test_anchors_aliases_and_merge_keys_within_the_bounds_still_load(tmp_path):
     path = tmp_path / "ok.yaml"
     path.write_text("base: &b {x: 1, y: [1, 2]}\nc:\n  <<: *b\n  y: 3\nd: *b\n")
     assert load_yaml(path) == {"base": {"x": 1, "y": [1, 2]}, "c": {"x": 1, "y": 3}, "d": {"x": 1, "y": [1, 2]}}
+
+
+def test_what_the_fuzz_found_in_training_configs(tmp_path):
+    """A key set to null is one not given; an unknown key with a newline in it, a data folder whose name is
+    too long for the file system: one line each."""
+
+    samples = str(Path(__file__).resolve().parents[1] / "samples")
+    path = tmp_path / "c.yaml"
+    path.write_text(f"data: {{train: {samples}, crop: 64}}\nlog:\n  out:\n")
+    assert load_config(path).log.out.endswith("runs/train")
+    for text, message in [(f"data: {{train: {samples}}}\nmodel: {{\"a\\nb\": 1}}\n", "unknown key\\(s\\) 'a\\\\nb'"),
+                          ("data: {train: /" + "x" * 5000 + "}\n", "training data folder '/xxx.*\\.\\.\\. does not exist")]:
+        path.write_text(text)
+        with pytest.raises(ConfigError, match=message) as info:
+            load_config(path)
+        assert "\n" not in str(info.value) and len(str(info.value)) < 300

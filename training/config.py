@@ -38,6 +38,7 @@ from pacp_codec.metrics import MS_SSIM_MIN_SIDE
 from pacp_codec.models import STRIDE, MAEConfig
 from pacp_codec.precision import PRECISION_CHOICES
 from pacp_codec.schema import STRICT, Real, Whole, excerpt, validate
+from pacp_codec.untrusted import key_names
 from pacp_codec.yamlio import load_yaml
 
 Positive = Annotated[Real, Field(gt=0)]
@@ -291,9 +292,14 @@ def _validate(cfg: Settings) -> None:
 
 
 def check_data_folder(path: str, what: str) -> None:
-    p = Path(path)
-    if not p.is_dir():
-        raise ConfigError(f"{what} folder {p} does not exist")
+    """:class:`ConfigError` naming the folder (a short excerpt of a long name) unless ``path`` is one."""
+    try:
+        found = Path(path).is_dir()
+    except OSError:  # a name too long for the file system, say
+        found = False
+    if not found:
+        shown = path if len(path) <= 200 else excerpt(path, 120)
+        raise ConfigError(f"{what} folder {shown} does not exist")
 
 
 SECTIONS = ("model", "data", "optim", "log")
@@ -304,10 +310,11 @@ def _phase_entry(entry) -> dict:
     """One entry of ``phases:`` checked (:class:`PhaseEntry`), as a flat mapping of its keys to converted values."""
     if not isinstance(entry, dict):
         raise ConfigError(f"must be a mapping of keys, got {excerpt(entry)}")
+    entry = {key: value for key, value in entry.items() if value is not None}  # a key set to null is one not given
     known = {"steps", *PHASE_KEYS, *CHANGES}
-    unknown = sorted(map(str, set(entry) - known))
+    unknown = sorted(set(entry) - known, key=str)
     if unknown:
-        raise ConfigError(f"unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+        raise ConfigError(f"unknown key(s) {key_names(unknown)} (known: {', '.join(sorted(known))})")
     nested: dict = {}
     for key, value in entry.items():
         if key in PHASE_KEYS:
@@ -361,7 +368,7 @@ def _read_sections(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     if parent is not None and not isinstance(parent, str):
         raise ConfigError(f"{path}: 'extends' must be the path of another config, got {excerpt(parent)}")
     given = validate(ConfigFile, {k: v for k, v in raw.items() if v is not None}, str(path), root="section")
-    own = {name: getattr(given, name).model_dump(exclude_unset=True) for name in SECTIONS}
+    own = {name: getattr(given, name).model_dump(exclude_unset=True, exclude_none=True) for name in SECTIONS}
     try:
         own["phases"] = None if given.phases is None else _read_phases(given.phases, path.parent)
     except ConfigError as exc:

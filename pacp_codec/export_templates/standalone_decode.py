@@ -29,9 +29,10 @@ from __future__ import annotations
 import argparse
 import hashlib
 import importlib
-import json
 import sys
 import warnings
+import zipfile
+import zlib
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -45,9 +46,14 @@ from pacp_modules import bitstream, entropy_tables  # noqa: E402
 from pacp_modules.errors import PacpError  # noqa: E402
 from pacp_modules.image import save_image, to_uint8  # noqa: E402
 from pacp_modules.isolated_coder import IsolatedEntropyCoder, RansCoder  # noqa: E402
+from pacp_modules.untrusted import excerpt, is_number, read_json  # noqa: E402
 
 #: The export format these scripts read (MANIFEST.json "format").
 EXPORT_FORMAT = "pacp-export/2"
+
+
+#: Most bytes entropy_model.npz may unpack to (the shipped model's are 0.1 MB).
+MAX_ENTROPY_MODEL_BYTES = 64 << 20
 
 
 class Refused(PacpError):
@@ -64,20 +70,39 @@ class EntropyModel:
     built by ``pacp_modules/entropy_tables.py`` as the codec builds them."""
 
     def __init__(self, path: Path) -> None:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {name: npz[name] for name in npz.files}
-        self.channels = int(data["channels"])
-        self.precision = int(data["precision"])
-        self.scale_grid = int(data["scale_grid"])
-        self.streams = int(data["streams"])
-        filters = int(data["filters"])
-        self.quantiles = torch.from_numpy(data["quantiles"])  # (C, 1, 3): lower tail, median, upper tail
-        self.density = ([torch.from_numpy(data[f"matrix{i}"]) for i in range(filters + 1)],
-                        [torch.from_numpy(data[f"bias{i}"]) for i in range(filters + 1)],
-                        [torch.from_numpy(data[f"factor{i}"]) for i in range(filters)])
-        if self.quantiles.shape != (self.channels, 1, 3):
-            raise Refused(f"{path}: quantiles of shape {tuple(self.quantiles.shape)}, expected ({self.channels}, 1, 3)")
+        try:
+            with zipfile.ZipFile(path) as archive:  # the sizes it declares bound what reading it can allocate
+                size = sum(member.file_size for member in archive.infolist())
+            if size > MAX_ENTROPY_MODEL_BYTES:
+                raise Refused(f"{path}: {size:,} bytes of arrays, more than the {MAX_ENTROPY_MODEL_BYTES:,} accepted")
+            with np.load(path, allow_pickle=False) as npz:
+                data = {name: npz[name] for name in npz.files}
+            self.channels, self.precision, self.scale_grid, self.streams, filters = (
+                int(data[key].item()) for key in ("channels", "precision", "scale_grid", "streams", "filters"))
+            self.quantiles = torch.from_numpy(data["quantiles"])  # (C, 1, 3): lower tail, median, upper tail
+            self.density = ([torch.from_numpy(data[f"matrix{i}"]) for i in range(filters + 1)],
+                            [torch.from_numpy(data[f"bias{i}"]) for i in range(filters + 1)],
+                            [torch.from_numpy(data[f"factor{i}"]) for i in range(filters)])
+        except (OSError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError, KeyError, ValueError,
+                TypeError) as exc:  # NotImplementedError: a compression method zipfile does not read
+            raise Refused(f"{path}: not a pacp entropy model ({excerpt(str(exc))})") from None
+        self._check(path)
         self._tables: tuple | None = None  # the last coding scale's tables, as the codec keeps them
+
+    def _check(self, path: Path) -> None:
+        """The arrays' kinds and shapes are those pacp export writes (a factorized density of ``channels``
+        channels, CDFs of at most 16-bit precision), so that building the tables cannot fail on them."""
+        matrices, biases, factors = self.density
+        widths = [1] + [m.shape[1] if m.dim() == 3 else -1 for m in matrices]
+        expected = ([(self.channels, widths[i + 1], widths[i]) for i in range(len(matrices))]
+                    + [(self.channels, widths[i + 1], 1) for i in range(len(biases))]
+                    + [(self.channels, widths[i + 1], 1) for i in range(len(factors))])
+        arrays = [self.quantiles, *matrices, *biases, *factors]
+        if (not (1 <= self.channels <= 4096 and 1 <= self.precision <= 16 and 1 <= self.scale_grid <= 1 << 16
+                 and 1 <= self.streams <= bitstream.MAX_STREAMS and 1 <= len(matrices) <= 16 and widths[-1] == 1)
+                or [tuple(a.shape) for a in arrays] != [(self.channels, 1, 3), *expected]
+                or not all(a.dtype == torch.float32 and bool(torch.isfinite(a).all()) for a in arrays)):
+            raise Refused(f"{path}: not the arrays of a pacp entropy model (sizes, shapes or values)")
 
     def coding_scale(self, gain: torch.Tensor) -> torch.Tensor:
         return entropy_tables.coding_scale(gain, self.scale_grid)
@@ -101,6 +126,18 @@ class EntropyModel:
         return entropy_tables.stream_indexes(self.channels, self.streams, size)
 
 
+def manifest_entry(manifest: dict, folder: Path, keys: tuple):
+    """``manifest[k1][k2]...`` for ``keys`` (the last one the type it must have); :class:`Refused` naming the entry
+    where it is missing or of another type."""
+    *path, kind = keys
+    value = manifest
+    for key in path:
+        value = value.get(key) if isinstance(value, dict) else None
+    if isinstance(value, bool) or not isinstance(value, kind):
+        raise Refused(f"{folder}: MANIFEST.json's {'.'.join(path)} is {excerpt(value)}, expected a {kind.__name__}")
+    return value
+
+
 def sha256(path: Path) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -114,23 +151,30 @@ class Export:
 
     def __init__(self, folder: Path, names: tuple, modules: str = "torchscript") -> None:
         self.folder = folder = Path(folder)
-        try:
-            self.manifest = manifest = json.loads((folder / "MANIFEST.json").read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise Refused(f"{folder}: not a readable pacp export ({exc})") from None
-        if not isinstance(manifest, dict) or manifest.get("format") != EXPORT_FORMAT:
-            raise Refused(f"{folder}: not a {EXPORT_FORMAT} export (format {manifest.get('format') if isinstance(manifest, dict) else None!r})")
-        self.model_id = bytes.fromhex(manifest["model_id"])
-        self.stride = int(manifest["stride"])
-        self.lmbda_range = tuple(bitstream.float32(v) for v in manifest["lmbda_range"])
         if modules not in ("torchscript", "pt2"):
             raise Refused(f"--modules must be torchscript or pt2, got {modules!r}")
-        files = [manifest["entropy_model"]["file"]] + [manifest["modules"][name][modules] for name in names]
+        self.manifest = manifest = read_json(folder / "MANIFEST.json", "pacp export's MANIFEST.json", Refused)
+        if not isinstance(manifest, dict) or manifest.get("format") != EXPORT_FORMAT:
+            got = manifest.get("format") if isinstance(manifest, dict) else manifest
+            raise Refused(f"{folder}: not a {EXPORT_FORMAT} export (format {excerpt(got)})")
+        entry = lambda *keys: manifest_entry(manifest, folder, keys)  # noqa: E731
+        try:
+            self.model_id = bytes.fromhex(entry("model_id", str))
+        except ValueError:
+            raise Refused(f"{folder}: MANIFEST.json's model_id is not hexadecimal") from None
+        self.stride = entry("stride", int)
+        lmbda_range = entry("lmbda_range", list)
+        if self.stride != bitstream.STRIDE or len(lmbda_range) != 2 or not all(is_number(v) and v > 0 for v in lmbda_range):
+            raise Refused(f"{folder}: MANIFEST.json's stride or lmbda_range is not one pacp writes")
+        self.lmbda_range = tuple(bitstream.float32(v) for v in lmbda_range)
+        files = [entry("entropy_model", "file", str)] + [entry("modules", name, modules, str) for name in names]
         for name in files:
             path = folder / name
+            if Path(name).is_absolute() or ".." in Path(name).parts:
+                raise Refused(f"{folder}: MANIFEST.json names {excerpt(name)}, a file outside the export")
             if not path.is_file():
                 raise Refused(f"{path}: missing from the export")
-            if sha256(path) != manifest["files"][name]["sha256"]:
+            if sha256(path) != entry("files", name, "sha256", str):
                 raise Refused(f"{path}: damaged (its SHA-256 differs from MANIFEST.json's)")
         self.entropy = EntropyModel(folder / files[0])
         self.coder = range_coder()
