@@ -71,6 +71,25 @@ def _to_rgb8(img: Image.Image, name: str) -> np.ndarray:
     raise ImageError(f"{name}: image mode {mode!r} is not supported (use RGB, RGBA, greyscale or 16-bit)")
 
 
+def image_size(path: str | os.PathLike) -> tuple[int, int]:
+    """(width, height) of an image file from its header, checked (:func:`check_size`); no pixel is
+    decoded. Raises :class:`ImageError` as :func:`load_image` does for a file it cannot open."""
+    path = Path(path)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as img:
+                size = img.size
+    except FileNotFoundError:
+        raise ImageError(f"{path}: no such image file") from None
+    except Image.DecompressionBombError as exc:
+        raise ImageError(f"{path}: out of bounds (1 to {MAX_SIDE} px a side), refused before decoding ({exc})") from None
+    except _DECODE_ERRORS as exc:
+        raise ImageError(f"{path}: not a readable image ({exc})") from None
+    check_size(*size, str(path))
+    return size
+
+
 def load_image(path: str | os.PathLike) -> np.ndarray:
     """Reads an image file as an (H, W, 3) uint8 RGB array, or raises :class:`ImageError`.
 

@@ -66,13 +66,14 @@ def test_empty_data_folder_is_an_error(tmp_path):
     empty.mkdir()
     (empty / "readme.txt").write_text("no images here")
     cfg = load_config(write_config(tmp_path, data={"train": str(empty)}, log={"out": str(tmp_path / "o")}))
-    with pytest.raises(ConfigError, match="contains no image files"):
+    with pytest.raises(ConfigError, match=r"empty: no usable image \(.*; 1 file\(s\) left out\)$"), \
+            pytest.warns(UserWarning, match="1 file.s. without an image suffix left out: readme.txt"):
         Trainer(cfg)
 
     (empty / "broken.png").write_text("not an image")
     cfg = load_config(write_config(tmp_path, data={"val": str(empty)}, log={"out": str(tmp_path / "o")}))
-    with pytest.raises(ConfigError, match=r"no usable image \(need readable RGB/greyscale images\)$"), \
-            pytest.warns(UserWarning, match="skipping"):
+    with pytest.raises(ConfigError, match=r"no usable image \(need readable RGB/greyscale images; 2 file\(s\) left out\)$"), \
+            pytest.warns(UserWarning, match="skipping .*broken.png: not a readable image"):
         Trainer(cfg)  # an MSE run asks nothing of the validation images' size
     cfg = load_config(write_config(tmp_path, data={"train": str(empty)}, log={"out": str(tmp_path / "o")}))
     with pytest.raises(ConfigError, match="of at least 64 px a side for the crop"), pytest.warns(UserWarning):
@@ -338,8 +339,6 @@ def test_a_revive_phase_revives_the_dead_channels_and_ramps_their_rate_in(tmp_pa
 def test_resume_mid_recipe_continues_exactly(tmp_path, monkeypatch, crash_at):
     """A recipe run killed after a checkpoint and resumed ends as an uninterrupted one: from the checkpoint
     at the end of phase 1 it starts phase 2 (widening), from one inside phase 2 it goes on there."""
-    from pacp_training.data import RandomCrops
-
     phases = [{"steps": 4}, {"steps": 6, "seed": 3, "widen": {"N": 24}}]
 
     def config(out):
@@ -349,19 +348,19 @@ def test_resume_mid_recipe_continues_exactly(tmp_path, monkeypatch, crash_at):
     reference = Trainer(config("a"))
     reference.run()
 
-    draw, calls = RandomCrops.batch, {"n": 0}
+    step, calls = Trainer._train_step, {"n": 0}
 
-    def crash_on(self, size):
+    def crash_on(self, x, lmbda):
         calls["n"] += 1
         if calls["n"] == crash_at:
             raise KeyboardInterrupt
-        return draw(self, size)
+        return step(self, x, lmbda)
 
     crashing = Trainer(config("b"))
-    monkeypatch.setattr(RandomCrops, "batch", crash_on)
+    monkeypatch.setattr(Trainer, "_train_step", crash_on)
     with pytest.raises(KeyboardInterrupt):
         crashing.run()
-    monkeypatch.setattr(RandomCrops, "batch", draw)
+    monkeypatch.setattr(Trainer, "_train_step", step)
 
     checkpoint = str(tmp_path / "b" / CHECKPOINT_NAME)
     resumed = Trainer(config("b"), resume=checkpoint)
@@ -424,7 +423,7 @@ def test_ms_ssim_config_trains_and_validates_on_images_large_enough(tmp_path):
         tmp_path, model=small_model, data={"val": str(val), "crop": 176, "val_crop": 0},
         optim={"distortion": "ms-ssim", "lmbdas": shipped.optim.lmbdas, "max_steps": 40},
         log={"out": str(tmp_path / "run"), "val_every": 20}))
-    with pytest.warns(UserWarning, match="small.png: a side is below the 161 px of the 5 scales of the MS-SSIM"):
+    with pytest.warns(UserWarning, match="small.png: 128x128, a side below the 161 px of the 5 scales of the MS-SSIM"):
         trainer = Trainer(cfg)
     assert len(trainer.val_images) == 1
     before = _fixed_batch_loss(trainer, lmbda=16.64)
@@ -497,16 +496,16 @@ def test_resume_continues_exactly(tmp_path):
     reference.run()
 
     crashing = Trainer(config("b"))
-    draw = crashing.crops.batch
+    step = crashing._train_step
     calls = {"n": 0}
 
-    def crash_on_sixth_batch(size):
+    def crash_on_sixth_batch(x, lmbda):
         calls["n"] += 1
         if calls["n"] == 6:
             raise KeyboardInterrupt
-        return draw(size)
+        return step(x, lmbda)
 
-    crashing.crops.batch = crash_on_sixth_batch
+    crashing._train_step = crash_on_sixth_batch
     with pytest.raises(KeyboardInterrupt):
         crashing.run()
 
@@ -642,20 +641,22 @@ def recorded(trainer: Trainer) -> dict:
 
 @pytest.fixture(scope="module")
 def two_processes(tmp_path_factory):
-    """The recipe on 2 processes (gloo) of batch 4 each, through `pacp train` under torchrun, recorded by
-    tests/ddp_probe.py (what each process trained on, its final weights, process 0's checkpoints)."""
+    """The recipe on 2 processes (gloo) of batch 4 each, through `pacp train` under torchrun, each decoding its
+    share of the crops in a DataLoader worker, recorded by tests/ddp_probe.py (what each process trained on,
+    its final weights, process 0's checkpoints)."""
     tmp = tmp_path_factory.mktemp("ddp")
     cfg = ddp_recipe(tmp, "two", batch=4)
-    proc = torchrun(str(REPO / "tests" / "ddp_probe.py"), str(tmp), "train", "--config", str(cfg), "--threads", "1")
+    proc = torchrun(str(REPO / "tests" / "ddp_probe.py"), str(tmp), "train", "--config", str(cfg), "--threads", "1",
+                    "--workers", "1")
     assert proc.returncode == 0, proc.stderr[-3000:]
     return tmp, [torch.load(tmp / f"rank{r}.pt", weights_only=True) for r in (0, 1)]
 
 
 @pytest.fixture(scope="module")
 def one_process(tmp_path_factory):
-    """The recipe on one process of batch 8 (in this process), recorded."""
+    """The recipe on one process of batch 8 (in this process, the crops cut in it too), recorded."""
     tmp = tmp_path_factory.mktemp("one")
-    trainer = Trainer(load_config(ddp_recipe(tmp, "one", batch=8)))
+    trainer = Trainer(load_config(ddp_recipe(tmp, "one", batch=8)), workers=0)
     record = recorded(trainer)
     trainer.run()
     return record
@@ -765,7 +766,7 @@ def test_every_parameter_of_the_rd_loss_gets_a_gradient_at_every_step(tmp_path, 
     every channel's rate gradient ramped to 0; it reaches no quantile (those are averaged apart)."""
     trainer = Trainer(load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")},
                                                optim={"quantization": quantization})))
-    x, lmbda = trainer._draw_batch(4)
+    x, lmbda = trainer._next_batch()
     for rate_grad in (None, torch.zeros(trainer.cfg.model.M)):
         trainer.model.zero_grad(set_to_none=True)
         out = trainer._forward(x, lmbda, rate_grad)
@@ -775,15 +776,18 @@ def test_every_parameter_of_the_rd_loss_gets_a_gradient_at_every_step(tmp_path, 
 
 
 def test_the_processes_parts_of_a_global_batch_are_one_process_batch(tmp_path):
-    cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")}))
-    one = Trainer(cfg)
-    x, lmbda = one._draw_batch(6)
+    cfg = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")}, optim={"batch_size": 6}))
+    one = Trainer(cfg, workers=0)
+    x, lmbda = one._next_batch()
     parts = []
     for rank in range(3):
-        trainer = Trainer(cfg)
+        trainer = Trainer(cfg, workers=1)
         trainer.world, trainer.rank = 3, rank  # as torchrun's 3 processes would have it, without them
-        parts.append(trainer._draw_batch(2))
-        assert trainer.generator.get_state().equal(one.generator.get_state())
+        trainer.cfg.optim.batch_size = 2
+        trainer._start_batches()
+        parts.append(trainer._next_batch())
+        assert trainer.batches.state().equal(one.batches.state())
+        trainer.batches.close()
     assert torch.equal(torch.cat([p[0] for p in parts]), x) and torch.equal(torch.cat([p[1] for p in parts]), lmbda)
 
 

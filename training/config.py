@@ -47,8 +47,8 @@ Count = Annotated[Whole, Field(gt=0)]
 
 class DataConfig(BaseModel):
     model_config = STRICT
-    train: str = ""  # folder of training images
-    val: str = ""  # folder of validation images ("" = no validation)
+    train: str = ""  # training images: a folder (recursively), an image, a video or a list of images (pacp_training.data)
+    val: str = ""  # validation images, the same kinds of source ("" = no validation)
     crop: Whole = Field(128, gt=0, multiple_of=STRIDE)  # side of the random square training crops
     val_max_images: Whole = 0  # 0 = every validation image
     val_crop: Whole = Field(0, ge=0, multiple_of=STRIDE)  # 0 = whole images; else centre crops of this side
@@ -291,15 +291,16 @@ def _validate(cfg: Settings) -> None:
         )
 
 
-def check_data_folder(path: str, what: str) -> None:
-    """:class:`ConfigError` naming the folder (a short excerpt of a long name) unless ``path`` is one."""
+def check_data_source(path: str, what: str) -> None:
+    """:class:`ConfigError` naming the source (a short excerpt of a long name) unless ``path`` exists: a folder,
+    an image, a video or a list of images (:mod:`pacp_training.data`)."""
     try:
-        found = Path(path).is_dir()
+        found = Path(path).exists()
     except OSError:  # a name too long for the file system, say
         found = False
     if not found:
         shown = path if len(path) <= 200 else excerpt(path, 120)
-        raise ConfigError(f"{what} folder {shown} does not exist")
+        raise ConfigError(f"{what} {shown} does not exist")
 
 
 SECTIONS = ("model", "data", "optim", "log")
@@ -495,9 +496,9 @@ def load_config(path: str | Path, overrides: dict | None = None, phases: str | N
             phase.source = str(path)
             if not phase.data.train:
                 raise ConfigError("data.train (the folder of training images) is required")
-            check_data_folder(phase.data.train, "training data")
+            check_data_source(phase.data.train, "training data")
             if phase.data.val:
-                check_data_folder(phase.data.val, "validation data")
+                check_data_source(phase.data.val, "validation data")
     except ValueError as exc:  # a dataclass's own range checks (MAEConfig)
         raise ConfigError(f"{path}: {exc}") from None
     except ConfigError as exc:

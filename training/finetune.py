@@ -62,15 +62,14 @@ from pacp_codec.update import (
 )
 
 from .config import Phase, Sections, TrainConfig, _validate
-from .data import RandomCrops
-from .frames import read_frames
+from .data import MemoryImages
+from .frames import VIDEO_SUFFIXES, read_frames
 from .train import MODEL_NAME, Trainer
 
 #: What ``pacp finetune`` writes in its folder beside the model, its table and the update.
 SUMMARY_NAME = "finetune.json"
 #: The step limit of a run given only a time budget.
 UNLIMITED_STEPS = 10**9
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg", ".ts")
 
 
 @dataclass
@@ -180,7 +179,7 @@ class FineTuner(Trainer):
         _validate(phase)
         cfg = TrainConfig(model=phase.model, data=phase.data, optim=phase.optim, log=phase.log, source=phase.source,
                           phases=[phase])
-        super().__init__(cfg, init=str(self.base_path), budget_s=s.budget_s)
+        super().__init__(cfg, init=str(self.base_path), budget_s=s.budget_s, workers=0)
         self.provenance = {"base": recorded_path(self.base_path), "base_model_id": model_id(base).hex(),
                            "adapted_sets": self.sets, "update_steps": {"relative": s.relative_step, "small": s.small_step},
                            "frames": source}
@@ -219,8 +218,8 @@ class FineTuner(Trainer):
         return model.requires_grad_(False)
 
     def _load_images(self) -> None:
-        self.train_images = [torch.from_numpy(np.ascontiguousarray(f)).permute(2, 0, 1).contiguous() for f in self.frames]
-        self.crops = RandomCrops(self.train_images, self.cfg.data.crop, self.generator)
+        self.train_images = MemoryImages([torch.from_numpy(np.ascontiguousarray(f)).permute(2, 0, 1).contiguous()
+                                          for f in self.frames])
         self.val_images = []
 
     def save(self) -> None:

@@ -43,12 +43,14 @@ from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
 from pacp_codec.precision import resolve_precision
 
 from .config import Phase, TrainConfig
-from .data import RandomCrops, load_image_tensors
+from .data import Batches, CropPlanner, default_workers, index_images, load_image_tensors
 from .losses import bits_per_pixel, rate_distortion_loss
 from .revive import revive
 from .surgery import widen
 
 CHECKPOINT_NAME = "checkpoint.pt"
+#: What ``--device`` takes: "auto" is a GPU where PyTorch sees one, else the CPU.
+DEVICES = ("auto", "cpu", "cuda")
 _DDP_ARGUMENTS = inspect.signature(DistributedDataParallel.__init__).parameters
 MODEL_NAME = "model.safetensors"
 BEST_MODEL_NAME = "best.safetensors"
@@ -111,7 +113,8 @@ class Trainer:
     """Owns the model, optimisers, random state and the loop; trains a config's phases in order (:meth:`run`)."""
 
     def __init__(self, cfg: TrainConfig, resume: str | None = None, init: str | None = None,
-                 budget_s: float | None = None) -> None:
+                 budget_s: float | None = None, workers: int | None = None, device: str = "auto",
+                 compile: bool = False) -> None:
         """Trains the phases ``cfg.first_phase`` to ``cfg.last_phase`` of ``cfg``.
 
         ``resume``: continue a run from its training checkpoint (the phase, its step and
@@ -119,6 +122,10 @@ class Trainer:
         model file (fine-tuning, e.g. on one roadside camera's frames, or part of a recipe
         continued from a model); its architecture must be the one that phase starts from.
         ``budget_s``: a wall-clock budget for each phase's loop, in seconds (:meth:`_phase_done`).
+        ``workers``: DataLoader processes that decode the crops ahead of the step, per process
+        (None: :func:`~pacp_training.data.default_workers`; 0: in this process). ``device``: "cuda"
+        (this process's GPU, LOCAL_RANK), "cpu", or "auto" (a GPU where there is one). ``compile``:
+        the training pass through :func:`torch.compile`.
         """
         if budget_s is not None and not (math.isfinite(budget_s) and budget_s > 0):
             raise ConfigError(f"the time budget must be a positive number of seconds, got {budget_s!r}")
@@ -138,8 +145,16 @@ class Trainer:
             # its training pass would not go through DistributedDataParallel: gradients never averaged
             raise ConfigError(f"{type(self).__name__} trains in one process only (its training pass bypasses "
                               "DistributedDataParallel)")
+        if device not in DEVICES:
+            raise ConfigError(f"--device must be one of {', '.join(DEVICES)}, got {device!r}")
+        if device == "cuda" and not torch.cuda.is_available():
+            raise ConfigError("--device cuda: PyTorch sees no CUDA GPU here")
+        if workers is not None and workers < 0:
+            raise ConfigError(f"--workers must be 0 or more, got {workers}")
+        self.workers = default_workers(self.world) if workers is None else workers
+        self.compile = compile
         local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-        if torch.cuda.is_available():
+        if device != "cpu" and torch.cuda.is_available():
             if local_rank >= torch.cuda.device_count():
                 raise ConfigError(f"process {self.rank} has local rank {local_rank}, but this machine has "
                                   f"{torch.cuda.device_count()} GPU(s): at most one process per GPU")
@@ -147,6 +162,8 @@ class Trainer:
             torch.cuda.set_device(self.device)
         else:
             self.device = torch.device("cpu")
+        #: Crops and weights in channels-last layout (the layout of the GPU's convolution kernels).
+        self.channels_last = self.device.type == "cuda"
         if self.world > 1 and not dist.is_initialized():
             dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
         #: The model wrapped in DistributedDataParallel (several processes; None in one), made per phase by _wrap.
@@ -155,7 +172,8 @@ class Trainer:
         self.out = Path(cfg.log.out)
         self.phases = cfg.run_phases
         self.writer = None
-        self.train_images, self.val_images = [], []
+        self.train_images, self.val_images = None, []
+        self.batches: Batches | None = None
         self._loaded: dict = {}  # what the images held now were loaded for
         #: Seconds spent in run(): in all, and in the model's forward/backward/optimiser steps.
         self.timing = {"wall_s": 0.0, "model_s": 0.0, "steps": 0}
@@ -182,7 +200,7 @@ class Trainer:
             model = ModulatedAutoencoder(phase.model)
         else:
             model, revived = self._change_model(carried.cpu(), phase, revived)
-        self.model = model.to(self.device)
+        self.model = model.to(self.device, memory_format=torch.channels_last if self.channels_last else None)
         self.model.set_precision(resolve_precision(o.precision, self.device.type))
         main_params, aux_params = self._parameter_groups()
         self.opt = torch.optim.Adam(main_params, lr=o.lr)
@@ -207,8 +225,14 @@ class Trainer:
             raise ConfigError(f"{self._where()}optim.revived_rate_ramp needs --init with a model written by "
                               "`pacp revive` (or --resume of such a run): this run has no revived channels")
         self._wrap()
-        self.snapshot = self._state()
+        #: What the training pass calls: the model, in DistributedDataParallel with several processes,
+        #: compiled (torch.compile) with ``compile``.
+        self.training_pass = self.ddp if self.ddp is not None else self.model
+        if self.compile:
+            self.training_pass = torch.compile(self.training_pass)
         self._load_images()
+        self._start_batches()
+        self.snapshot = self._state()
         self.val_lmbdas = log_spaced(phase.model.lmbda_min, phase.model.lmbda_max, phase.log.val_lmbdas)
         if self.writer is not None:
             self.writer.close()
@@ -227,8 +251,7 @@ class Trainer:
     def _forward(self, x: torch.Tensor, lmbda: torch.Tensor, rate_grad: torch.Tensor | None) -> dict:
         """The training pass of a step: the model's forward in ``optim.quantization`` (through
         DistributedDataParallel with several processes, which averages the gradients in backward)."""
-        model = self.ddp if self.ddp is not None else self.model
-        return model(x, lmbda, self.cfg.optim.quantization, rate_grad=rate_grad)
+        return self.training_pass(x, lmbda, self.cfg.optim.quantization, rate_grad=rate_grad)
 
     def _eval_model(self) -> ModulatedAutoencoder:
         """The model that validation measures and the model files hold: the trained one."""
@@ -239,12 +262,12 @@ class Trainer:
         return f"phase {self.cfg.number}: " if self.recipe.has_phases else ""
 
     def _load_images(self) -> None:
-        """The phase's training and validation images, loaded again only where its data settings changed."""
+        """The phase's training images (an index, :func:`~pacp_training.data.index_images`) and validation
+        images (in memory), made again only where its data settings changed."""
         d, distortion = self.cfg.data, self.cfg.optim.distortion
         if self._loaded.get("train") != (d.train, d.crop):
-            self.train_images = load_image_tensors(d.train, min_side=d.crop)
+            self.train_images = index_images(d.train, min_side=d.crop)
             self._loaded["train"] = (d.train, d.crop)
-        self.crops = RandomCrops(self.train_images, d.crop, self.generator)
         if self._loaded.get("val") != (d.val, d.val_max_images, d.val_crop, distortion):
             self.val_images = []
             if d.val:
@@ -263,7 +286,7 @@ class Trainer:
         hidden stages widened; and the revived channels (else ``revived``)."""
         say = tqdm.write if self.rank == 0 else (lambda _: None)
         if phase.revive is not None:
-            images = load_image_tensors(phase.data.train, min_side=phase.revive.crop)
+            images = index_images(phase.data.train, min_side=phase.revive.crop)
             try:
                 result = revive(model, images, phase.revive)
             except PacpError as exc:
@@ -352,18 +375,28 @@ class Trainer:
         elif self.world > 1:
             dist.barrier()
 
-    def _draw_batch(self, size: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """This process's ``size`` crops and λ of the step's global batch.
+    def _start_batches(self) -> None:
+        """This process's batches of the phase (:class:`~pacp_training.data.Batches`), from the generator.
 
-        The global batch is ``world x size`` samples drawn from the generator shared by all processes
-        (the same on each); process ``rank`` keeps samples ``rank * size`` to ``(rank + 1) * size - 1``.
-        So the processes train on distinct crops, and ``world`` processes of batch ``b`` see the crops and
-        λ of one process of batch ``world x b``, whatever ``world`` (a resume may change it)."""
-        if self.world == 1:
-            return self.crops.batch(size), self._sample_lmbdas(size)
-        part = slice(self.rank * size, (self.rank + 1) * size)
-        x = self.crops.batch(self.world * size, keep=part)
-        return x, self._sample_lmbdas(self.world * size)[part]
+        The global batch is ``world x batch_size`` samples drawn from the generator shared by all processes
+        (the same on each); process ``rank`` keeps samples ``rank * b`` to ``(rank + 1) * b - 1`` and decodes
+        only those images. So the processes train on distinct crops, and ``world`` processes of batch ``b``
+        see the crops and λ of one process of batch ``world x b``, whatever ``world`` (a resume may change it)."""
+        if self.batches is not None:
+            self.batches.close()
+        b, d = self.cfg.optim.batch_size, self.cfg.data
+        planner = CropPlanner(self.train_images, d.crop, self.generator, self._sample_lmbdas)
+        keep = slice(self.rank * b, (self.rank + 1) * b) if self.world > 1 else None
+        self.batches = Batches(planner, self.train_images, self.world * b, keep, self.workers,
+                               pin_memory=self.device.type == "cuda")
+
+    def _next_batch(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The step's crops in [0, 1] and λ, on the device (copied from pinned memory without waiting)."""
+        x, lmbda = self.batches.next()
+        x = x.to(self.device, non_blocking=True).float().div_(255.0)
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return x, lmbda.to(self.device, non_blocking=True)
 
     # ----------------------------------------------------------------- state
     def _gather(self, obj):
@@ -387,7 +420,8 @@ class Trainer:
             "rollbacks": self.rollbacks,
             "loss_ema": self.loss_ema,
             "best": self.best,
-            "generator": self.generator.get_state(),  # the crops and λ: the same on every process
+            # the crops and λ, after the last batch trained on: the same on every process
+            "generator": self.batches.state() if self.batches is not None else self.generator.get_state(),
             "torch_rng": self._gather(torch.get_rng_state()),  # the quantisation noise, per process
             "python_rng": random.getstate(),
             "world_size": self.world,
@@ -549,6 +583,7 @@ class Trainer:
             )
         rollbacks, lr_scale, bad_step = self.rollbacks, self.lr_scale, self.step
         self._restore(self.snapshot)
+        self.batches.restart()  # the batches drawn ahead came from the generator's state before
         self.rollbacks = rollbacks
         self.lr_scale = lr_scale * 0.5
         if self.rank == 0:
@@ -597,6 +632,7 @@ class Trainer:
             if not following:
                 break
             self._begin(following[0], self.model)
+        self.batches.close()
         if self.rank == 0:
             self.writer.close()
         return model_path
@@ -636,8 +672,7 @@ class Trainer:
                        bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}{postfix}]")
         done = self._phase_done(0)
         while not done:
-            x, lmbda = self._draw_batch(o.batch_size)
-            x, lmbda = x.to(self.device), lmbda.to(self.device)
+            x, lmbda = self._next_batch()
             t_model = time.perf_counter()
             metrics = self._train_step(x, lmbda)
             model_s = time.perf_counter() - t_model

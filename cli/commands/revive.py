@@ -39,13 +39,13 @@ def run(args: argparse.Namespace) -> int:
     from pacp_codec.errors import PacpError
     from pacp_codec.schema import validate
     from pacp_training.config import ReviveConfig
-    from pacp_training.data import load_image_tensors
+    from pacp_training.data import index_images
     from pacp_training.revive import revive
 
     torch.set_num_threads(args.threads)
     dead_share = DEAD_CHANNEL_SHARE if args.dead_share is None else args.dead_share
     model, _ = load_model(args.init)
-    images = load_image_tensors(args.data, min_side=args.crop)
+    images = index_images(args.data, min_side=args.crop)
     settings = validate(ReviveConfig, {"dead_share": dead_share, "target_std": args.target_std, "centre": args.centre,
                                        "fit_steps": args.fit_steps, "crops": args.crops, "crop": args.crop, "seed": args.seed})
     try:

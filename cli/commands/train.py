@@ -37,6 +37,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     option("--precision", choices=PRECISION_CHOICES,
            help="arithmetic of the transforms (overrides optim.precision; auto: bf16 where the "
                 "CPU has AMX or AVX512-BF16 or on a GPU, else fp32)")
+    option("--workers", type=int, metavar="N",
+           help="DataLoader processes decoding the crops ahead of each step, per training process (0: in the "
+                "training process; default: the CPUs per training process less one, at most 8)")
+    option("--device", choices=("auto", "cpu", "cuda"), default=None,
+           help="where to train (default auto: this process's GPU where PyTorch sees one, else the CPU)")
+    option("--compile", action="store_true", help="compile the training pass with torch.compile")
     option("--print-config", action="store_true",
            help="print the resolved config (after 'extends' and these overrides) as YAML and exit")
     p.add_argument("--nproc", type=int, metavar="N",
@@ -111,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
             if path and not Path(path).is_file():
                 raise ConfigError(f"{flag} {path}: no such file")
         return launch(args)
-    trainer = Trainer(cfg, resume=args.resume, init=args.init)
+    trainer = Trainer(cfg, resume=args.resume, init=args.init, workers=args.workers, device=args.device or "auto",
+                      compile=args.compile)
     try:
         path = trainer.run()
     finally:

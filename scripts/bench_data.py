@@ -1,0 +1,228 @@
+"""Training data streamed from disk (pacp_training.data): memory, start-up and speed.
+
+    nice -n 10 .venv/bin/python scripts/bench_data.py [--cid22 DIR] [--tmp DIR] [--json OUT.json]
+
+Prints, each figure measured in this run:
+
+1. Peak RSS and the time to the first step of ``pacp train --config configs/smoke.yaml --max-steps 20``
+   (the time of the whole run too) on folders of 150 and 3,000 JPEGs of 512x384 that it cuts from
+   CID22 train under ``--tmp`` (and deletes at the end), in a fresh process each (VmHWM of the
+   training process; the DataLoader workers' own peaks apart), and a straight-line extrapolation of
+   both to 50,000 images.
+2. The index of a 1,000,000-line list of images (the 3,000 JPEGs named over and over): its bytes,
+   the RSS it adds and the time to build it (every line's header read).
+3. Steps per second on CID22 train at the default recipe's last phase (N = 128, M = 160, batch 8 of
+   128x128 crops, fp32, one PyTorch thread) with 0, 1 and 2 workers, against the in-memory path
+   (every image decoded before the first step, crops cut in the training process), two rounds
+   interleaved, each over steps 6 to 30 of its run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+STEPS_PER_S_STEPS = 30
+WARM_STEPS = 5
+
+
+def vm_hwm_mb(pid: str = "self") -> float:
+    """Peak resident set of a process (VmHWM, MB): unlike ru_maxrss, not carried over exec from its parent."""
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmHWM"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def make_jpegs(cid22: Path, out: Path, count: int) -> list[Path]:
+    """``count`` JPEGs of 512x384 (quality 90), random crops (and flips) of CID22's images."""
+    import numpy as np
+    from PIL import Image
+
+    rng = np.random.default_rng(0)
+    sources = sorted(cid22.glob("*.png"))
+    out.mkdir(parents=True, exist_ok=True)
+    cache: dict = {}
+    paths = []
+    for k in range(count):
+        src = sources[k % len(sources)]
+        if src not in cache:
+            cache.clear()
+            cache[src] = np.asarray(Image.open(src).convert("RGB"))
+        img = cache[src]
+        top, left = rng.integers(0, img.shape[0] - 384 + 1), rng.integers(0, img.shape[1] - 512 + 1)
+        crop = img[top : top + 384, left : left + 512]
+        path = out / f"{k:05d}.jpg"
+        Image.fromarray(crop[:, ::-1] if rng.integers(2) else crop).save(path, quality=90)
+        paths.append(path)
+    return paths
+
+
+# ------------------------------------------------------------ one measurement per process
+def driver_first_steps(folder: str, out: str) -> dict:
+    """``pacp train --config configs/smoke.yaml --train-data FOLDER --max-steps 20`` (default workers)."""
+    t0 = time.perf_counter()
+    from pacp_training.config import load_config
+    from pacp_training.train import Trainer
+
+    cfg = load_config(REPO / "configs" / "smoke.yaml", {"data.train": folder, "log.out": out, "optim.max_steps": 20})
+    trainer = Trainer(cfg)
+    times, step = [], trainer._train_step
+    workers_peak = {}
+
+    def timed(x, lmbda):
+        metrics = step(x, lmbda)
+        times.append(time.perf_counter() - t0)
+        it = trainer.batches._iter
+        for w in getattr(it, "_workers", []):  # the workers' peaks, while they live
+            workers_peak[w.pid] = vm_hwm_mb(str(w.pid))
+        return metrics
+
+    trainer._train_step = timed
+    trainer.run()
+    return {"first_step_s": times[0], "total_s": time.perf_counter() - t0, "peak_rss_mb": vm_hwm_mb(),
+            "workers": trainer.workers, "worker_peak_mb": max(workers_peak.values(), default=0.0)}
+
+
+def driver_index(listing: str) -> dict:
+    import warnings
+
+    from pacp_training.data import index_images
+
+    before = vm_hwm_mb()
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # every line must be indexed
+        index = index_images(listing, min_side=64)
+    seconds = time.perf_counter() - t0
+    return {"entries": len(index), "nbytes": index.nbytes, "build_s": seconds, "rss_before_mb": before,
+            "peak_rss_mb": vm_hwm_mb()}
+
+
+def driver_steps(cid22: str, out: str, workers: int | None) -> dict:
+    """Steps per second over steps WARM_STEPS + 1 to STEPS_PER_S_STEPS; ``workers`` None: the in-memory path."""
+    import torch
+
+    torch.set_num_threads(1)
+    from pacp_training.config import load_config
+    from pacp_training.data import MemoryImages
+    from pacp_training.train import Trainer
+
+    class InMemory(Trainer):
+        """Every image decoded before the first step; crops cut in the training process."""
+
+        def _load_images(self) -> None:
+            super()._load_images()
+            index = self.train_images
+            if not isinstance(index, MemoryImages):
+                self.train_images = MemoryImages([torch.from_numpy(index.read(i)).permute(2, 0, 1).contiguous()
+                                                  for i in range(len(index))])
+
+    overrides = {"data.train": cid22, "data.val": "", "log.out": out, "optim.max_steps": STEPS_PER_S_STEPS,
+                 "optim.warmup_steps": 0}
+    cfg = load_config(REPO / "configs" / "default.yaml", overrides, phases="27")
+    trainer = InMemory(cfg, workers=0) if workers is None else Trainer(cfg, workers=workers)
+    ends, step = [], trainer._train_step
+
+    def timed(x, lmbda):
+        metrics = step(x, lmbda)
+        ends.append(time.perf_counter())
+        return metrics
+
+    trainer._train_step = timed
+    trainer.run()
+    return {"steps_per_s": (len(ends) - WARM_STEPS - 1) / (ends[-1] - ends[WARM_STEPS]),
+            "model_share": trainer.timing["model_s"] / trainer.timing["wall_s"]}
+
+
+def measure(kind: str, *args) -> dict:
+    """One driver in a fresh process (OMP_NUM_THREADS=1), its JSON result."""
+    proc = subprocess.run([sys.executable, __file__, "--driver", kind, *map(str, args)], capture_output=True, text=True,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=1800)
+    if proc.returncode != 0:
+        raise SystemExit(f"{kind} {args}: failed\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--cid22", default=str(REPO.parent / "shared" / "data" / "cid22" / "train"))
+    p.add_argument("--tmp", default="/tmp/pacp_bench_data")
+    p.add_argument("--json", help="write the figures here too")
+    p.add_argument("--driver", nargs="+", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.driver:
+        kind, *rest = args.driver
+        drivers = {"first": driver_first_steps, "index": driver_index, "steps": driver_steps}
+        if kind == "steps":
+            rest[2] = None if rest[2] == "memory" else int(rest[2])
+        print(json.dumps(drivers[kind](*rest)))
+        return
+    tmp = Path(args.tmp)
+    if tmp.exists():
+        raise SystemExit(f"{tmp} exists: give another --tmp (this script deletes it at the end)")
+    results: dict = {"cpus": os.cpu_count(), "shared_machine_load": os.getloadavg()}
+    try:
+        t0 = time.perf_counter()
+        paths = make_jpegs(Path(args.cid22), tmp / "3000", 3000)
+        (tmp / "150").mkdir()
+        for path in paths[:150]:
+            os.link(path, tmp / "150" / path.name)
+        print(f"3,000 JPEGs of 512x384 from {args.cid22} in {time.perf_counter() - t0:.1f} s")
+
+        print("\n1. pacp train --config configs/smoke.yaml --max-steps 20 --train-data FOLDER (default workers)")
+        first = {n: measure("first", tmp / str(n), tmp / f"run{n}") for n in (150, 3000)}
+        for n, r in first.items():
+            print(f"  {n:6,d} images: peak RSS {r['peak_rss_mb']:7.1f} MB (each of {r['workers']} worker(s) "
+                  f"{r['worker_peak_mb']:.1f} MB), first step at {r['first_step_s']:5.2f} s, 20 steps {r['total_s']:5.2f} s")
+        slope_rss = (first[3000]["peak_rss_mb"] - first[150]["peak_rss_mb"]) / 2850
+        slope_first = (first[3000]["first_step_s"] - first[150]["first_step_s"]) / 2850
+        first["50000_extrapolated"] = {"peak_rss_mb": first[3000]["peak_rss_mb"] + slope_rss * 47000,
+                                       "first_step_s": first[3000]["first_step_s"] + slope_first * 47000}
+        e = first["50000_extrapolated"]
+        print(f"  50,000 images (straight line through the two): peak RSS {e['peak_rss_mb']:.1f} MB, "
+              f"first step at {e['first_step_s']:.2f} s")
+        print(f"  3,000 - 150: {first[3000]['peak_rss_mb'] - first[150]['peak_rss_mb']:+.1f} MB, "
+              f"{first[3000]['total_s'] - first[150]['total_s']:+.2f} s for the 20 steps")
+        results["first_steps"] = first
+
+        print("\n2. The index of a 1,000,000-line list (the 3,000 JPEGs named over and over)")
+        listing = tmp / "3000" / "million.txt"
+        with open(listing, "w") as f:
+            for k in range(1_000_000):
+                f.write(f"{k % 3000:05d}.jpg\n")
+        r = measure("index", listing)
+        print(f"  {r['entries']:,d} entries: {r['nbytes'] / 1e6:.1f} MB of arrays, RSS {r['rss_before_mb']:.1f} -> "
+              f"{r['peak_rss_mb']:.1f} MB at its peak, built in {r['build_s']:.1f} s "
+              f"({r['build_s'] / r['entries'] * 1e6:.0f} µs a line: the header read)")
+        results["index_1m"] = r
+
+        print(f"\n3. Steps per second on CID22 train, default recipe's phase 27 (N = 128, batch 8 of 128x128, fp32, "
+              f"1 thread), steps {WARM_STEPS + 1} to {STEPS_PER_S_STEPS}")
+        arms = ["memory", 0, 1, 2]
+        rounds = {str(a): [] for a in arms}
+        for _ in range(2):
+            for arm in arms:
+                rounds[str(arm)].append(measure("steps", args.cid22, tmp / f"steps-{arm}", arm)["steps_per_s"])
+        base = sum(rounds["memory"]) / 2
+        for arm in arms:
+            mean = sum(rounds[str(arm)]) / 2
+            name = "in memory" if arm == "memory" else f"{arm} worker(s)"
+            print(f"  {name:12s}: {mean:.3f} steps/s ({', '.join(f'{v:.3f}' for v in rounds[str(arm)])}), "
+                  f"{mean / base:.3f}x the in-memory path")
+        results["steps_per_s"] = rounds
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
