@@ -780,10 +780,10 @@ def test_the_processes_parts_of_a_global_batch_are_one_process_batch(tmp_path):
     one = Trainer(cfg, workers=0)
     x, lmbda = one._next_batch()
     parts = []
+    per_process = load_config(write_config(tmp_path, log={"out": str(tmp_path / "run")}, optim={"batch_size": 2}))
     for rank in range(3):
-        trainer = Trainer(cfg, workers=1)
+        trainer = Trainer(per_process, workers=1)
         trainer.world, trainer.rank = 3, rank  # as torchrun's 3 processes would have it, without them
-        trainer.cfg.optim.batch_size = 2
         trainer._start_batches()
         parts.append(trainer._next_batch())
         assert trainer.batches.state().equal(one.batches.state())

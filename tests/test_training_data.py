@@ -17,6 +17,7 @@ from PIL import Image
 
 from pacp_codec.errors import ConfigError
 from pacp_codec.image import load_image
+from pacp_training import data
 from pacp_training.config import load_config
 from pacp_training.data import MAX_NAMED, Batches, CropPlanner, CropReader, Plan, index_images, load_image_tensors
 from pacp_training.frames import read_frames
@@ -115,7 +116,7 @@ def test_scale_augmentation_down_scales_before_cropping(sources):
         assert torch.equal(x[b], patch.flip(-1) if flip else patch)
 
 
-def test_bad_files_are_skipped_by_name_and_counted(tmp_path, capsys):
+def test_bad_files_are_skipped_by_name_and_counted(tmp_path, capsys, monkeypatch):
     folder = tmp_path / "data"
     write_png(folder / "good.png", 96, 96, seed=0)
     write_png(folder / "sub" / "small.png", 32, 48, seed=1)
@@ -130,6 +131,13 @@ def test_bad_files_are_skipped_by_name_and_counted(tmp_path, capsys):
     assert f"skipping {folder / 'sub/small.png'}: 32x48, a side below the 64 px of the crop" in messages
     assert f"skipping {folder / 'missing.png'}: no such image file" in messages
     assert f"{folder}: 2 file(s) without an image suffix left out: list.txt, notes.txt" in messages
+
+    with pytest.warns(UserWarning) as again:  # headers read by 2 processes, 2 files a task: the same
+        monkeypatch.setattr(data, "PROBE_CHUNK", 2)
+        parallel = index_images([folder, folder / "list.txt"], min_side=64, processes=2)
+    assert [str(w.message) for w in again] == messages
+    assert all(np.array_equal(getattr(parallel, k), getattr(index, k))
+               for k in ("source", "offsets", "names", "frames", "heights", "widths"))
 
     many = tmp_path / "many"
     write_png(many / "ok.png", 64, 64, seed=2)
@@ -254,6 +262,7 @@ def test_channels_last_computes_what_the_default_layout_does(tmp_path, sources):
 #: as the validation set is.
 PEAK_RSS = """
 import sys
+from pacp_training import data
 from pacp_training.config import load_config
 from pacp_training.data import load_image_tensors
 from pacp_training.train import Trainer
@@ -287,3 +296,29 @@ def test_memory_does_not_grow_with_the_number_of_images(tmp_path):
         peaks[n, what] = float(proc.stdout.split()[-1])
     assert abs(peaks[120, "train"] - peaks[12, "train"]) < 25, peaks
     assert peaks[120, "all"] - peaks[12, "all"] > 60, peaks  # the measure sees images held in memory
+
+
+def test_several_sources_in_a_config_and_on_the_command_line(tmp_path, sources, capsys):
+    """data.train may list sources, each resolved against the config's folder; --train-data takes several."""
+    from pacp_cli.main import main
+
+    tree, listing, video = sources
+    cfg_path = write_config(tmp_path, ["tree", "lists/train.txt"], log={"out": str(tmp_path / "run")},
+                            data={"scale_min": 0.5}, optim={"rate_ramp": [2, 6], "max_steps": 8})
+    cfg = load_config(cfg_path)
+    assert cfg.data.train == [str(tree), str(listing)]
+    trainer = Trainer(cfg, workers=0)
+    assert len(trainer.train_images) == 6 and trainer.batches.planner.scale_min == 0.5
+    shares = []
+    for step in (0, 2, 4, 6):
+        trainer.step = step
+        shares.append(None if trainer._rate_grad() is None else trainer._rate_grad().unique().tolist())
+    assert shares == [[0.0], [0.0], [0.5], None]  # every channel's rate gradient ramped in over [2, 6]
+    assert main(["train", "--config", str(cfg_path), "--train-data", str(video), str(listing), "--print-config"]) == 0
+    printed = yaml.safe_load(capsys.readouterr().out)
+    assert printed["data"]["train"] == [str(video), str(listing)] and printed["data"]["scale_min"] == 0.5
+    from pacp_cli.commands.train import worker_arguments
+    from pacp_cli.main import build_parser
+
+    args = build_parser().parse_args(["train", "--config", "c.yaml", "--train-data", "a", "b", "--workers", "2", "--nproc", "2"])
+    assert worker_arguments(args) == ["--config", "c.yaml", "--train-data", "a", "b", "--workers", "2"]

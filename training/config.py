@@ -47,11 +47,16 @@ Count = Annotated[Whole, Field(gt=0)]
 
 class DataConfig(BaseModel):
     model_config = STRICT
-    train: str = ""  # training images: a folder (recursively), an image, a video or a list of images (pacp_training.data)
-    val: str = ""  # validation images, the same kinds of source ("" = no validation)
+    # training images: a folder (recursively), an image, a video or a list of images (pacp_training.data),
+    # or a list of such sources
+    train: str | list[str] = ""
+    val: str | list[str] = ""  # validation images, the same kinds of source ("" = no validation)
     crop: Whole = Field(128, gt=0, multiple_of=STRIDE)  # side of the random square training crops
     val_max_images: Whole = 0  # 0 = every validation image
     val_crop: Whole = Field(0, ge=0, multiple_of=STRIDE)  # 0 = whole images; else centre crops of this side
+    # scale augmentation: each crop is cut from its image down-scaled by a factor log-uniform in
+    # [scale_min, 1] (and at least what keeps the crop inside it); 1 = none (pacp_training.data.CropPlanner)
+    scale_min: Real = Field(1.0, gt=0, le=1)
 
 
 class OptimConfig(BaseModel):
@@ -67,6 +72,9 @@ class OptimConfig(BaseModel):
     # [start, end] steps: the rate's gradient into revived latent channels (a phase's `revive`, or
     # --init from `pacp revive`) is off before start and ramps to full at end (Trainer._rate_grad)
     revived_rate_ramp: list[Real] = []
+    # [start, end] steps: the same ramp for every latent channel, so that the distortion alone shapes them
+    # all before the rate can take their bits away (a from-scratch run: configs/gpu_scratch.yaml)
+    rate_ramp: list[Real] = []
     clip_grad: Positive = 1.0
     distortion: Literal["mse", "ms-ssim"] = "mse"  # "mse": R + λ·255²·MSE; "ms-ssim": R + λ·(1 - MS-SSIM)
     lmbdas: list[Positive] = Field([0.0018, 0.0035, 0.0067, 0.013, 0.025, 0.0483], min_length=1)
@@ -81,10 +89,11 @@ class OptimConfig(BaseModel):
     def _steps(self) -> OptimConfig:
         if not 0 <= self.warmup_steps < self.max_steps:
             raise ValueError(f"warmup_steps must be >= 0 and less than max_steps ({self.max_steps}), got {self.warmup_steps}")
-        ramp = self.revived_rate_ramp
-        if ramp and not (len(ramp) == 2 and all(v == int(v) for v in ramp) and 0 <= ramp[0] < ramp[1] <= self.max_steps):
-            raise ValueError(f"revived_rate_ramp must be [] or two whole steps [start, end] with "
-                             f"0 <= start < end <= max_steps ({self.max_steps}), got {excerpt(ramp)}")
+        for name in ("revived_rate_ramp", "rate_ramp"):
+            ramp = getattr(self, name)
+            if ramp and not (len(ramp) == 2 and all(v == int(v) for v in ramp) and 0 <= ramp[0] < ramp[1] <= self.max_steps):
+                raise ValueError(f"{name} must be [] or two whole steps [start, end] with "
+                                 f"0 <= start < end <= max_steps ({self.max_steps}), got {excerpt(ramp)}")
         return self
 
 
@@ -307,6 +316,13 @@ SECTIONS = ("model", "data", "optim", "log")
 DATA_PATH_KEYS = ("train", "val")
 
 
+def _resolved(sources: str | list[str], folder: Path) -> str | list[str]:
+    """A data key's source (or each of its sources) resolved against ``folder`` where relative."""
+    if isinstance(sources, list):
+        return [_resolved(source, folder) for source in sources]
+    return sources if not sources or Path(sources).is_absolute() else str((folder / sources).resolve())
+
+
 def _phase_entry(entry) -> dict:
     """One entry of ``phases:`` checked (:class:`PhaseEntry`), as a flat mapping of its keys to converted values."""
     if not isinstance(entry, dict):
@@ -341,8 +357,8 @@ def _read_phases(phases, folder: Path) -> list[dict]:
         except ConfigError as exc:
             raise ConfigError(f"phase {number}: {exc}") from None
         for key in DATA_PATH_KEYS:
-            if entry.get(key) and not Path(entry[key]).is_absolute():
-                entry[key] = str((folder / entry[key]).resolve())
+            if key in entry:
+                entry[key] = _resolved(entry[key], folder)
         entries.append(entry)
     return entries
 
@@ -375,9 +391,8 @@ def _read_sections(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
     for key in DATA_PATH_KEYS:
-        value = own["data"].get(key)
-        if value and not Path(value).is_absolute():
-            own["data"][key] = str((path.parent / value).resolve())
+        if key in own["data"]:
+            own["data"][key] = _resolved(own["data"][key], path.parent)
     if parent is None:
         return own
     merged = _read_sections(path.parent / parent, chain + (resolved,))
@@ -409,8 +424,8 @@ def _apply_overrides(sections: dict, overrides: dict, selected: range) -> None:
         if value is None:
             continue
         section, name = key.split(".")
-        if section == "data" and name in DATA_PATH_KEYS and value:
-            value = str(Path(value).resolve())  # a command-line path is relative to the working directory
+        if section == "data" and name in DATA_PATH_KEYS:
+            value = _resolved(value, Path.cwd())  # a command-line path is relative to the working directory
         if phases is not None and key == "optim.max_steps":
             for number in selected:
                 phases[number - 1]["steps"] = value
@@ -495,10 +510,11 @@ def load_config(path: str | Path, overrides: dict | None = None, phases: str | N
         for phase in run:
             phase.source = str(path)
             if not phase.data.train:
-                raise ConfigError("data.train (the folder of training images) is required")
-            check_data_source(phase.data.train, "training data")
-            if phase.data.val:
-                check_data_source(phase.data.val, "validation data")
+                raise ConfigError("data.train (the training images) is required")
+            for key, what in (("train", "training data"), ("val", "validation data")):
+                sources = getattr(phase.data, key)
+                for source in sources if isinstance(sources, list) else [sources] if sources else []:
+                    check_data_source(source, what)
     except ValueError as exc:  # a dataclass's own range checks (MAEConfig)
         raise ConfigError(f"{path}: {exc}") from None
     except ConfigError as exc:

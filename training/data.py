@@ -25,7 +25,9 @@ that crop, by the next image of the index that decodes, the same whatever the wo
 
 from __future__ import annotations
 
+import contextlib
 import math
+import multiprocessing
 import os
 import warnings
 from array import array
@@ -44,6 +46,8 @@ from .frames import VIDEO_SUFFIXES, read_frame, video_frames
 
 #: Skipped files named one by one in the warnings; the rest are counted.
 MAX_NAMED = 20
+#: Files whose headers one task of the probing processes reads (:func:`index_images`).
+PROBE_CHUNK = 1024
 
 
 def default_workers(processes: int = 1) -> int:
@@ -133,9 +137,10 @@ class _IndexBuilder:
             column.append(value)
 
     def index(self) -> ImageIndex:
-        arrays = [np.frombuffer(a, dtype=np.int32).copy() for a in (self.source, self.frames, self.heights, self.widths)]
-        return ImageIndex(self.roots, arrays[0], np.frombuffer(self.offsets, dtype=np.int64).copy(),
-                          np.frombuffer(bytes(self.names), dtype=np.uint8).copy(), arrays[1], arrays[2], arrays[3])
+        """The index, its arrays views of the builder's buffers (no copy: those cannot grow while viewed)."""
+        arrays = [np.frombuffer(a, dtype=np.int32) for a in (self.source, self.frames, self.heights, self.widths)]
+        return ImageIndex(self.roots, arrays[0], np.frombuffer(self.offsets, dtype=np.int64),
+                          np.frombuffer(self.names, dtype=np.uint8), arrays[1], arrays[2], arrays[3])
 
 
 def _folder_files(folder: Path, ignored: list[str]) -> Iterator[str]:
@@ -177,10 +182,34 @@ def _checked(path: Path, read: Callable, min_side: int, why: str, skipped: list[
     return info
 
 
+def _probe(task: tuple) -> list:
+    """For each of ``names`` under ``root``: (name, (width, height)) where it is usable, else (name, why not)."""
+    root, names, min_side, why = task
+    out = []
+    for name in names:
+        skipped: list[str] = []
+        info = _checked(Path(root) / name, image_size, min_side, why, skipped)
+        out.append((name, info if info else skipped[0]))
+    return out
+
+
+def _tasks(root: str, names: Iterator[str], min_side: int, why: str) -> Iterator[tuple]:
+    """``names`` in chunks of :data:`PROBE_CHUNK`, as tasks of :func:`_probe`."""
+    chunk = []
+    for name in names:
+        chunk.append(name)
+        if len(chunk) == PROBE_CHUNK:
+            yield root, chunk, min_side, why
+            chunk = []
+    if chunk:
+        yield root, chunk, min_side, why
+
+
 def _add_source(builder: _IndexBuilder, source: Path, min_side: int, why: str, skipped: list[str],
-                ignored: list[str]) -> None:
-    """Adds the usable images of one source (``min_side`` px a side at least, for ``why``); the files
-    left out go to ``skipped`` (why, by name) and ``ignored`` (a folder's files that are not images)."""
+                ignored: list[str], pool=None) -> None:
+    """Adds the usable images of one source (``min_side`` px a side at least, for ``why``), their headers
+    read by ``pool`` (a multiprocessing pool; None: here); the files left out go to ``skipped`` (why, by
+    name) and ``ignored`` (a folder's files that are not images)."""
     root = len(builder.roots)
     builder.roots.append(str(source if source.is_dir() else source.parent))
     if source.is_dir():
@@ -194,31 +223,44 @@ def _add_source(builder: _IndexBuilder, source: Path, min_side: int, why: str, s
         names = iter([source.name])
     else:
         names = _list_lines(source)
-    for name in names:
-        info = _checked(Path(builder.roots[root]) / name, image_size, min_side, why, skipped)
-        if info:
-            builder.add(root, name, -1, info[1], info[0])
+    tasks = _tasks(builder.roots[root], names, min_side, why)
+    for results in (pool.imap(_probe, tasks) if pool is not None else map(_probe, tasks)):
+        for name, info in results:
+            if isinstance(info, str):
+                skipped.append(info)
+            else:
+                builder.add(root, name, -1, info[1], info[0])
 
 
 def index_images(sources: str | Path | list, min_side: int = 0, why: str = "the crop",
-                 what: str = "training data") -> ImageIndex:
+                 what: str = "training data", processes: int = 0) -> ImageIndex:
     """The usable images of ``sources`` (see the module's docstring): readable, ``min_side`` px a side or
-    more (what needs it: ``why``). Left-out files are warned about (the first :data:`MAX_NAMED` by name,
-    then a count); a missing source or one left with no usable image is a :class:`ConfigError`."""
+    more (what needs it: ``why``), their headers read by ``processes`` forked processes (0: in this one;
+    the same index either way). Left-out files are warned about (the first :data:`MAX_NAMED` by name, then
+    a count); a missing source or one left with no usable image is a :class:`ConfigError`."""
     sources = [sources] if isinstance(sources, (str, Path)) else list(sources)
-    builder = _IndexBuilder()
     for source in map(Path, sources):
         if not source.exists():
             raise ConfigError(f"{what} {source} does not exist")
-        skipped, ignored = [], []
-        before = len(builder.frames)
-        _add_source(builder, source, min_side, why, skipped, ignored)
-        _warn_left_out(source, skipped, ignored)
-        if len(builder.frames) == before:
-            size = f" of at least {min_side} px a side for {why}" if min_side else ""
-            raise ConfigError(f"{what} {source}: no usable image (need readable RGB/greyscale images{size}; "
-                              f"{len(skipped) + len(ignored)} file(s) left out)")
+    builder = _IndexBuilder()
+    parallel = processes > 0 and hasattr(os, "fork")
+    with (multiprocessing.get_context("fork").Pool(processes) if parallel else contextlib.nullcontext()) as pool:
+        for source in map(Path, sources):
+            _index_source(builder, source, min_side, why, what, pool)
     return builder.index()
+
+
+def _index_source(builder: _IndexBuilder, source: Path, min_side: int, why: str, what: str, pool) -> None:
+    """Adds one source's usable images to ``builder`` (:func:`_add_source`), warns about those left out,
+    and refuses a source left with none."""
+    skipped, ignored = [], []
+    before = len(builder.frames)
+    _add_source(builder, source, min_side, why, skipped, ignored, pool)
+    _warn_left_out(source, skipped, ignored)
+    if len(builder.frames) == before:
+        size = f" of at least {min_side} px a side for {why}" if min_side else ""
+        raise ConfigError(f"{what} {source}: no usable image (need readable RGB/greyscale images{size}; "
+                          f"{len(skipped) + len(ignored)} file(s) left out)")
 
 
 def _warn_left_out(source: Path, skipped: list[str], ignored: list[str]) -> None:

@@ -266,7 +266,7 @@ class Trainer:
         images (in memory), made again only where its data settings changed."""
         d, distortion = self.cfg.data, self.cfg.optim.distortion
         if self._loaded.get("train") != (d.train, d.crop):
-            self.train_images = index_images(d.train, min_side=d.crop)
+            self.train_images = index_images(d.train, min_side=d.crop, processes=self.workers)
             self._loaded["train"] = (d.train, d.crop)
         if self._loaded.get("val") != (d.val, d.val_max_images, d.val_crop, distortion):
             self.val_images = []
@@ -385,7 +385,7 @@ class Trainer:
         if self.batches is not None:
             self.batches.close()
         b, d = self.cfg.optim.batch_size, self.cfg.data
-        planner = CropPlanner(self.train_images, d.crop, self.generator, self._sample_lmbdas)
+        planner = CropPlanner(self.train_images, d.crop, self.generator, self._sample_lmbdas, d.scale_min)
         keep = slice(self.rank * b, (self.rank + 1) * b) if self.world > 1 else None
         self.batches = Batches(planner, self.train_images, self.world * b, keep, self.workers,
                                pin_memory=self.device.type == "cuda")
@@ -514,21 +514,24 @@ class Trainer:
         return o.lr * ramp * (o.lr_gamma**passed) * self.lr_scale
 
     def _rate_grad(self) -> torch.Tensor | None:
-        """Per latent channel, the share of the rate's gradient that reaches the transforms
-        (``optim.revived_rate_ramp`` = [start, end]): 0 for the revived channels before
-        ``start``, rising linearly to 1 at ``end``; 1 for every other channel. None once
-        it is 1 everywhere. A revived channel starts with zero weights into the decoder
-        (:func:`~pacp_training.surgery.revive_latents`), so at first it only costs bits;
-        with the full rate gradient, training can take those bits away before the decoder
-        has learned to use it. The ramp lets the distortion alone shape it first. The
-        loss's value is the true rate throughout."""
-        ramp = self.cfg.optim.revived_rate_ramp
-        if not ramp or self.step >= ramp[1]:
+        """Per latent channel, the share of the rate's gradient that reaches the transforms: with
+        ``optim.revived_rate_ramp`` = [start, end], 0 for the revived channels before ``start``, rising
+        linearly to 1 at ``end``; with ``optim.rate_ramp``, the same for every channel; the product of
+        the two, 1 without either. None once it is 1 everywhere. A revived channel starts with zero
+        weights into the decoder (:func:`~pacp_training.surgery.revive_latents`), so at first it only
+        costs bits; with the full rate gradient, training can take those bits away before the decoder
+        has learned to use it. A ramp lets the distortion alone shape it first, and ``rate_ramp`` does
+        that for every channel of a fresh model. The loss's value is the true rate throughout."""
+        o = self.cfg.optim
+        if not any(ramp and self.step < ramp[1] for ramp in (o.revived_rate_ramp, o.rate_ramp)):
             return None
-        share = min(1.0, max(0.0, (self.step - ramp[0]) / (ramp[1] - ramp[0])))
-        weights = torch.ones(self.cfg.model.M, device=self.device)
-        weights[self.revived_channels] = share
+        weights = torch.full((self.cfg.model.M,), self._ramp_share(o.rate_ramp), device=self.device)
+        weights[self.revived_channels] *= self._ramp_share(o.revived_rate_ramp)
         return weights
+
+    def _ramp_share(self, ramp: list) -> float:
+        """0 before ``ramp``'s start, 1 from its end (and without one), linear between."""
+        return min(1.0, max(0.0, (self.step - ramp[0]) / (ramp[1] - ramp[0]))) if ramp else 1.0
 
     def _sample_lmbdas(self, n: int) -> torch.Tensor:
         o = self.cfg.optim

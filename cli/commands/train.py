@@ -25,8 +25,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                 "A: to the last, :B from the first), e.g. 27, or 18:20")
     option("--max-steps", type=int,
            help="steps of each phase run (overrides optim.max_steps, or each selected phase's steps)")
-    option("--train-data", help="folder of training images (overrides data.train)")
-    option("--val-data", help="folder of validation images (overrides data.val)")
+    option("--train-data", nargs="+", metavar="SOURCE",
+           help="training images (overrides data.train): folders (read recursively), image files, videos or "
+                "lists of images (one path a line, relative to the list), one or several")
+    option("--val-data", nargs="+", metavar="SOURCE", help="validation images, the same kinds (overrides data.val)")
     option("--resume", metavar="CKPT",
            help="continue from a training checkpoint (OUT/checkpoint.pt), in the phase and at the step it saved "
                 "(also with another number of processes)")
@@ -59,7 +61,8 @@ def worker_arguments(args: argparse.Namespace) -> list[str]:
         value = getattr(args, action.dest)
         if value is None or value is False:
             continue
-        argv += [action.option_strings[-1]] + ([] if value is True else [str(value)])
+        argv += [action.option_strings[-1]] + ([] if value is True else list(map(str, value))
+                                              if isinstance(value, list) else [str(value)])
     return argv
 
 
@@ -87,6 +90,11 @@ def launch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sources(given: list[str] | None) -> str | list[str] | None:
+    """``--train-data``/``--val-data``: one source as the config gives one, several as a list."""
+    return given[0] if given and len(given) == 1 else given
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -104,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
         args.config,
         {
             "log.out": args.out, "optim.max_steps": args.max_steps,
-            "data.train": args.train_data, "data.val": args.val_data,
+            "data.train": _sources(args.train_data), "data.val": _sources(args.val_data),
             "optim.precision": args.precision,
         },
         phases=args.phases,
