@@ -14,7 +14,8 @@ Prints, each figure measured in this run:
 3. Steps per second on CID22 train at the default recipe's last phase (N = 128, M = 160, batch 8 of
    128x128 crops, fp32, one PyTorch thread) with 0, 1 and 2 workers, against the in-memory path
    (every image decoded before the first step, crops cut in the training process), two rounds
-   interleaved, each over steps 6 to 30 of its run.
+   interleaved (--rounds, default 3; the median of each), each over steps 41 to 80 of its run (--warm,
+   --steps: by step 40 the workers' cache holds most of CID22); 1 worker without its cache too.
 """
 
 from __future__ import annotations
@@ -23,14 +24,13 @@ import argparse
 import json
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-STEPS_PER_S_STEPS = 30
-WARM_STEPS = 5
 
 
 def vm_hwm_mb(pid: str = "self") -> float:
@@ -106,8 +106,10 @@ def driver_index(listing: str) -> dict:
             "peak_rss_mb": vm_hwm_mb()}
 
 
-def driver_steps(cid22: str, out: str, workers: int | None) -> dict:
-    """Steps per second over steps WARM_STEPS + 1 to STEPS_PER_S_STEPS; ``workers`` None: the in-memory path."""
+def driver_steps(cid22: str, out: str, arm: str, steps: str, warm: str) -> dict:
+    """Steps per second over steps ``warm`` + 1 to ``steps``; ``arm``: "memory" (the in-memory path), else the
+    workers, with the default cache of decoded images, or without one ("1-nocache")."""
+    steps, warm = int(steps), int(warm)
     import torch
 
     torch.set_num_threads(1)
@@ -125,10 +127,14 @@ def driver_steps(cid22: str, out: str, workers: int | None) -> dict:
                 self.train_images = MemoryImages([torch.from_numpy(index.read(i)).permute(2, 0, 1).contiguous()
                                                   for i in range(len(index))])
 
-    overrides = {"data.train": cid22, "data.val": "", "log.out": out, "optim.max_steps": STEPS_PER_S_STEPS,
+    overrides = {"data.train": cid22, "data.val": "", "log.out": out, "optim.max_steps": steps,
                  "optim.warmup_steps": 0}
     cfg = load_config(REPO / "configs" / "default.yaml", overrides, phases="27")
-    trainer = InMemory(cfg, workers=0) if workers is None else Trainer(cfg, workers=workers)
+    if arm == "memory":
+        trainer = InMemory(cfg, workers=0)
+    else:
+        workers, _, nocache = arm.partition("-")
+        trainer = Trainer(cfg, workers=int(workers), **({"cache_mb": 0} if nocache else {}))
     ends, step = [], trainer._train_step
 
     def timed(x, lmbda):
@@ -138,7 +144,7 @@ def driver_steps(cid22: str, out: str, workers: int | None) -> dict:
 
     trainer._train_step = timed
     trainer.run()
-    return {"steps_per_s": (len(ends) - WARM_STEPS - 1) / (ends[-1] - ends[WARM_STEPS]),
+    return {"steps_per_s": (len(ends) - warm) / (ends[-1] - ends[warm - 1]),
             "model_share": trainer.timing["model_s"] / trainer.timing["wall_s"]}
 
 
@@ -151,75 +157,91 @@ def measure(kind: str, *args) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def part_first_steps(tmp: Path) -> dict:
+    print("\n1. pacp train --config configs/smoke.yaml --max-steps 20 --train-data FOLDER (default workers)")
+    first = {n: measure("first", tmp / str(n), tmp / f"run{n}") for n in (150, 3000)}
+    for n, r in first.items():
+        print(f"  {n:6,d} images: peak RSS {r['peak_rss_mb']:7.1f} MB (each of {r['workers']} worker(s) "
+              f"{r['worker_peak_mb']:.1f} MB), first step at {r['first_step_s']:5.2f} s, 20 steps {r['total_s']:5.2f} s")
+    slope_rss = (first[3000]["peak_rss_mb"] - first[150]["peak_rss_mb"]) / 2850
+    slope_first = (first[3000]["first_step_s"] - first[150]["first_step_s"]) / 2850
+    first["50000_extrapolated"] = e = {"peak_rss_mb": first[3000]["peak_rss_mb"] + slope_rss * 47000,
+                                       "first_step_s": first[3000]["first_step_s"] + slope_first * 47000}
+    print(f"  50,000 images (straight line through the two): peak RSS {e['peak_rss_mb']:.1f} MB, "
+          f"first step at {e['first_step_s']:.2f} s")
+    print(f"  3,000 - 150: {first[3000]['peak_rss_mb'] - first[150]['peak_rss_mb']:+.1f} MB, "
+          f"{first[3000]['total_s'] - first[150]['total_s']:+.2f} s for the 20 steps")
+    return first
+
+
+def part_index(tmp: Path) -> dict:
+    print("\n2. The index of a 1,000,000-line list (the 3,000 JPEGs named over and over)")
+    listing = tmp / "3000" / "million.txt"
+    with open(listing, "w") as f:
+        for k in range(1_000_000):
+            f.write(f"{k % 3000:05d}.jpg\n")
+    r = measure("index", listing)
+    print(f"  {r['entries']:,d} entries: {r['nbytes'] / 1e6:.1f} MB of arrays, RSS {r['rss_before_mb']:.1f} -> "
+          f"{r['peak_rss_mb']:.1f} MB at its peak, built in {r['build_s']:.1f} s "
+          f"({r['build_s'] / r['entries'] * 1e6:.0f} µs a line: the header read)")
+    return r
+
+
+def part_steps(cid22: str, tmp: Path, rounds_: int, steps: int, warm: int) -> dict:
+    print(f"\n3. Steps per second on CID22 train, default recipe's phase 27 (N = 128, batch 8 of 128x128, fp32, "
+          f"1 thread), steps {warm + 1} to {steps}, {rounds_} interleaved rounds")
+    arms = ["memory", "0", "1", "2", "1-nocache"]
+    rounds = {arm: [] for arm in arms}
+    for _ in range(rounds_):
+        for arm in arms:
+            rounds[arm].append(measure("steps", cid22, tmp / f"steps-{arm}", arm, steps, warm)["steps_per_s"])
+    base = statistics.median(rounds["memory"])
+    for arm in arms:
+        median = statistics.median(rounds[arm])
+        name = {"memory": "in memory", "1-nocache": "1 worker, no cache"}.get(arm, f"{arm} worker(s)")
+        print(f"  {name:18s}: {median:.3f} steps/s (median of {', '.join(f'{v:.3f}' for v in rounds[arm])}), "
+              f"{median / base:.3f}x the in-memory path")
+    return rounds
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--cid22", default=str(REPO.parent / "shared" / "data" / "cid22" / "train"))
     p.add_argument("--tmp", default="/tmp/pacp_bench_data")
     p.add_argument("--json", help="write the figures here too")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the steps-per-second arms")
+    p.add_argument("--parts", default="123", help="which of the three measurements to run, e.g. 3")
+    p.add_argument("--steps", type=int, default=80, help="steps of each steps-per-second run")
+    p.add_argument("--warm", type=int, default=40, help="its first steps, left out of the figure (the cache fills)")
     p.add_argument("--driver", nargs="+", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.driver:
         kind, *rest = args.driver
         drivers = {"first": driver_first_steps, "index": driver_index, "steps": driver_steps}
-        if kind == "steps":
-            rest[2] = None if rest[2] == "memory" else int(rest[2])
         print(json.dumps(drivers[kind](*rest)))
         return
     tmp = Path(args.tmp)
     if tmp.exists():
         raise SystemExit(f"{tmp} exists: give another --tmp (this script deletes it at the end)")
-    results: dict = {"cpus": os.cpu_count(), "shared_machine_load": os.getloadavg()}
+    results: dict = {"cpus": os.cpu_count(), "load_average_at_start": os.getloadavg()}
     try:
-        t0 = time.perf_counter()
-        paths = make_jpegs(Path(args.cid22), tmp / "3000", 3000)
-        (tmp / "150").mkdir()
-        for path in paths[:150]:
-            os.link(path, tmp / "150" / path.name)
-        print(f"3,000 JPEGs of 512x384 from {args.cid22} in {time.perf_counter() - t0:.1f} s")
-
-        print("\n1. pacp train --config configs/smoke.yaml --max-steps 20 --train-data FOLDER (default workers)")
-        first = {n: measure("first", tmp / str(n), tmp / f"run{n}") for n in (150, 3000)}
-        for n, r in first.items():
-            print(f"  {n:6,d} images: peak RSS {r['peak_rss_mb']:7.1f} MB (each of {r['workers']} worker(s) "
-                  f"{r['worker_peak_mb']:.1f} MB), first step at {r['first_step_s']:5.2f} s, 20 steps {r['total_s']:5.2f} s")
-        slope_rss = (first[3000]["peak_rss_mb"] - first[150]["peak_rss_mb"]) / 2850
-        slope_first = (first[3000]["first_step_s"] - first[150]["first_step_s"]) / 2850
-        first["50000_extrapolated"] = {"peak_rss_mb": first[3000]["peak_rss_mb"] + slope_rss * 47000,
-                                       "first_step_s": first[3000]["first_step_s"] + slope_first * 47000}
-        e = first["50000_extrapolated"]
-        print(f"  50,000 images (straight line through the two): peak RSS {e['peak_rss_mb']:.1f} MB, "
-              f"first step at {e['first_step_s']:.2f} s")
-        print(f"  3,000 - 150: {first[3000]['peak_rss_mb'] - first[150]['peak_rss_mb']:+.1f} MB, "
-              f"{first[3000]['total_s'] - first[150]['total_s']:+.2f} s for the 20 steps")
-        results["first_steps"] = first
-
-        print("\n2. The index of a 1,000,000-line list (the 3,000 JPEGs named over and over)")
-        listing = tmp / "3000" / "million.txt"
-        with open(listing, "w") as f:
-            for k in range(1_000_000):
-                f.write(f"{k % 3000:05d}.jpg\n")
-        r = measure("index", listing)
-        print(f"  {r['entries']:,d} entries: {r['nbytes'] / 1e6:.1f} MB of arrays, RSS {r['rss_before_mb']:.1f} -> "
-              f"{r['peak_rss_mb']:.1f} MB at its peak, built in {r['build_s']:.1f} s "
-              f"({r['build_s'] / r['entries'] * 1e6:.0f} µs a line: the header read)")
-        results["index_1m"] = r
-
-        print(f"\n3. Steps per second on CID22 train, default recipe's phase 27 (N = 128, batch 8 of 128x128, fp32, "
-              f"1 thread), steps {WARM_STEPS + 1} to {STEPS_PER_S_STEPS}")
-        arms = ["memory", 0, 1, 2]
-        rounds = {str(a): [] for a in arms}
-        for _ in range(2):
-            for arm in arms:
-                rounds[str(arm)].append(measure("steps", args.cid22, tmp / f"steps-{arm}", arm)["steps_per_s"])
-        base = sum(rounds["memory"]) / 2
-        for arm in arms:
-            mean = sum(rounds[str(arm)]) / 2
-            name = "in memory" if arm == "memory" else f"{arm} worker(s)"
-            print(f"  {name:12s}: {mean:.3f} steps/s ({', '.join(f'{v:.3f}' for v in rounds[str(arm)])}), "
-                  f"{mean / base:.3f}x the in-memory path")
-        results["steps_per_s"] = rounds
+        tmp.mkdir(parents=True)
+        if "1" in args.parts or "2" in args.parts:
+            t0 = time.perf_counter()
+            paths = make_jpegs(Path(args.cid22), tmp / "3000", 3000)
+            (tmp / "150").mkdir()
+            for path in paths[:150]:
+                os.link(path, tmp / "150" / path.name)
+            print(f"3,000 JPEGs of 512x384 from {args.cid22} in {time.perf_counter() - t0:.1f} s")
+        if "1" in args.parts:
+            results["first_steps"] = part_first_steps(tmp)
+        if "2" in args.parts:
+            results["index_1m"] = part_index(tmp)
+        if "3" in args.parts:
+            results["steps_per_s"] = part_steps(args.cid22, tmp, args.rounds, args.steps, args.warm)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    results["load_average_at_end"] = os.getloadavg()
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
 

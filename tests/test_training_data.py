@@ -182,6 +182,20 @@ def test_an_image_that_fails_to_decode_is_replaced_by_the_next_that_does(tmp_pat
             batches.next()
 
 
+def test_the_reader_keeps_the_images_it_decoded_last_within_its_budget(tmp_path):
+    folder = tmp_path / "data"
+    for k in range(4):
+        write_png(folder / f"{k}.png", 64, 64, seed=k)
+    index = index_images(folder)
+    reads = []
+    read = index.read
+    index.read = lambda i: reads.append(i) or read(i)
+    reader = CropReader(index, 64, cache_bytes=2 * 64 * 64 * 3)  # two images
+    for i in (0, 1, 0, 2, 0, 1):
+        assert np.array_equal(reader._read(i), read(i))
+    assert reads == [0, 1, 2, 1] and list(reader.cache) == [0, 1] and reader.cached_bytes == 2 * 64 * 64 * 3
+
+
 def test_workers_give_the_batches_of_one_process_and_a_run_resumes_exactly(tmp_path, sources):
     """With 2 workers, the crops, λ and weights of a run are those of the run without workers; killed after its
     step-4 checkpoint (with batches drawn ahead) and resumed with workers, it ends as the uninterrupted run."""
@@ -269,7 +283,7 @@ from pacp_training.train import Trainer
 if sys.argv[2] == "all":
     images = load_image_tensors(sys.argv[3])
 else:
-    Trainer(load_config(sys.argv[1]), workers=0).run()
+    Trainer(load_config(sys.argv[1]), workers=0, cache_mb=16).run()
 print(next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM")) / 1024)
 """
 
@@ -277,8 +291,9 @@ print(next(int(line.split()[1]) for line in open("/proc/self/status") if line.st
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="reads Linux's /proc/self/status")
 def test_memory_does_not_grow_with_the_number_of_images(tmp_path):
-    """The peak RSS of training on 120 images of 512x512 is that of 12 (within 25 MB; 108 more decoded
-    images would be 85 MB more), as the same measure shows by decoding them all."""
+    """The peak RSS of training on 120 images of 512x512 is that of 12, within the 16 MB of decoded images the
+    reader keeps and 25 MB (108 more decoded images would be 85 MB more), as the same measure shows by
+    decoding them all."""
     one = tmp_path / "one.jpg"
     Image.fromarray(np.random.default_rng(0).integers(0, 256, (512, 512, 3), dtype=np.uint8)).save(one, quality=90)
     peaks = {}
@@ -294,7 +309,7 @@ def test_memory_does_not_grow_with_the_number_of_images(tmp_path):
                               text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
         assert proc.returncode == 0, proc.stderr[-2000:]
         peaks[n, what] = float(proc.stdout.split()[-1])
-    assert abs(peaks[120, "train"] - peaks[12, "train"]) < 25, peaks
+    assert abs(peaks[120, "train"] - peaks[12, "train"]) < 16 + 25, peaks
     assert peaks[120, "all"] - peaks[12, "all"] > 60, peaks  # the measure sees images held in memory
 
 
@@ -322,3 +337,16 @@ def test_several_sources_in_a_config_and_on_the_command_line(tmp_path, sources, 
 
     args = build_parser().parse_args(["train", "--config", "c.yaml", "--train-data", "a", "b", "--workers", "2", "--nproc", "2"])
     assert worker_arguments(args) == ["--config", "c.yaml", "--train-data", "a", "b", "--workers", "2"]
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a machine without a GPU")
+def test_device_and_workers_errors_are_one_line(tmp_path, capsys):
+    from pacp_cli.main import main
+
+    cfg = str(write_config(tmp_path, str(REPO / "samples"), log={"out": str(tmp_path / "run")}))
+    for flags, message in ((["--device", "cuda"], "--device cuda: PyTorch sees no CUDA GPU here"),
+                           (["--workers", "-1"], "--workers must be 0 or more, got -1"),
+                           (["--cache-mb", "-5"], "--cache-mb must be 0 or more, got -5.0")):
+        assert main(["train", "--config", cfg, *flags]) == 2
+        err = capsys.readouterr().err
+        assert err.strip().endswith(message) and err.count("error:") == 1 and "Traceback" not in err

@@ -89,11 +89,14 @@ class OptimConfig(BaseModel):
     def _steps(self) -> OptimConfig:
         if not 0 <= self.warmup_steps < self.max_steps:
             raise ValueError(f"warmup_steps must be >= 0 and less than max_steps ({self.max_steps}), got {self.warmup_steps}")
-        for name in ("revived_rate_ramp", "rate_ramp"):
-            ramp = getattr(self, name)
-            if ramp and not (len(ramp) == 2 and all(v == int(v) for v in ramp) and 0 <= ramp[0] < ramp[1] <= self.max_steps):
-                raise ValueError(f"{name} must be [] or two whole steps [start, end] with "
-                                 f"0 <= start < end <= max_steps ({self.max_steps}), got {excerpt(ramp)}")
+        ramp = self.revived_rate_ramp
+        if ramp and not (len(ramp) == 2 and all(v == int(v) for v in ramp) and 0 <= ramp[0] < ramp[1] <= self.max_steps):
+            raise ValueError(f"revived_rate_ramp must be [] or two whole steps [start, end] with "
+                             f"0 <= start < end <= max_steps ({self.max_steps}), got {excerpt(ramp)}")
+        ramp = self.rate_ramp  # may end after the run (a run of a recipe's first steps)
+        if ramp and not (len(ramp) == 2 and all(v == int(v) for v in ramp) and 0 <= ramp[0] < ramp[1]):
+            raise ValueError(f"rate_ramp must be [] or two whole steps [start, end] with 0 <= start < end, "
+                             f"got {excerpt(ramp)}")
         return self
 
 

@@ -31,6 +31,7 @@ import multiprocessing
 import os
 import warnings
 from array import array
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
@@ -46,6 +47,9 @@ from .frames import VIDEO_SUFFIXES, read_frame, video_frames
 
 #: Skipped files named one by one in the warnings; the rest are counted.
 MAX_NAMED = 20
+#: Decoded images each process that cuts crops keeps by default, in MB (:class:`CropReader`): CID22's
+#: 209 training images of 512x512 take 164 MB.
+DEFAULT_CACHE_MB = 192
 #: Files whose headers one task of the probing processes reads (:func:`index_images`).
 PROBE_CHUNK = 1024
 
@@ -347,17 +351,34 @@ class CropPlanner:
 class CropReader(torch.utils.data.Dataset):
     """Cuts a :class:`Plan`'s crops from ``images`` (an :class:`ImageIndex` or :class:`MemoryImages`):
     ``reader[plan]`` is {"x": (n, 3, crop, crop) uint8, "lmbda", "state", "failed": the labels of the
-    images that failed to decode}."""
+    images that failed to decode}. It keeps the images it decoded last, up to ``cache_bytes`` of them
+    (least recently used out first): a training set that fits is decoded once per process."""
 
-    def __init__(self, images, crop: int) -> None:
-        self.images, self.crop = images, crop
+    def __init__(self, images, crop: int, cache_bytes: int = 0) -> None:
+        self.images, self.crop, self.cache_bytes = images, crop, cache_bytes
+        self.cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.cached_bytes = 0
+
+    def _read(self, i: int) -> np.ndarray:
+        """Entry ``i`` decoded, from the cache where it is there."""
+        img = self.cache.get(i)
+        if img is not None:
+            self.cache.move_to_end(i)
+            return img
+        img = self.images.read(i)
+        if img.nbytes <= self.cache_bytes:
+            self.cache[i] = img
+            self.cached_bytes += img.nbytes
+            while self.cached_bytes > self.cache_bytes:
+                self.cached_bytes -= self.cache.popitem(last=False)[1].nbytes
+        return img
 
     def _decoded(self, i: int, failed: list[str]) -> tuple[int, np.ndarray]:
         """Entry ``i``, or where it fails to decode the first entry after it (cyclically) that does."""
         for k in range(len(self.images)):
             j = (i + k) % len(self.images)
             try:
-                return j, self.images.read(j)
+                return j, self._read(j)
             except ImageError as exc:
                 failed.append(str(exc))
         raise ImageError("no image of the training data decodes")
@@ -411,7 +432,8 @@ class _Plans(torch.utils.data.Sampler):
 class Batches:
     """The batches of a training run: this process's part ``keep`` of each global batch of ``size``
     samples (:class:`CropPlanner`), cut by ``workers`` DataLoader processes (0: in this one) ahead of
-    the step, into pinned memory with ``pin_memory``.
+    the step, each keeping up to ``cache_mb`` MB of decoded images (:class:`CropReader`), into pinned
+    memory with ``pin_memory``.
 
     :meth:`state` is the generator's state after the last batch returned (what a checkpoint saves);
     after the generator is set to another state (a rollback), :meth:`restart` drops the batches drawn
@@ -419,12 +441,12 @@ class Batches:
     """
 
     def __init__(self, planner: CropPlanner, images, size: int, keep: slice | None = None, workers: int = 0,
-                 pin_memory: bool = False) -> None:
+                 pin_memory: bool = False, cache_mb: float = 0) -> None:
         self.planner, self.workers, self.failed = planner, workers, set()
         # the DataLoader draws its workers' seed from a generator of its own, not from torch's global one
         # (the quantisation noise), so that a restart draws the same noise as an uninterrupted run
         self.loader = torch.utils.data.DataLoader(
-            CropReader(images, planner.crop), sampler=_Plans(planner, size, keep), batch_size=None,
+            CropReader(images, planner.crop, int(cache_mb * 2**20)), sampler=_Plans(planner, size, keep), batch_size=None,
             num_workers=workers, pin_memory=pin_memory, generator=torch.Generator(),
             prefetch_factor=2 if workers else None, multiprocessing_context="fork" if workers and hasattr(os, "fork") else None)
         self._iter = None

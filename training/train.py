@@ -43,7 +43,7 @@ from pacp_codec.models import STRIDE, MAEConfig, ModulatedAutoencoder
 from pacp_codec.precision import resolve_precision
 
 from .config import Phase, TrainConfig
-from .data import Batches, CropPlanner, default_workers, index_images, load_image_tensors
+from .data import DEFAULT_CACHE_MB, Batches, CropPlanner, default_workers, index_images, load_image_tensors
 from .losses import bits_per_pixel, rate_distortion_loss
 from .revive import revive
 from .surgery import widen
@@ -114,7 +114,7 @@ class Trainer:
 
     def __init__(self, cfg: TrainConfig, resume: str | None = None, init: str | None = None,
                  budget_s: float | None = None, workers: int | None = None, device: str = "auto",
-                 compile: bool = False) -> None:
+                 compile: bool = False, cache_mb: float = DEFAULT_CACHE_MB) -> None:
         """Trains the phases ``cfg.first_phase`` to ``cfg.last_phase`` of ``cfg``.
 
         ``resume``: continue a run from its training checkpoint (the phase, its step and
@@ -123,7 +123,8 @@ class Trainer:
         continued from a model); its architecture must be the one that phase starts from.
         ``budget_s``: a wall-clock budget for each phase's loop, in seconds (:meth:`_phase_done`).
         ``workers``: DataLoader processes that decode the crops ahead of the step, per process
-        (None: :func:`~pacp_training.data.default_workers`; 0: in this process). ``device``: "cuda"
+        (None: :func:`~pacp_training.data.default_workers`; 0: in this process), each keeping up to
+        ``cache_mb`` MB of decoded images (:class:`~pacp_training.data.CropReader`). ``device``: "cuda"
         (this process's GPU, LOCAL_RANK), "cpu", or "auto" (a GPU where there is one). ``compile``:
         the training pass through :func:`torch.compile`.
         """
@@ -152,6 +153,9 @@ class Trainer:
         if workers is not None and workers < 0:
             raise ConfigError(f"--workers must be 0 or more, got {workers}")
         self.workers = default_workers(self.world) if workers is None else workers
+        if not (math.isfinite(cache_mb) and cache_mb >= 0):
+            raise ConfigError(f"--cache-mb must be 0 or more, got {cache_mb}")
+        self.cache_mb = cache_mb
         self.compile = compile
         local_rank = int(os.environ.get("LOCAL_RANK", "0"))
         if device != "cpu" and torch.cuda.is_available():
@@ -388,7 +392,7 @@ class Trainer:
         planner = CropPlanner(self.train_images, d.crop, self.generator, self._sample_lmbdas, d.scale_min)
         keep = slice(self.rank * b, (self.rank + 1) * b) if self.world > 1 else None
         self.batches = Batches(planner, self.train_images, self.world * b, keep, self.workers,
-                               pin_memory=self.device.type == "cuda")
+                               pin_memory=self.device.type == "cuda", cache_mb=self.cache_mb)
 
     def _next_batch(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The step's crops in [0, 1] and λ, on the device (copied from pinned memory without waiting)."""

@@ -42,6 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     option("--workers", type=int, metavar="N",
            help="DataLoader processes decoding the crops ahead of each step, per training process (0: in the "
                 "training process; default: the CPUs per training process less one, at most 8)")
+    option("--cache-mb", type=float, metavar="MB",
+           help="decoded images each process that cuts crops keeps, least recently used out first "
+                "(default 192: CID22's 209 training images take 164)")
     option("--device", choices=("auto", "cpu", "cuda"), default=None,
            help="where to train (default auto: this process's GPU where PyTorch sees one, else the CPU)")
     option("--compile", action="store_true", help="compile the training pass with torch.compile")
@@ -126,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
                 raise ConfigError(f"{flag} {path}: no such file")
         return launch(args)
     trainer = Trainer(cfg, resume=args.resume, init=args.init, workers=args.workers, device=args.device or "auto",
-                      compile=args.compile)
+                      compile=args.compile, **({} if args.cache_mb is None else {"cache_mb": args.cache_mb}))
     try:
         path = trainer.run()
     finally:
