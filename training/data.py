@@ -391,7 +391,7 @@ class CropReader(torch.utils.data.Dataset):
         else:
             scaled = (h, w) != img.shape[:2]
         if scaled:
-            img = np.asarray(Image.fromarray(img).resize((w, h), Image.Resampling.BICUBIC))
+            img = np.array(Image.fromarray(img).resize((w, h), Image.Resampling.BICUBIC))  # writable, for torch
         top, left = min(top, img.shape[0] - self.crop), min(left, img.shape[1] - self.crop)
         patch = torch.from_numpy(np.ascontiguousarray(img[top : top + self.crop, left : left + self.crop]))
         patch = patch.permute(2, 0, 1)
