@@ -72,6 +72,7 @@ codes frames of that size.
 
 from __future__ import annotations
 
+import math
 from importlib.resources import files
 from pathlib import Path
 from typing import Annotated, Literal
@@ -446,6 +447,24 @@ def load_scenario(path: str | Path, table: str | Path | None = None) -> Scenario
     return scenario_from_dict(data, str(path), base_dir=path.resolve().parent, table=table)
 
 
+#: Most raster cells a scenario may need (every vehicle's BEV and the road's coverage grid): about 300 MB.
+MAX_RASTER_CELLS = 1 << 25
+
+
+def _check_rasters(scn: Scenario, where: str) -> None:
+    """Rejects a scenario whose rasters (:mod:`pacp_optimizer.perception`) would not fit in memory, before any is
+    allocated: a fine resolution over a long road asks for gigabytes."""
+    res, rd = scn.sensing.resolution_m_per_px, scn.road
+    side = round(2 * scn.sensing.range_m / res)
+    half_width = rd.lanes_per_direction * rd.lane_width_m + rd.shoulder_width_m
+    cells = scn.traffic.vehicles * side**2 + round(2 * half_width / res) * math.ceil(rd.length_m / res)
+    if cells > MAX_RASTER_CELLS:
+        raise ScenarioError(
+            f"{where}: sensing.resolution_m_per_px = {res:g} m/px makes rasters of {cells:,.0f} cells ({side} px a side "
+            f"for each of {scn.traffic.vehicles} vehicles, and the road's grid), more than the {MAX_RASTER_CELLS:,} "
+            "accepted: coarsen the resolution")
+
+
 def check_feasible(scn: Scenario) -> None:
     """Rejects a scenario whose constraints fail before any link exists, naming the numbers.
 
@@ -488,6 +507,7 @@ def check_feasible(scn: Scenario) -> None:
             f"{where}: {tr.vehicles} vehicles do not fit on {lanes} lanes of {rd.length_m:g} m "
             f"({slots} slots of {slot:g} m = vehicle length + 2 × min gap)"
         )
+    _check_rasters(scn, where)
     shoulder_slots = 2 * int(rd.length_m // slot)
     if tr.parked_cars > shoulder_slots:
         raise ScenarioError(f"{where}: {tr.parked_cars} parked cars do not fit on the shoulders ({shoulder_slots} slots)")

@@ -115,3 +115,11 @@ def test_package_never_imports_torch_and_cli_imports_nothing_heavy():
         "assert 'torch' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code, str(SCENARIOS / "small.yaml")], check=True, capture_output=True)
+
+
+def test_rasters_too_large_for_memory_are_refused_before_any_is_allocated(tmp_path):
+    """A fine resolution over the road asked numpy for 119 GiB (a MemoryError traceback): now one line."""
+    text = (SCENARIOS / "small.yaml").read_text().replace("resolution_m_per_px: 0.5", "resolution_m_per_px: 0.001")
+    (tmp_path / "fine.yaml").write_text(text)
+    with pytest.raises(ScenarioError, match="0.001 m/px makes rasters of 34,700,000,000 cells .* more than the 33,554,432 accepted"):
+        load_scenario(tmp_path / "fine.yaml")

@@ -68,3 +68,10 @@ def test_what_the_fuzz_found_in_training_configs(tmp_path):
         with pytest.raises(ConfigError, match=message) as info:
             load_config(path)
         assert "\n" not in str(info.value) and len(str(info.value)) < 300
+
+
+def test_a_long_extends_chain_is_refused(tmp_path):
+    for i in range(40):
+        (tmp_path / f"c{i}.yaml").write_text(f"extends: c{i + 1}.yaml\n")
+    with pytest.raises(ConfigError, match="'extends' chains more than 16 files"):
+        load_config(tmp_path / "c0.yaml")

@@ -316,6 +316,8 @@ def check_data_source(path: str, what: str) -> None:
 
 
 SECTIONS = ("model", "data", "optim", "log")
+#: Most configs one may extend, one after another.
+MAX_EXTENDS = 16
 DATA_PATH_KEYS = ("train", "val")
 
 
@@ -381,6 +383,8 @@ def _read_sections(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     resolved = path.resolve()
     if resolved in chain:
         raise ConfigError(f"{path}: 'extends' makes a cycle ({' -> '.join(str(c) for c in chain + (resolved,))})")
+    if len(chain) >= MAX_EXTENDS:
+        raise ConfigError(f"{path}: 'extends' chains more than {MAX_EXTENDS} files")
     raw = load_yaml(path, "config") or {}
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: top level must be a mapping of sections")
