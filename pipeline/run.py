@@ -79,6 +79,10 @@ from .outputs import DEFINITIONS, FORMAT, UNITS, links_csv, render, weighted_mea
 
 #: The learned codec's name among ``--codecs``.
 MAE = "mae"
+#: With ``--update``: the MAE that codes with the base model until the update is on the link, then with the adapted one.
+ADAPTED = "mae-adapted"
+#: The share of a link's budget u·T that carries the update, each interval, until all of it is on the link.
+UPDATE_SHARE = 0.5
 
 
 @dataclass
@@ -93,6 +97,9 @@ class Instance:
     streams: list[list[np.ndarray]]
     names: list[list[str]]
     classical: dict[str, ClassicalCodec] = field(default_factory=dict)
+    adapted: Codec | None = None  # with an update: the adapted model, its λ table, the update's size in bits
+    adapted_table: LambdaTable | None = None
+    update_bits: int = 0
 
 
 @dataclass
@@ -123,23 +130,37 @@ class Coder:
     frames: dict[tuple, CodedFrame] = field(default_factory=dict)
     memory: dict[tuple, BudgetResult | int] = field(default_factory=dict)
     files: dict[str, bytes] = field(default_factory=dict)
+    update_sent: dict[tuple, int] = field(default_factory=dict)  # (method, tx, rx) -> update bits on the link
 
-    def code(self, codec: str, interval: int, sender: int, camera: int, share: int, link: tuple) -> CodedFrame:
-        """Sender ``sender``'s camera ``camera`` in ``interval`` coded by ``codec`` into at most ``share`` bytes,
-        starting from ``link``'s memory, decoded by the receiver."""
-        key = (codec, interval, sender, camera, share)
+    def update_chunk(self, link: tuple, allocated: float) -> tuple[int, bool]:
+        """(update bits ``link`` carries this interval, whether the whole update was on it before): at most
+        :data:`UPDATE_SHARE` of its budget, until every bit of the update has gone. Called once per link and interval."""
+        sent = self.update_sent.get(link, 0)
+        if sent >= self.inst.update_bits:
+            return 0, True
+        chunk = min(self.inst.update_bits - sent, int(UPDATE_SHARE * allocated))
+        self.update_sent[link] = sent + chunk
+        return chunk, False
+
+    def code(self, codec: str, interval: int, sender: int, camera: int, share: int, link: tuple,
+             model: str = "base") -> CodedFrame:
+        """Sender ``sender``'s camera ``camera`` in ``interval`` coded by ``codec`` (the MAE with the ``model``
+        "base" or "adapted") into at most ``share`` bytes, starting from ``link``'s memory, decoded by the receiver."""
+        key = (codec, model, interval, sender, camera, share)
+        remember = (codec, model, *link, camera)
         if key not in self.frames:
             image = self.inst.streams[sender * self.inst.scn.cameras.count + camera][interval]
-            self.frames[key] = self._code(codec, image, share, self.memory.get((codec, *link, camera)))
+            self.frames[key] = self._code(codec, image, share, self.memory.get(remember), model)
         coded = self.frames[key]
         if coded.memory is not None:
-            self.memory[(codec, *link, camera)] = coded.memory
+            self.memory[remember] = coded.memory
         return coded
 
-    def _code(self, codec: str, image: np.ndarray, share: int, last) -> CodedFrame:
-        if codec == MAE:
-            mae = self.inst.codec
-            res = compress_to_budget(mae, image, share, exact=self.exact, lut=self.inst.table, last=last)
+    def _code(self, codec: str, image: np.ndarray, share: int, last, model: str) -> CodedFrame:
+        if codec in (MAE, ADAPTED):
+            mae, table = ((self.inst.adapted, self.inst.adapted_table) if model == "adapted"
+                          else (self.inst.codec, self.inst.table))
+            res = compress_to_budget(mae, image, share, exact=self.exact, lut=table, last=last)
             if not res.fits:  # even the smallest λ is over the share: not sent, as for a classical codec
                 return CodedFrame(None, res.lmbda, res.encodes, res.seconds, False, False, None, None, None, res)
             data, decode = res.data, mae.decompress
@@ -159,11 +180,18 @@ class Coder:
 
 
 def load_instance(scenario, *, checkpoint, precision: str, lut, frames, intervals: int = 1,
-                  codecs: tuple[str, ...] = (MAE,)) -> Instance:
+                  codecs: tuple[str, ...] = (MAE,), update=None) -> Instance:
     """Stage 1: the scenario (refused unless codec-coupled), the model, its λ table (refused when from another
     model), the classical codecs of ``codecs`` (refused when unknown, without a quality scale or missing here),
-    the optimisation problem and each camera's stream of ``intervals`` frames."""
-    classical = _classical(codecs)
+    the optimisation problem and each camera's stream of ``intervals`` frames. With ``update`` (an update file),
+    ``checkpoint`` is the adapted model, which the update must make of the shipped base model; the base codes
+    the scenario's table's frames, the adapted one uses the table beside its checkpoint."""
+    classical = _classical(tuple(c for c in codecs if c != ADAPTED))
+    adapted = adapted_table = None
+    update_bits = 0
+    if update is not None:
+        adapted, adapted_table, update_bits = _adapted(checkpoint, precision, update)
+        checkpoint = None
     scn = load_scenario(scenario, table=lut)
     cm, cams = scn.compression, scn.cameras
     if cm.ratios != "codec":
@@ -175,7 +203,26 @@ def load_instance(scenario, *, checkpoint, precision: str, lut, frames, interval
     table = load_table_for(codec, cm.table)
     problem = build_problem(scn)
     streams, names = camera_streams(frames, problem.n * cams.count, intervals, cams.width_px, cams.height_px)
-    return Instance(scn, problem, codec, table, streams, names, classical)
+    return Instance(scn, problem, codec, table, streams, names, classical, adapted, adapted_table, update_bits)
+
+
+def _adapted(checkpoint, precision: str, update) -> tuple[Codec, LambdaTable, int]:
+    """The adapted codec of ``checkpoint``, checked to be what ``update`` makes of the shipped base model, its λ
+    table (beside the checkpoint) and the update's size in bits."""
+    from pacp_codec.checkpoint import load_model, model_id
+    from pacp_codec.codec import DEFAULT_CHECKPOINT
+    from pacp_codec.update import apply_update, read_update
+
+    if checkpoint is None:
+        raise ConfigError("--update needs --checkpoint ADAPTED: the model the update makes of the shipped one")
+    data = read_update(update)
+    base, _ = load_model(DEFAULT_CHECKPOINT)
+    made = model_id(apply_update(base, data))
+    adapted = Codec.from_checkpoint(checkpoint, precision)
+    if made != adapted.model_id:
+        raise ConfigError(f"--update {update} makes model {made.hex()} of the shipped one, but --checkpoint {checkpoint} "
+                          f"is model {adapted.model_id.hex()}")
+    return adapted, load_table_for(adapted), 8 * len(data)
 
 
 def _classical(codecs: tuple[str, ...]) -> dict[str, ClassicalCodec]:
@@ -221,7 +268,7 @@ def _frame_record(coded: CodedFrame, codec: str, interval: int, camera: int, nam
     return {
         "interval": interval, "codec": codec, "camera": camera, "frame": name, "budget_bits": 8 * share,
         "achieved_bits": 8 * len(coded.data) if coded.data is not None else 0, "sent": coded.data is not None,
-        ("lmbda" if codec == MAE else "quality"): json_number(coded.setting, 12) if coded.setting is not None else None,
+        ("lmbda" if codec in (MAE, ADAPTED) else "quality"): json_number(coded.setting, 12) if coded.setting is not None else None,
         "encodes": coded.encodes, "fits": coded.fits, "reached": coded.reached,
         "psnr": json_number(coded.psnr, 4), "ms_ssim": json_number(coded.ms_ssim, 6),
         "encode_s": json_number(coded.encode_s, 4), "decode_s": json_number(coded.decode_s, 4),
@@ -242,16 +289,21 @@ def code_link(coder: Coder, codec: str, method: str, problem: Problem, alloc: Al
     i, j = int(problem.tx[l]), int(problem.rx[l])
     u, r = float(alloc.u[l]), float(alloc.r[l])
     allocated = u * 1e6 * T
-    share = int(allocated // (8 * count))  # bytes per frame: the link's budget shared equally
+    update_bits, model = 0, "base"
+    if codec == ADAPTED:
+        update_bits, on_link = coder.update_chunk((method, i, j), allocated)
+        model = "adapted" if on_link else "base"
+    share = int((allocated - update_bits) // (8 * count))  # bytes per frame: the link's budget shared equally
     per_frame, link_files = [], []
     for c in range(count):
-        coded = coder.code(codec, interval, i, c, share, (method, i, j))
+        coded = coder.code(codec, interval, i, c, share, (method, i, j), model)
         if interval == 0 and coded.data is not None:
-            fname = f"links/{method.replace(' ', '_')}/tx{i}_rx{j}_cam{c}.{'pacp' if codec == MAE else codec}"
+            suffix = {MAE: "pacp", ADAPTED: "adapted.pacp"}.get(codec, codec)
+            fname = f"links/{method.replace(' ', '_')}/tx{i}_rx{j}_cam{c}.{suffix}"
             coder.files[fname] = coded.data
             link_files.append(fname)
         per_frame.append({"method": method, "tx": i, "rx": j, "distance": json_number(problem.distance[l], 3),
-                          "P": json_number(alloc.P[l]),
+                          "P": json_number(alloc.P[l]), "model": model, "update_bits": update_bits / count,
                           **_frame_record(coded, codec, interval, c, inst.names[i * count + c][interval], share)})
     achieved = sum(f["achieved_bits"] for f in per_frame)
     channel = float(problem.C[l]) * 1e6 * T
@@ -265,8 +317,9 @@ def code_link(coder: Coder, codec: str, method: str, problem: Problem, alloc: Al
         "psnr": _mean([f["psnr"] for f in per_frame], 4),
         "ms_ssim": None if any(f["ms_ssim"] is None for f in per_frame) else _mean([f["ms_ssim"] for f in per_frame], 6),
         "encodes": sum(f["encodes"] for f in per_frame), "files": link_files, "frames": per_frame,
+        "update_bits": update_bits, "model": model,
     }
-    if codec == MAE:
+    if codec in (MAE, ADAPTED):
         lo, hi = inst.table.ratio_range
         lmbdas = [f["lmbda"] for f in per_frame]
         with warnings.catch_warnings():
@@ -320,6 +373,36 @@ def delivered(frames: list[dict], utilities: list[float]) -> dict:
         "encode_s_per_frame": _mean([f["encode_s"] for f in frames], 4),
         "decode_s_per_frame": _mean([f["decode_s"] for f in sent], 4),
     }
+
+
+def update_record(inst: Instance, per_interval: list[dict], records: list[dict], update) -> dict:
+    """What the update cost and bought, per method: the update's bits each interval, the interval from which every
+    link codes with the adapted model, the delivered P-weighted PSNR of the base and the adapted run per interval,
+    their difference summed over the intervals, and the break-even: the first interval by whose end that sum is
+    at least 0 (None: not within the run)."""
+    out = {"file": recorded_path(update), "bits": inst.update_bits, "adapted_model": inst.adapted.model_id.hex(),
+           "schedule": f"each chosen link carries the update in {UPDATE_SHARE:.0%} of its budget u*T each interval "
+                       "until all of it is on the link; its frames share the rest and are coded by the base model "
+                       "until the interval after the last bit", "methods": {}}
+    for method in per_interval[0]["methods"]:
+        base = [e["methods"][method]["codecs"][MAE]["psnr_weighted"] for e in per_interval]
+        adapted = [e["methods"][method]["codecs"][ADAPTED]["psnr_weighted"] for e in per_interval]
+        mine = [f for f in records if f["method"] == method and f["codec"] == ADAPTED]
+        if not mine:
+            continue
+        bits = [sum(f["update_bits"] for f in mine if f["interval"] == t) for t in range(len(per_interval))]
+        all_adapted = next((t for t in range(len(per_interval))
+                            if all(f["model"] == "adapted" for f in mine if f["interval"] >= t)), None)
+        gain, total, even = [], 0.0, None
+        for t, (b, a) in enumerate(zip(base, adapted)):
+            total += (a or 0.0) - (b or 0.0)
+            gain.append(json_number(total, 4))
+            if even is None and total >= 0 and t >= (all_adapted or 0):
+                even = t
+        out["methods"][method] = {"update_bits_per_interval": bits, "all_adapted_from": all_adapted,
+                                  "psnr_base": base, "psnr_adapted": adapted, "cumulative_gain_db": gain,
+                                  "break_even_interval": even}
+    return out
 
 
 def _timing(coder: Coder) -> dict:
@@ -377,7 +460,7 @@ def write(out: Path, doc: dict, files: dict[str, bytes], png: bytes) -> None:
 
 def run_pipeline(scenario, out: Path, *, checkpoint=None, precision: str = "auto", lut=None, exact: bool = False,
                  threads: int = 1, frames=None, intervals: int = 1, codecs: tuple[str, ...] = (MAE,), move: bool = False,
-                 progress=None) -> dict:
+                 update=None, progress=None) -> dict:
     """Runs the pipeline on ``scenario`` (a YAML path) over ``intervals`` frame intervals and writes
     ``out``/pipeline.json, pipeline.csv, pipeline.png and the first interval's files atomically once every
     interval is done; returns the pipeline.json record.
@@ -385,13 +468,18 @@ def run_pipeline(scenario, out: Path, *, checkpoint=None, precision: str = "auto
     ``lut`` replaces the scenario's λ table, ``frames`` is the cameras' source (a video or a folder; None: the
     bundled samples), ``codecs`` the codecs every allocation is coded with (:data:`MAE` and classical ones of
     :mod:`pacp_eval.codecs` with a quality scale), ``move`` moves the vehicles at their speeds by one frame
-    interval per interval (the problem rebuilt and re-allocated each time), ``progress`` (optional) is called with
-    a line of text after each interval.
+    interval per interval (the problem rebuilt and re-allocated each time), ``update`` (an update file, with
+    ``checkpoint`` the adapted model) adds the codec :data:`ADAPTED` beside the base MAE (:func:`update_record`),
+    ``progress`` (optional) is called with a line of text after each interval.
     """
     t_start = time.perf_counter()
-    inst = load_instance(scenario, checkpoint=checkpoint, precision=precision, lut=lut, frames=frames,
-                         intervals=intervals, codecs=tuple(dict.fromkeys(codecs)))
     codecs = tuple(dict.fromkeys(codecs))
+    if update is not None:
+        if MAE not in codecs:
+            raise ConfigError("--update compares the adapted model with the base one: mae must be among --codecs")
+        codecs = tuple(c for name in codecs for c in ((MAE, ADAPTED) if name == MAE else (name,)))
+    inst = load_instance(scenario, checkpoint=checkpoint, precision=precision, lut=lut, frames=frames,
+                         intervals=intervals, codecs=codecs, update=update)
     coder = Coder(inst, exact)
     first: dict = {}
     records: list[dict] = []
@@ -429,6 +517,8 @@ def run_pipeline(scenario, out: Path, *, checkpoint=None, precision: str = "auto
                           for c in codecs} for m in utilities},
         "records": records,
     }
+    if update is not None:
+        history["update"] = update_record(inst, per_interval, records, update)
     unsent = sum(not f["sent"] for f in records)
     doc = document(coder, first, frames, history)
     if unsent:

@@ -357,3 +357,63 @@ def test_moving_vehicles_are_re_allocated_every_interval(tiny, tmp_path_factory)
     assert links(moving, 0) != links(moving, 1)
     assert any(v[0] != links(moving, 0)[k][0] for k, v in links(moving, 1).items() if k in links(moving, 0))
     assert all(e["optimiser_s"] > 0 for e in moving["intervals"]) and "vehicles moved" in stdout
+
+
+@pytest.fixture(scope="module")
+def adapted(tiny, tmp_path_factory) -> tuple[Path, Path]:
+    """An update of the shipped model that moves a few synthesis weights by one step, the adapted model it makes,
+    and that model's λ table beside it (measured on the tiny scenario's frames)."""
+    import torch
+
+    from pacp_codec.checkpoint import load_model, save_model
+    from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec
+    from pacp_codec.lambda_table import default_table_path
+    from pacp_codec.rate_control import build_table
+    from pacp_codec.update import adapted_names, encode_update, fresh_copy, make_update, quantization_steps
+
+    folder = tmp_path_factory.mktemp("adapted")
+    base, _ = load_model(DEFAULT_CHECKPOINT)
+    steps = quantization_steps(base, adapted_names(base, ["all"]))
+    model = fresh_copy(base)
+    with torch.no_grad():
+        flat = dict(model.named_parameters())["g_s.0.weight"].view(-1)
+        flat[:50] += 2 * steps["g_s.0.weight"]
+    (folder / "update.pacpu").write_bytes(encode_update(make_update(base, model, ["all"], steps,
+                                                                    {"relative": 0.1, "small": 5e-4})))
+    save_model(model, folder / "model.safetensors")
+    images, _ = camera_frames(None, 4, *CAMERA)
+    codec = Codec.from_checkpoint(folder / "model.safetensors")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "points left out of the λ table")
+        build_table(codec, images, list(np.geomspace(*codec.lmbda_range, 8))[1:-1]).save(
+            default_table_path(folder / "model.safetensors"))
+    return folder / "model.safetensors", folder / "update.pacpu"
+
+
+@pytest.mark.slow
+def test_the_updates_bits_are_taken_from_the_budgets_of_the_links_it_serves(tiny, adapted, tmp_path_factory):
+    model, update = adapted
+    _, doc, stdout = _run(tiny, tmp_path_factory, "--intervals", 2, "--checkpoint", model, "--update", update)
+    bits = 8 * update.stat().st_size
+    assert doc["codecs"] == ["mae", "mae-adapted"] and doc["update"]["bits"] == bits
+    base = {(f["interval"], f["method"], f["tx"], f["rx"], f["camera"]): f for f in doc["records"] if f["codec"] == "mae"}
+    carried: dict[tuple, float] = {}
+    for f in (f for f in doc["records"] if f["codec"] == "mae-adapted"):
+        b = base[(f["interval"], f["method"], f["tx"], f["rx"], f["camera"])]
+        carried[(f["method"], f["tx"], f["rx"])] = carried.get((f["method"], f["tx"], f["rx"]), 0) + f["update_bits"]
+        # the frame's share of the budget less its share of the update, to the byte
+        assert abs(b["budget_bits"] - f["budget_bits"] - f["update_bits"]) < 8 * 2
+        assert f["achieved_bits"] <= f["budget_bits"]
+        assert (f["model"] == "adapted") == (f["interval"] == 1)  # this small update goes whole in the first interval
+    assert carried and all(v == pytest.approx(bits) for v in carried.values())  # every link carried all of it
+    assert "break-even" in stdout and set(doc["update"]["methods"]) == {"PACP", "DMDDA", "FTS"}
+
+
+def test_a_missing_update_or_one_without_the_adapted_model_exits_2(tmp_path, tiny):
+    out = tmp_path / "out"
+    rc, _, stderr = run_pipeline("--scenario", tiny, "--out", out, "--checkpoint", tmp_path / "m.safetensors",
+                                 "--update", tmp_path / "none.pacpu")
+    lines = stderr.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "no such update file" in lines[0] and not out.exists(), stderr
+    rc, _, stderr = run_pipeline("--scenario", tiny, "--out", out, "--update", tmp_path / "none.pacpu")
+    assert rc == 2 and "--update needs --checkpoint ADAPTED" in stderr and not out.exists()

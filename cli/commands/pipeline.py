@@ -36,6 +36,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--codecs", nargs="+", default=["mae"], metavar="NAME",
                    help="codecs every allocation is coded with, each frame at the highest setting that fits its "
                         "share: mae and any of jpeg, jpeg-cv, webp, avif, jxl (default: mae)")
+    p.add_argument("--update", metavar="FILE",
+                   help="an RSU update (update.pacpu) of the shipped model, with --checkpoint the adapted model it makes: "
+                        "each link carries it in half its budget until it is all there, then codes with the adapted "
+                        "model; reported beside the base model (codec mae-adapted) with the break-even interval")
     add_threads_argument(p)
 
 
@@ -89,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
     out = output_folder(args.out)
     doc = run_pipeline(scenario_path(args.scenario or DEFAULT_SCENARIO), out, checkpoint=args.checkpoint,
                        precision=args.precision, lut=args.lut, exact=args.exact, threads=args.threads, frames=args.frames,
-                       intervals=args.intervals, codecs=tuple(args.codecs), move=args.move, progress=print)
+                       intervals=args.intervals, codecs=tuple(args.codecs), move=args.move, update=args.update,
+                       progress=print)
     p, cams, alloc = doc["params"], doc["cameras"], doc["allocation"]
     print(f"{doc['scenario']['name']}: ratios {doc['ratios']}, r in [{p['r_min']:.5f}, {p['r_max']:.5f}] (λ table "
           f"{doc['lut']['path']}), {cams['count']} cameras of {cams['width_px']}x{cams['height_px']}, T = "
@@ -103,6 +108,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"PACP's λ spread: {spread[0]:.4g} to {spread[1]:.4g} (×{spread[1] / spread[0]:.3g}) over its "
               f"{doc['methods']['PACP']['summary']['links']} links")
     _print_delivered(doc)
+    if "update" in doc:
+        u = doc["update"]
+        for method, m in u["methods"].items():
+            even = "not within the run" if m["break_even_interval"] is None else f"interval {m['break_even_interval'] + 1}"
+            print(f"update ({u['bits'] / 1e3:.1f} kbit) on {method}'s links: every link adapted from interval "
+                  f"{'never' if m['all_adapted_from'] is None else m['all_adapted_from'] + 1}; summed PSNR gain "
+                  f"{m['cumulative_gain_db'][-1]:+.2f} dB·intervals; break-even {even}")
     t = doc["timing"]
     if t["frames_coded"]:
         print(f"MAE rate control: {t['encode_s_per_frame']:.3f} s and {t['encodes_per_frame']:.2f} encodes per frame, "

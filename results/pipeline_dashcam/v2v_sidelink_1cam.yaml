@@ -1,5 +1,7 @@
-# v2v_sidelink with one camera per vehicle (A_i = 124.4 Mbit/s) instead of four: the measurement of issue #41
-# on a shared 2-core machine (a quarter of the frames per interval); everything else as v2v_sidelink.yaml.
+# v2v_sidelink scaled down by four for the measurement of issue #41 on a shared 2-core machine: one camera per
+# vehicle instead of four (A_i = 124.4 Mbit/s) and a quarter of the channel (2.5 MHz, 10 sub-channels), so the
+# budgets stay bound by the channel (r 0.029-0.042, as 0.025-0.036 with four cameras and 10 MHz) and not by
+# the λ table's top; everything else as v2v_sidelink.yaml.
 name: v2v_sidelink_1cam
 seed: 1
 road:
@@ -31,7 +33,7 @@ cameras:
   height_px: 540
 channel:
   carrier_GHz: 5.9
-  bandwidth_MHz: 10
+  bandwidth_MHz: 2.5
   subchannels: 10
   tx_power_mW: 100
   noise_psd_dBm_per_Hz: -174
