@@ -1,7 +1,7 @@
-# v2v_sidelink scaled down by four for the measurement of issue #41 on a shared 2-core machine: one camera per
-# vehicle instead of four (A_i = 124.4 Mbit/s) and a quarter of the channel (2.5 MHz, 10 sub-channels), so the
-# budgets stay bound by the channel (r 0.029-0.042, as 0.025-0.036 with four cameras and 10 MHz) and not by
-# the λ table's top; everything else as v2v_sidelink.yaml.
+# v2v_sidelink scaled down by four for the update's measurement of issue #41 on a shared 2-core machine: one
+# camera of 960 x 540 per vehicle instead of four (A_i = 124.4 Mbit/s) and a quarter of the channel (2.5 MHz,
+# 10 sub-channels), so the budgets stay bound by the channel (r 0.029-0.042) and not by the λ table's top;
+# everything else as v2v_sidelink.yaml.
 name: v2v_sidelink_1cam
 seed: 1
 road:
