@@ -36,6 +36,7 @@ COMMANDS = {
     "crossovers": "where the MAE's mean R-D curve crosses JPEG's, and the gaps at given rates",
     "demo": "compress the bundled sample images and report quality beside JPEG",
     "train": "train the modulated autoencoder from a YAML config",
+    "context-fit": "fit a model's causal-context entropy tables (version-3 files) to training images",
     "revive": "revive a model's dead latent channels (a step of the default recipe)",
     "frames": "cut frames of a video into PNGs (RSU fine-tuning data)",
     "finetune": "adapt a model to one camera from a few frames (RSU); write it, its λ table and the coded update",
@@ -50,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        module = f"pacp_cli.commands.{name}"
+        module = f"pacp_cli.commands.{name.replace('-', '_')}"
         p.set_defaults(module=module)
         importlib.import_module(module).add_arguments(p)
     return parser

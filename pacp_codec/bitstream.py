@@ -4,9 +4,11 @@ Layout (big-endian)::
 
     offset size  field
     0      4     magic b"PACP"
-    4      1     format version (2)
+    4      1     format version (3, or 2)
     5      1     flags (0; other values are refused)
-    6      8     model identity: first 8 bytes of SHA-256 over the model's weights
+    6      8     model identity: version 3, the model's and its context tables' id
+                 (ContextTables.coding_id); version 2, first 8 bytes of SHA-256
+                 over the model's weights
     14     4     λ, IEEE float32 (the encoder rounds λ to float32 before coding)
     18     2     image height in pixels
     20     2     image width in pixels
@@ -16,10 +18,13 @@ Layout (big-endian)::
     28     1     number k of range-coder streams (1 to MAX_STREAMS)
     29     4·k   length of each stream in bytes
     29+4k  n     payload: the k CompressAI range-coder streams of the latent, one
-                 per group of channels, in order (decoded in parallel)
+                 per group of channels, in order (decoded in parallel); version 3,
+                 coded with the causal-context tables (pacp_codec.context),
+                 version 2 with the factorized bottleneck (pacp_codec.entropy)
     29+4k+n 4    CRC-32 of everything before it
 
-Version 1 (one stream, no count or lengths) is no longer read.
+Versions 2 and 3 share the layout; version 1 (one stream, no count or
+lengths) is no longer read.
 
 The whole file is what bpp counts: ``bpp = 8 · len(file) / (height · width)``.
 Parsing trusts nothing: every size is bounded and checked against the file
@@ -39,7 +44,10 @@ from dataclasses import dataclass
 from .errors import BitstreamError, ValueOutOfRange
 
 MAGIC = b"PACP"
-VERSION = 2
+#: the version written by the context coder; FACTORIZED_VERSION, that of the factorized bottleneck, is still read
+VERSION = 3
+FACTORIZED_VERSION = 2
+VERSIONS = (FACTORIZED_VERSION, VERSION)
 _HEADER = struct.Struct(">4sBB8sfHHBBIB")
 HEADER_SIZE = _HEADER.size  # without the stream lengths, 4 bytes each
 CRC_SIZE = 4
@@ -59,6 +67,7 @@ class Header:
     width: int
     pad_bottom: int
     pad_right: int
+    version: int = VERSION
 
     def latent_size(self, stride: int) -> tuple[int, int]:
         """Spatial size of the coded latent: the padded image over the network's stride."""
@@ -102,10 +111,12 @@ def check_model(header: Header, model_id: bytes, lmbda_range: tuple[float, float
 
 def pack(header: Header, streams: list[bytes]) -> bytes:
     """Serialises a header and the latent's range-coder streams into a complete ``.pacp`` file."""
+    if header.version not in VERSIONS:
+        raise ValueError(f"format version must be one of {VERSIONS}, got {header.version}")
     if not 1 <= len(streams) <= MAX_STREAMS:
         raise ValueError(f"a file holds 1 to {MAX_STREAMS} streams, got {len(streams)}")
     head = _HEADER.pack(
-        MAGIC, VERSION, 0, header.model_id, header.lmbda, header.height, header.width,
+        MAGIC, header.version, 0, header.model_id, header.lmbda, header.height, header.width,
         header.pad_bottom, header.pad_right, sum(map(len, streams)), len(streams),
     )
     body = b"".join([head, struct.pack(f">{len(streams)}I", *map(len, streams)), *streams])
@@ -124,8 +135,8 @@ def unpack(data: bytes, stride: int) -> tuple[Header, list[bytes]]:
     if len(data) < HEADER_SIZE + CRC_SIZE:
         raise BitstreamError(f"truncated file: {len(data)} bytes, the header alone needs {HEADER_SIZE + CRC_SIZE}")
     _, version, flags, model_id, lmbda, height, width, pad_b, pad_r, length, count = _HEADER.unpack_from(data)
-    if version != VERSION:
-        raise BitstreamError(f"unsupported format version {version} (this build reads version {VERSION})")
+    if version not in VERSIONS:
+        raise BitstreamError(f"unsupported format version {version} (this build reads versions {FACTORIZED_VERSION} and {VERSION})")
     if not 1 <= count <= MAX_STREAMS:
         raise BitstreamError(f"invalid stream count {count} (1 to {MAX_STREAMS})")
     start = HEADER_SIZE + 4 * count
@@ -151,4 +162,4 @@ def unpack(data: bytes, stride: int) -> tuple[Header, list[bytes]]:
         raise BitstreamError("empty stream in the payload")
     ends = list(itertools.accumulate(lengths, initial=start))
     streams = [data[lo:hi] for lo, hi in zip(ends[:-1], ends[1:])]
-    return Header(model_id, lmbda, height, width, pad_b, pad_r), streams
+    return Header(model_id, lmbda, height, width, pad_b, pad_r, version), streams

@@ -18,7 +18,8 @@ import torch
 from . import bitstream
 from .bitstream import bits_per_pixel  # noqa: F401  (re-exported: the one bpp definition)
 from .checkpoint import load_model, model_id
-from .errors import ImageError
+from .context import ContextTables, context_path
+from .errors import BitstreamError, CheckpointError, ImageError
 from .image import check_size, load_image, pad_to_multiple, to_tensor, to_uint8
 from .models import STRIDE, ModulatedAutoencoder
 from .precision import resolve_precision
@@ -30,11 +31,26 @@ DEFAULT_CHECKPOINT = PRETRAINED_DIR / "mae_default.safetensors"
 class Codec:
     """Compresses images with a :class:`ModulatedAutoencoder` at any λ of its trained range."""
 
-    def __init__(self, model: ModulatedAutoencoder, provenance: dict | None = None, precision: str = "auto") -> None:
+    def __init__(self, model: ModulatedAutoencoder, provenance: dict | None = None, precision: str = "auto",
+                 context: ContextTables | None = None) -> None:
         """``precision``: the transforms' arithmetic (:data:`~pacp_codec.precision.PRECISION_CHOICES`,
         :meth:`ModulatedAutoencoder.set_precision`). Files do not depend on it:
-        a file made in one precision decodes in the other."""
-        self.model_id = model_id(model)
+        a file made in one precision decodes in the other.
+
+        ``context``: the model's causal-context tables (:mod:`pacp_codec.context`);
+        with them the codec writes version-3 files, without them version-2
+        (factorized) files, and it reads both.
+        """
+        #: the id of the model's weights, which version-2 files carry
+        self.weights_id = model_id(model)
+        if context is not None and context.model_id != self.weights_id:
+            raise CheckpointError(
+                f"context tables fitted to model {context.model_id.hex()}, this model is {self.weights_id.hex()}: "
+                "refit them with pacp context-fit")
+        model.set_context(context)
+        self.context = context
+        #: the id that the files this codec writes carry (weights and context tables)
+        self.model_id = self.weights_id if context is None else context.coding_id
         # Inference runs in channels-last layout (weights and activations): the
         # same arithmetic, faster oneDNN convolutions on the CPU
         # (scripts/bench_inference.py times both layouts).
@@ -47,10 +63,15 @@ class Codec:
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike | None = None, precision: str = "auto") -> Codec:
-        """Loads a model file or training checkpoint; ``None`` means the shipped default model."""
+        """Loads a model file or training checkpoint; ``None`` means the shipped default model.
+
+        The model's context tables are loaded from beside it
+        (:func:`~pacp_codec.context.context_path`) if they are there.
+        """
         path = Path(DEFAULT_CHECKPOINT if path is None else path)
         model, provenance = load_model(path)
-        codec = cls(model, provenance, precision)
+        tables = context_path(path)
+        codec = cls(model, provenance, precision, ContextTables.load(tables) if tables.is_file() else None)
         codec.checkpoint_path = path
         return codec
 
@@ -85,7 +106,8 @@ class Codec:
         h, w = array.shape[:2]
         x, (pad_b, pad_r) = pad_to_multiple(to_tensor(array), STRIDE)
         out = self.model.compress(x.contiguous(memory_format=torch.channels_last), lmbda)
-        header = bitstream.Header(self.model_id, lmbda, h, w, pad_b, pad_r)
+        version = bitstream.FACTORIZED_VERSION if self.context is None else bitstream.VERSION
+        header = bitstream.Header(self.model_id, lmbda, h, w, pad_b, pad_r, version)
         return bitstream.pack(header, out["strings"][0][0])
 
     def read_header(self, data: bytes) -> bitstream.Header:
@@ -95,11 +117,18 @@ class Codec:
 
     def _parse(self, data: bytes) -> tuple[bitstream.Header, list[bytes]]:
         header, streams = bitstream.unpack(data, STRIDE)
-        bitstream.check_model(header, self.model_id, self.lmbda_range, "the checkpoint")
+        factorized = header.version == bitstream.FACTORIZED_VERSION
+        if not factorized and self.context is None:
+            raise BitstreamError(f"file was made by model {header.model_id.hex()} with context tables (format version "
+                                 f"{header.version}); this model has no context tables: decode it with the checkpoint "
+                                 "that encoded it, its NAME_context.safetensors beside it")
+        expected = self.weights_id if factorized else self.model_id
+        bitstream.check_model(header, expected, self.lmbda_range, "the checkpoint")
         return header, streams
 
     def decompress(self, data: bytes) -> np.ndarray:
         """Decodes a ``.pacp`` file into an (H, W, 3) uint8 array."""
         header, streams = self._parse(data)
-        x_hat = self.model.decompress([[streams]], header.latent_size(STRIDE), header.lmbda)["x_hat"]  # checked, see IsolatedEntropyCoder
+        context = header.version == bitstream.VERSION
+        x_hat = self.model.decompress([[streams]], header.latent_size(STRIDE), header.lmbda, context)["x_hat"]  # checked, see IsolatedEntropyCoder
         return to_uint8(x_hat[..., : header.height, : header.width])

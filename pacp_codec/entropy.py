@@ -172,6 +172,10 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         """Medians ``s·μ`` (C, 1, 1) at the coding scale: ``y = symbol + offset``."""
         return entropy_tables.symbol_offsets(self.quantiles, self.coding_scale(scale))
 
+    def symbols(self, y: Tensor, scale: Tensor) -> np.ndarray:
+        """The coded symbols ``round(y - s·μ)`` (C, H, W) int32 of one latent ``y`` (C, H, W) at gain ``scale``."""
+        return torch.round(y - self._symbol_offsets(scale)).int().numpy()
+
     def stream_channels(self, size: tuple[int, int]) -> list[range]:
         """The channels of each range-coder stream of a latent of spatial ``size``
         (:func:`pacp_codec.entropy_tables.stream_channels`)."""
@@ -192,7 +196,7 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         """
         strings = []
         for y_i, s_i in zip(y, scale):
-            symbols = torch.round(y_i - self._symbol_offsets(s_i)).int().numpy()  # (C, H, W), channel-major
+            symbols = self.symbols(y_i, s_i)  # (C, H, W), channel-major
             size = tuple(y_i.shape[-2:])
             tables = self.tables(s_i)
             strings.append([
@@ -217,15 +221,16 @@ class ScaledEntropyBottleneck(EntropyBottleneck):
         latents = []
 
         def finish(values: np.ndarray) -> Tensor | T:
-            latents.append(self._latent(values, size, scale[-1]))
+            latents.append(self.latent(values, size, scale[-1]))
             y_hat = torch.stack(latents)
             return y_hat if then is None else then(y_hat)
 
         for streams, s_i in zip(strings[:-1], scale[:-1]):
             values = self.entropy_coder.decode_then(streams, indexes, self.tables(s_i), lambda v: v)
-            latents.append(self._latent(values, size, s_i))
+            latents.append(self.latent(values, size, s_i))
         return self.entropy_coder.decode_then(strings[-1], indexes, self.tables(scale[-1]), finish)
 
-    def _latent(self, values: np.ndarray, size: tuple[int, int], scale: Tensor) -> Tensor:
+    def latent(self, values: np.ndarray, size: tuple[int, int], scale: Tensor) -> Tensor:
+        """The rounded latent ŷ (C, *size) of decoded symbols ``values`` (any shape of C·H·W) at gain ``scale``."""
         symbols = torch.from_numpy(values.astype(np.float32)).reshape(self.channels, *size)
         return symbols + self._symbol_offsets(scale)

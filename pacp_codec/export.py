@@ -370,7 +370,9 @@ def manifest(model: ModulatedAutoencoder, source: str | None) -> dict:
         "architecture": {"name": "ModulatedAutoencoder", **config.to_dict()},
         "lmbda_range": [bitstream.float32(config.lmbda_min), bitstream.float32(config.lmbda_max)],
         "stride": bitstream.STRIDE,
-        "bitstream": {"magic": bitstream.MAGIC.decode(), "version": bitstream.VERSION,
+        "bitstream": {"magic": bitstream.MAGIC.decode(), "version": bitstream.FACTORIZED_VERSION,
+                      "entropy_coding": "the factorized bottleneck (format version 2, which pacp reads too); the "
+                                        "causal-context coding of version 3 (pacp_codec.context) is not exported",
                       "layout": f"{MODULES_PACKAGE}/bitstream.py (a copy of pacp_codec/bitstream.py)"},
         "arithmetic": "float32: bit for bit what pacp encode/decode compute with --precision fp32 (what auto picks on "
                       "CPUs without AMX or AVX512-BF16), on the same PyTorch build; bf16 is not exported (a file made "

@@ -63,7 +63,7 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[os.write(fd, view) :]
 
 
-def _in_range(symbols: np.ndarray) -> bool:
+def symbols_in_range(symbols: np.ndarray) -> bool:
     """Whether every symbol is within ±MAX_SYMBOL (min/max: no abs() overflow at -2³¹)."""
     return symbols.size == 0 or (int(symbols.min()) >= -MAX_SYMBOL and int(symbols.max()) <= MAX_SYMBOL)
 
@@ -210,7 +210,7 @@ class IsolatedEntropyCoder:
         A single symbol is refused: CompressAI 1.2.8's encoder aborts the
         interpreter ("double free or corruption") on a one-symbol stream.
         """
-        if not _in_range(symbols):
+        if not symbols_in_range(symbols):
             raise ValueOutOfRange(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
         if symbols.size < 2:
             raise ValueError("a range-coder stream needs at least 2 symbols (the latent is too small to code)")
@@ -239,7 +239,7 @@ class IsolatedEntropyCoder:
                 parts = [self._wait(lambda: worker.symbols(len(i), deadline)) for worker, i in zip(self._workers, indexes)]
                 # the children's word is not trusted: sizes and ranges are checked here
                 values = None if None in parts else np.frombuffer(b"".join(parts), dtype=np.int32)
-                if values is None or not _in_range(values):
+                if values is None or not symbols_in_range(values):
                     raise BitstreamError("corrupt payload: the range decoder returned symbols that do not fit")
                 result = consume(values)
                 deadline = time.monotonic() + budget

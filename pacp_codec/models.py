@@ -26,6 +26,7 @@ from compressai.ops import quantize_ste
 from torch import Tensor, nn
 
 from .bitstream import STRIDE
+from .context import ContextCoder, ContextTables
 from .entropy import ScaledEntropyBottleneck
 from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d, conv, deconv
 from .precision import PRECISIONS, native_bf16
@@ -111,7 +112,18 @@ class ModulatedAutoencoder(nn.Module):
         )
 
         self.entropy_bottleneck = ScaledEntropyBottleneck(M)
+        #: codes the symbols instead of the bottleneck's factorized model when set (:meth:`set_context`)
+        self.context_coder: ContextCoder | None = None
         self.precision = "fp32"
+
+    def set_context(self, tables: ContextTables | None) -> None:
+        """Codes the latent with causal-context ``tables`` (:mod:`pacp_codec.context`), or, with None, factorized.
+
+        The symbols and the synthesis stay the same: only the bits change.
+        """
+        if tables is not None and tables.channels != self.config.M:
+            raise ValueError(f"context tables for {tables.channels} channels, the model has {self.config.M}")
+        self.context_coder = None if tables is None else ContextCoder(tables)
 
     def aux_loss(self) -> Tensor:
         """The entropy bottleneck's auxiliary loss, which fits its quantiles (the tails and median of each channel)."""
@@ -218,26 +230,43 @@ class ModulatedAutoencoder(nn.Module):
         return {"x_hat": self.synthesis(y_tilde, lmbda), "likelihoods": {"y": y_likelihoods}}
 
     @torch.no_grad()
-    def compress(self, x: Tensor, lmbda: Tensor | float) -> dict:
+    def compress(self, x: Tensor, lmbda: float, context: bool = True) -> dict:
         """Rounds the latent and range-codes it; ``x`` must be padded to :data:`STRIDE`.
 
-        ``strings[0][i]`` holds image i's range-coder streams, one per channel
-        group (:meth:`~pacp_codec.entropy.ScaledEntropyBottleneck.stream_channels`).
+        ``strings[0][i]`` holds image i's range-coder streams: with the
+        context coder (set, and ``context``) its streams at float32 ``lmbda``
+        (:class:`~pacp_codec.context.ContextCoder`), else one per channel
+        group of the factorized bottleneck
+        (:meth:`~pacp_codec.entropy.ScaledEntropyBottleneck.stream_channels`).
         """
         y, gain = self.analysis(x, lmbda)
-        return {"strings": [self.entropy_bottleneck.compress(y, gain)], "shape": tuple(y.shape[-2:])}
+        if context and self.context_coder is not None:
+            eb = self.entropy_bottleneck
+            strings = [self.context_coder.compress(eb.symbols(y_i, s_i), lmbda) for y_i, s_i in zip(y, gain)]
+        else:
+            strings = self.entropy_bottleneck.compress(y, gain)
+        return {"strings": [strings], "shape": tuple(y.shape[-2:])}
 
     @torch.no_grad()
-    def decompress(self, strings: list, shape: tuple[int, int], lmbda: Tensor | float) -> dict:
-        """Inverse of :meth:`compress`; returns x̂ clamped to [0, 1].
+    def decompress(self, strings: list, shape: tuple[int, int], lmbda: float, context: bool = True) -> dict:
+        """Inverse of :meth:`compress` (same ``context``); returns x̂ clamped to [0, 1].
 
         The synthesis transform runs while the entropy coder's re-encoding
         check does, and x̂ is returned only once the payload has passed it
-        (:meth:`~pacp_codec.entropy.ScaledEntropyBottleneck.decompress`).
+        (:meth:`~pacp_codec.entropy.ScaledEntropyBottleneck.decompress`,
+        :meth:`~pacp_codec.context.ContextCoder.decompress_then`).
         """
 
         def synthesise(y_hat: Tensor) -> Tensor:
             return self.synthesis(y_hat.contiguous(memory_format=torch.channels_last), lmbda).clamp_(0, 1)
 
-        x_hat = self.entropy_bottleneck.decompress(strings[0], shape, self.latent_gain(lmbda), then=synthesise)
-        return {"x_hat": x_hat}
+        gain = self.latent_gain(lmbda)
+        if not (context and self.context_coder is not None):
+            return {"x_hat": self.entropy_bottleneck.decompress(strings[0], shape, gain, then=synthesise)}
+        if len(strings[0]) != 1:
+            raise ValueError("the context coder decodes one image at a time")
+
+        def from_symbols(symbols):
+            return synthesise(self.entropy_bottleneck.latent(symbols, shape, gain[0])[None])
+
+        return {"x_hat": self.context_coder.decompress_then(strings[0][0], shape, lmbda, from_symbols)}

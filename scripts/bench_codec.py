@@ -8,7 +8,9 @@
   Pillow JPEG (quality 75) and CompressAI's bmshj2018_factorized(quality=3)
   (untrained weights: the same cost as trained ones), median of several runs,
   the MAE's minor page faults and system time per encode and decode, and
-  its decoder's stages timed one by one; all of it first with glibc's
+  its decoder's stages timed one by one, each with the shipped causal-context
+  coder (version-3 files) and with the factorized bottleneck of the same
+  weights (version 2), in the same run; all of it first with glibc's
   malloc as it comes, then with the settings the ``pacp`` command runs with
   (:func:`pacp_codec.runtime.tune_malloc`);
 * peak resident memory of a fresh process that encodes and decodes a
@@ -102,10 +104,20 @@ def decode_stages(codec, data: bytes, repeats: int) -> dict:
     model, eb = codec.model, codec.model.entropy_bottleneck
     size = header.latent_size(STRIDE)
     gain = model.latent_gain(header.lmbda)[0]
-    indexes, tables = eb._indexes(size), eb.tables(gain)
-    coder = eb.entropy_coder._coder  # CompressAI's own coder, in process
+    if header.version == bitstream.VERSION:  # causal context: the plans hold the tables
+        coder = model.context_coder.entropy_coder._coder
+        indexes, tables = model.context_coder.plans(header.lmbda, size), ()
+    else:
+        indexes, tables = eb._indexes(size), eb.tables(gain)
+        coder = eb.entropy_coder._coder  # CompressAI's own coder, in process
     values = [coder.decode_with_indexes(string, idx, *tables) for string, idx in zip(streams, indexes)]
-    y_hat = eb._latent(np.frombuffer(b"".join(map(symbols_to_int32, values)), dtype=np.int32), size, gain)[None]
+    symbols = np.frombuffer(b"".join(map(symbols_to_int32, values)), dtype=np.int32)
+    if header.version == bitstream.VERSION:
+        placed = np.zeros((model.config.M, *size), dtype=np.int32)
+        for plan, part in zip(indexes, values):
+            plan.place(np.array(part, dtype=np.int32), placed)
+        symbols = placed
+    y_hat = eb.latent(symbols, size, gain)[None]
     with torch.no_grad():
         synthesis = median_time(
             lambda: model.synthesis(y_hat.contiguous(memory_format=torch.channels_last), header.lmbda), repeats
@@ -134,11 +146,16 @@ def bench_speed(image: np.ndarray, checkpoint: str | None, repeats: int, precisi
     from pacp_codec.image import pad_to_multiple, to_tensor
 
     results = {"image": f"{image.shape[1]}x{image.shape[0]}", "threads": torch.get_num_threads(), "mae": {}}
-    for precision in precisions:
+    variants = [(precision, coder) for precision in precisions for coder in ("context", "factorized")]
+    for precision, coder in variants:
         codec = Codec.from_checkpoint(checkpoint, precision)
+        if coder == "factorized":  # the same weights without their context tables: version-2 files
+            codec = Codec(codec.model, codec.provenance, precision)
+        elif codec.context is None:
+            continue
         lmbda = (codec.lmbda_range[0] * codec.lmbda_range[1]) ** 0.5
         data = codec.compress(image, lmbda)
-        results["mae"][precision] = {
+        results["mae"][f"{precision} {coder}"] = {
             "encode_s": median_time(lambda: codec.compress(image, lmbda), repeats),
             "decode_s": median_time(lambda: codec.decompress(data), repeats),
             "bpp": 8 * len(data) / (image.shape[0] * image.shape[1]),
@@ -187,7 +204,8 @@ def pss_MiB(pid):  # proportional set size: shared pages counted once across the
     with open(f"/proc/{pid}/smaps_rollup") as f:
         return next(int(line.split()[1]) for line in f if line.startswith("Pss:")) / 1024
 
-children = [worker.pid for worker in codec.model.entropy_bottleneck.entropy_coder._workers]
+coders = [codec.model.entropy_bottleneck.entropy_coder] + ([codec.model.context_coder.entropy_coder] if codec.context else [])
+children = [worker.pid for coder in coders for worker in coder._workers]
 tree = pss_MiB("self") + sum(pss_MiB(pid) for pid in children)
 del codec, out
 gc.collect()  # ends (and reaps) the range decoder's child processes
@@ -252,10 +270,10 @@ def main() -> None:
         print(f"encode/decode of one {run['image']} image, {run['threads']} threads, median of {args.repeats}, "
               + ("glibc's malloc as it comes:" if allocator == "glibc_defaults"
                  else "malloc as the pacp command sets it (pacp_codec.runtime.tune_malloc):"))
-        rows = [(f"mae {precision}", m["encode_s"], m["decode_s"]) for precision, m in run["mae"].items()]
+        rows = [(f"mae {variant}", m["encode_s"], m["decode_s"]) for variant, m in run["mae"].items()]
         rows += [(name, run[name + "_encode_s"], run[name + "_decode_s"]) for name in ("jpeg", "compressai")]
         for name, encode_s, decode_s in rows:
-            print(f"  {name:<11} encode {1000 * encode_s:8.1f} ms   decode {1000 * decode_s:8.1f} ms")
+            print(f"  {name:<22} encode {1000 * encode_s:8.1f} ms   decode {1000 * decode_s:8.1f} ms")
         print(f"  (MAE at the middle λ: {next(iter(run['mae'].values()))['bpp']:.3f} bpp; "
               "compressai = bmshj2018_factorized(quality=3), untrained)")
         for precision, m in run["mae"].items():

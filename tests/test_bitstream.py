@@ -71,7 +71,7 @@ def test_the_latent_is_coded_in_two_streams_that_add_up_to_the_payload(small_fil
 
 
 def test_an_old_version_1_file_is_refused_by_name(codec, small_file):
-    with pytest.raises(BitstreamError, match="unsupported format version 1 .*reads version 2"):
+    with pytest.raises(BitstreamError, match="unsupported format version 1 .*reads versions 2 and 3"):
         codec.decompress(_with_crc(small_file[:4] + b"\x01" + small_file[5:-4]))
 
 

@@ -121,13 +121,13 @@ def test_larger_gain_costs_more_bits_for_the_same_signal(bottlenecks):
 
 
 def test_real_bytes_match_the_models_estimate(codec, sample_image):
-    """bpp from the range-coded payload is within 3 % (+ a few bytes) of -log2 P(ŷ) of the model."""
+    """bpp from the factorized range-coded payload is within 3 % (+ a few bytes) of -log2 P(ŷ) of the model."""
     x, _ = pad_to_multiple(to_tensor(sample_image), STRIDE)
     lo, hi = codec.lmbda_range
     for lmbda in (lo, math.sqrt(lo * hi), hi):
         with torch.no_grad():
             estimate = float(-torch.log2(codec.model(x, lmbda)["likelihoods"]["y"]).sum()) / 8
-        real = sum(map(len, codec.model.compress(x, lmbda)["strings"][0][0]))
+        real = sum(map(len, codec.model.compress(x, lmbda, context=False)["strings"][0][0]))
         assert abs(real - estimate) <= 0.03 * estimate + 8, (lmbda, real, estimate)
 
 

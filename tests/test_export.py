@@ -46,6 +46,16 @@ def _jit_roundtrip(module):
 
 
 @pytest.fixture(scope="module")
+def codec():
+    """The shipped model's weights without its context tables: the export codes version-2 (factorized) files."""
+    from pacp_codec.checkpoint import load_model
+    from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec
+
+    model, provenance = load_model(DEFAULT_CHECKPOINT)
+    return Codec(model, provenance)
+
+
+@pytest.fixture(scope="module")
 def scripts(tmp_path_factory):
     """The scripts' (standalone_decode, standalone_encode) modules, beside the pacp modules copied for them."""
     folder = tmp_path_factory.mktemp("scripts")
@@ -206,7 +216,7 @@ def test_cli_export_writes_what_the_manifest_says(export_dir, codec):
     manifest = json.loads((export_dir / "MANIFEST.json").read_text())
     assert manifest["format"] == EXPORT_FORMAT
     assert manifest["model_id"] == codec.model_id.hex()
-    assert manifest["stride"] == bitstream.STRIDE and manifest["bitstream"]["version"] == bitstream.VERSION
+    assert manifest["stride"] == bitstream.STRIDE and manifest["bitstream"]["version"] == bitstream.FACTORIZED_VERSION
     assert manifest["lmbda_range"] == [bitstream.float32(v) for v in codec.lmbda_range]
     assert manifest["source"] == "pacp_codec/pretrained/mae_default.safetensors"
     assert sorted(p.name for p in export_dir.iterdir()) == sorted({*(name.split("/")[0] for name in FILES), "MANIFEST.json"})

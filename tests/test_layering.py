@@ -62,7 +62,7 @@ def test_the_command_table_names_only_modules_of_the_cli():
     from pacp_cli.main import COMMANDS
 
     for name in COMMANDS:
-        assert (REPO / "cli" / "commands" / f"{name}.py").is_file(), name
+        assert (REPO / "cli" / "commands" / f"{name.replace('-', '_')}.py").is_file(), name
 
 
 @pytest.mark.slow

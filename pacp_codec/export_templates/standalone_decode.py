@@ -194,6 +194,9 @@ class Export:
 def decode(export: Export, data: bytes) -> np.ndarray:
     """A ``.pacp`` file's image, (H, W, 3) uint8; a :class:`PacpError` for a damaged file or another model's."""
     header, streams = bitstream.unpack(data, export.stride)
+    if header.version != bitstream.FACTORIZED_VERSION:
+        raise Refused(f"format version {header.version} (causal-context coding) is not exported: this script decodes "
+                      f"version {bitstream.FACTORIZED_VERSION}, the factorized files it and pacp write for a model without context tables")
     bitstream.check_model(header, export.model_id, export.lmbda_range, "the export of the model")
     size = header.latent_size(export.stride)
     entropy = export.entropy

@@ -47,7 +47,8 @@ def encode(export: Export, image: np.ndarray, lmbda: float) -> bytes:
                    for group, indexes in zip(entropy.stream_channels(size), entropy.indexes(size))]
     except ValueError as exc:  # a latent the coder refuses (symbols out of range, a stream of one symbol)
         raise Refused(str(exc)) from None
-    return bitstream.pack(bitstream.Header(export.model_id, lmbda, h, w, pad_b, pad_r), streams)
+    header = bitstream.Header(export.model_id, lmbda, h, w, pad_b, pad_r, bitstream.FACTORIZED_VERSION)
+    return bitstream.pack(header, streams)
 
 
 def main(argv=None) -> int:

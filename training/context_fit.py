@@ -1,0 +1,197 @@
+"""Fits the causal-context tables (:mod:`pacp_codec.context`) of a model to training images.
+
+Used by ``pacp context-fit``. The model's λ range is cut into ``bands``
+log-uniform bands; for each, the latents of every image are taken at the
+band's geometric centre and
+
+* the channels are ordered by their mean magnitude (largest first) and dealt
+  to the streams in turn;
+* each channel's two reference channels are the earlier channels of its
+  stream whose 3x3 magnitude sums correlate best with its magnitude;
+* per channel and anchor kind, a least-squares fit of ``|ŷ|`` on the context's
+  features gives the weights (rounded to integers, 2^10 per unit), and the
+  quantiles of the integer context value the ``bins`` bin edges;
+* per bin, the symbols' counts, smoothed towards the channel's marginal with
+  ``prior`` pseudo-counts, give a pmf, quantised to a 16-bit CDF with
+  CompressAI's ``pmf_to_quantized_cdf`` (symbols outside the channel's
+  training range are escape-coded).
+
+Deterministic: the same model and images give the same tables.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+import torch
+
+from pacp_codec.context import (
+    CLIP, FEATURES, KINDS, MAX_BIAS, MAX_WEIGHT, REFERENCES, ContextTables, anchor_masks, box3, float32_bits, four_sum, magnitudes,
+)
+
+#: fixed-point scale of the context weights
+WEIGHT_SCALE = 1 << 10
+#: smallest probability of the escape (out-of-range) symbol
+ESCAPE_MASS = 2.0**-14
+#: widest symbol range a CDF covers; beyond it symbols are escape-coded
+MAX_SUPPORT = 255
+
+
+def band_edges(lmbda_range: tuple[float, float], bands: int) -> tuple[list[float], list[float]]:
+    """The λ where each band ends (``bands - 1`` values) and each band's centre, log-uniform over the range."""
+    lo, hi = (math.log(v) for v in lmbda_range)
+    cuts = [math.exp(lo + (hi - lo) * k / bands) for k in range(bands + 1)]
+    return cuts[1:-1], [math.sqrt(a * b) for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+@torch.no_grad()
+def latent_symbols(model, images: list[torch.Tensor], lmbda: float) -> np.ndarray:
+    """The coded symbols (N, C, H, W) int32 of equally sized images (1, 3, H, W) at ``lmbda``."""
+    eb = model.entropy_bottleneck
+    out = []
+    for x in images:
+        y, gain = model.analysis(x, lmbda)
+        out.append(eb.symbols(y[0], gain[0]))
+    return np.stack(out)
+
+
+def choose_order(symbols: np.ndarray, streams: int) -> tuple[np.ndarray, np.ndarray]:
+    """Coding order (largest mean magnitude first, ties by index) and each channel's stream (dealt in turn)."""
+    mean = np.abs(symbols).mean(axis=(0, 2, 3))
+    order = np.argsort(-mean, kind="stable")
+    stream = np.empty(symbols.shape[1], dtype=np.int32)
+    stream[order] = np.arange(symbols.shape[1]) % streams
+    return order.astype(np.int32), stream
+
+
+def choose_refs(mags: np.ndarray, boxes: np.ndarray, order: np.ndarray, stream: np.ndarray) -> np.ndarray:
+    """Per channel, the REFERENCES earlier same-stream channels whose 3x3 sums best correlate with its magnitude."""
+    c = mags.shape[1]
+
+    def standardised(a: np.ndarray) -> np.ndarray:
+        flat = a.transpose(1, 0, 2, 3).reshape(c, -1).astype(np.float64)
+        flat -= flat.mean(1, keepdims=True)
+        return flat / np.maximum(np.linalg.norm(flat, axis=1, keepdims=True), 1e-12)
+
+    corr = standardised(mags) @ standardised(boxes).T  # corr[c, r]
+    refs = np.full((c, REFERENCES), -1, dtype=np.int32)
+    for rank, ch in enumerate(order):
+        earlier = [r for r in order[:rank] if stream[r] == stream[ch] and corr[ch, r] > 0]
+        best = sorted(earlier, key=lambda r: (-corr[ch, r], r))[:REFERENCES]
+        refs[ch, : len(best)] = best
+    return refs
+
+
+def _features(boxes: np.ndarray, own: np.ndarray, refs: np.ndarray, kind: int, positions: np.ndarray) -> np.ndarray:
+    """The context features (n, 3) int64 of one channel's symbols of ``kind`` at ``positions`` of every image."""
+    n = boxes.shape[0]
+    cols = [boxes[:, r].reshape(n, -1)[:, positions].ravel() if r >= 0 else np.zeros(n * positions.size, np.int64)
+            for r in refs]
+    cols.append(own.reshape(n, -1)[:, positions].ravel() if kind == 1 else np.zeros(n * positions.size, np.int64))
+    return np.stack(cols, axis=1)
+
+
+def fit_context(features: np.ndarray, target: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integer weights (FEATURES,), bin edges (bins-1,) and each sample's bin, from a least-squares fit of ``target``."""
+    used = features.any(axis=0)
+    x = np.concatenate([features[:, used].astype(np.float64), np.ones((len(features), 1))], axis=1)
+    w = np.linalg.lstsq(x, target.astype(np.float64), rcond=None)[0]
+    weights = np.zeros(FEATURES, dtype=np.int64)
+    weights[np.flatnonzero(used)] = np.clip(np.round(w[:-1] * WEIGHT_SCALE), -MAX_WEIGHT, MAX_WEIGHT)
+    weights[-1] = np.clip(round(w[-1] * WEIGHT_SCALE), -MAX_BIAS, MAX_BIAS)
+    v = features.astype(np.int64) @ weights[:-1] + weights[-1]
+    edges = np.floor(np.quantile(v, np.arange(1, bins) / bins, method="lower")).astype(np.int64)
+    return weights, edges, np.searchsorted(edges, v, side="right")
+
+
+def quantised_cdfs(symbols: np.ndarray, bin_of: np.ndarray, bins: int, prior: float) -> tuple[list[list[int]], int]:
+    """One 16-bit CDF per bin (with an escape symbol) for ``symbols`` in bins ``bin_of``, and the lowest symbol."""
+    from compressai._CXX import pmf_to_quantized_cdf
+
+    lo, hi = int(symbols.min()), int(symbols.max())
+    mid = (lo + hi) // 2
+    lo, hi = max(lo, mid - MAX_SUPPORT // 2), min(hi, mid + MAX_SUPPORT // 2)
+    inside = (symbols >= lo) & (symbols <= hi)
+    counts = np.zeros((bins, hi - lo + 1))
+    np.add.at(counts, (bin_of[inside], symbols[inside] - lo), 1)
+    escapes = np.bincount(bin_of[~inside], minlength=bins)
+    marginal = counts.sum(0) + 0.5
+    marginal /= marginal.sum()
+    cdfs = []
+    for k in range(bins):
+        total = counts[k].sum() + escapes[k]
+        pmf = (counts[k] + prior * marginal) / (total + prior)
+        escape = max(ESCAPE_MASS, escapes[k] / max(total, 1))
+        pmf = pmf * (1 - escape)
+        cdfs.append(pmf_to_quantized_cdf(pmf.tolist() + [escape], 16))
+    return cdfs, lo
+
+
+def fit_band(symbols: np.ndarray, streams: int, bins: int, prior: float) -> dict:
+    """The tables of one band from the training symbols (N, C, H, W) at its centre λ."""
+    n, c, h, w = symbols.shape
+    order, stream = choose_order(symbols, streams)
+    mags = magnitudes(symbols)
+    boxes, own = box3(mags), four_sum(mags)
+    refs = choose_refs(mags, boxes, order, stream)
+    weights = np.zeros((c, KINDS, FEATURES), dtype=np.int64)
+    thresholds = np.zeros((c, KINDS, bins - 1), dtype=np.int64)
+    cdfs, offsets = [], np.zeros((c, KINDS, bins), dtype=np.int32)
+    for ch in range(c):
+        per_kind = []
+        for kind, positions in enumerate(anchor_masks((h, w))):
+            feats = _features(boxes, own[:, ch], refs[ch], kind, positions)
+            values = symbols[:, ch].reshape(n, -1)[:, positions].ravel()
+            weights[ch, kind], thresholds[ch, kind], bin_of = fit_context(feats, np.abs(values), bins)
+            kind_cdfs, offsets[ch, kind] = quantised_cdfs(values, bin_of, bins, prior)
+            per_kind.append(kind_cdfs)
+        cdfs.append(per_kind)
+    return {"order": order, "stream": stream, "refs": refs, "weights": weights, "thresholds": thresholds,
+            "cdfs": cdfs, "cdf_offset": offsets}
+
+
+def pack_tables(bands: list[dict], edges: list[float], model_id: bytes, info: dict) -> ContextTables:
+    """The fitted bands as one :class:`ContextTables` (CDFs laid end to end, identical ones stored once)."""
+    flat, where = [], {}
+    shape = bands[0]["cdf_offset"].shape
+    starts = np.zeros((len(bands), *shape), dtype=np.int64)
+    lengths = np.zeros((len(bands), *shape), dtype=np.int32)
+    for b, band in enumerate(bands):
+        for index in np.ndindex(*shape):
+            ch, kind, k = index
+            cdf = tuple(band["cdfs"][ch][kind][k])
+            if cdf not in where:
+                where[cdf] = sum(map(len, flat))
+                flat.append(cdf)
+            starts[(b, *index)], lengths[(b, *index)] = where[cdf], len(cdf)
+    tables = ContextTables(
+        band_edges=np.array([float32_bits(e) for e in edges], dtype=np.int64),
+        order=np.stack([b["order"] for b in bands]), stream=np.stack([b["stream"] for b in bands]),
+        refs=np.stack([b["refs"] for b in bands]), weights=np.stack([b["weights"] for b in bands]),
+        thresholds=np.stack([b["thresholds"] for b in bands]),
+        cdf=np.array([v for cdf in flat for v in cdf], dtype=np.int32), cdf_start=starts, cdf_length=lengths,
+        cdf_offset=np.stack([b["cdf_offset"] for b in bands]), model_id=model_id, info=info,
+    )
+    tables.validate("fitted tables")
+    return tables
+
+
+def fit_context_tables(model, model_id: bytes, images: list[torch.Tensor], bands: int = 16, bins: int = 16,
+                       streams: int = 2, prior: float = 8.0, info: dict | None = None,
+                       progress: Callable[[int], None] | None = None) -> ContextTables:
+    """Context tables of ``model`` fitted to ``images`` (equally sized (1, 3, H, W) tensors in [0, 1])."""
+    if not 1 <= streams <= 16 or model.config.M < 2 * streams:
+        raise ValueError(f"streams must be 1 to 16 with at least 2 channels each, got {streams}")
+    if bands < 1 or bins < 2 or prior <= 0:
+        raise ValueError(f"need bands ≥ 1, bins ≥ 2 and prior > 0, got {bands}, {bins}, {prior}")
+    edges, centres = band_edges(model.lmbda_range, bands)
+    fitted = []
+    for centre in centres:
+        fitted.append(fit_band(latent_symbols(model, images, centre), streams, bins, prior))
+        if progress:
+            progress(1)
+    settings = {"bands": bands, "bins": bins, "streams": streams, "prior": prior, "clip": CLIP,
+                "band_centres": centres}
+    return pack_tables(fitted, edges, model_id, {**(info or {}), "settings": settings})
