@@ -36,9 +36,10 @@ def mean_curve(path: str | Path, codec: str) -> list[dict]:
         raise ConfigError(f"{path}: no '{codec}' curve in a pacp eval rd.json ({excerpt(exc)})") from None
 
 
-def compare_runs(anchor: str | Path, test: str | Path, codec: str = "mae") -> list[dict]:
-    """BD-rate and BD-quality of ``codec`` in run ``test`` against run ``anchor``, one dict per metric of :data:`METRICS`."""
-    old, new = mean_curve(anchor, codec), mean_curve(test, codec)
+def compare_runs(anchor: str | Path, test: str | Path, codec: str = "mae", anchor_codec: str | None = None) -> list[dict]:
+    """BD-rate and BD-quality of ``codec`` in run ``test`` against ``anchor_codec`` (default: the same codec) in run
+    ``anchor``, one dict per metric of :data:`METRICS`."""
+    old, new = mean_curve(anchor, anchor_codec or codec), mean_curve(test, codec)
     rows = []
     for key, label in METRICS:
         d = bd_delta([m["bpp"] for m in old], [m[key] for m in old], [m["bpp"] for m in new], [m[key] for m in new])

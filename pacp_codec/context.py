@@ -45,8 +45,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from compressai import ans
 
-from .errors import CheckpointError
+from .errors import BitstreamError, CheckpointError
+from .isolated_coder import MAX_SYMBOL, IsolatedEntropyCoder, symbols_in_range
 
 #: Format of a context-table file.
 CONTEXT_FORMAT = "pacp-context/1"
@@ -101,6 +103,18 @@ def four_sum(a: np.ndarray) -> np.ndarray:
 def magnitudes(symbols: np.ndarray) -> np.ndarray:
     """``min(|symbols|, CLIP)`` as int32: what a context counts (symbols are within ±2^20)."""
     return np.minimum(np.abs(symbols.astype(np.int32)), CLIP)
+
+
+def _stored_cdfs(stored: np.ndarray, start: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """The int32 CDFs from their uint16 storage: each CDF's last value, stored as 0, is 2^16 (checked in validate)."""
+    if stored.dtype != np.uint16 or start.dtype != np.int64 or length.dtype != np.int32:
+        raise ValueError("CDF tensors of the wrong type")
+    cdf = stored.astype(np.int32)
+    ends = (start.astype(np.int64) + length - 1).ravel()
+    if ends.size and (ends.min() < 0 or ends.max() >= cdf.size):
+        raise ValueError("CDF index out of range")
+    cdf[ends[cdf[ends] == 0]] = 1 << 16
+    return cdf
 
 
 @dataclass(frozen=True)
@@ -158,35 +172,52 @@ class ContextTables:
         order = self.order[band]
         return [order[self.stream[band, order] == s] for s in range(self.streams)]
 
+    def stored_arrays(self) -> dict[str, np.ndarray]:
+        """The tensors as stored (the safetensors file, an export's npz): the CDFs as uint16, each CDF's
+        last value (2^16) as 0 (:meth:`from_stored` restores it)."""
+        arrays = {name: np.ascontiguousarray(getattr(self, name)) for name in _TENSORS}
+        arrays["cdf"] = self.cdf.astype(np.uint16)
+        return arrays
+
+    @classmethod
+    def from_stored(cls, arrays, model_id: bytes, info: dict, where: object) -> ContextTables:
+        """Tables from :meth:`stored_arrays`' tensors, validated; :class:`CheckpointError` names what is wrong."""
+        missing = [name for name in _TENSORS if name not in arrays]
+        if missing:
+            raise CheckpointError(f"{where}: not pacp context tables (no {missing[0]})")
+        try:
+            stored = {name: np.asarray(arrays[name]) for name in _TENSORS}
+            stored["cdf"] = _stored_cdfs(stored["cdf"], stored["cdf_start"], stored["cdf_length"])
+            tables = cls(**stored, model_id=model_id, info=info)
+        except (ValueError, TypeError) as exc:
+            raise CheckpointError(f"{where}: unreadable context tables ({exc})") from None
+        tables.validate(where)
+        return tables
+
     def save(self, path: str | os.PathLike) -> None:
         """Writes the tables (safetensors, the model id and ``info`` in its metadata), atomically."""
-        import torch
-        from safetensors.torch import save_file
+        from safetensors.numpy import save_file
 
         from .fileio import atomic_write
 
-        tensors = {name: torch.from_numpy(np.ascontiguousarray(getattr(self, name))) for name in _TENSORS}
         metadata = {"format": CONTEXT_FORMAT, "model_id": self.model_id.hex(), "info": json.dumps(self.info)}
-        atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata=metadata))
+        atomic_write(path, lambda tmp: save_file(self.stored_arrays(), tmp, metadata=metadata))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ContextTables:
-        """Reads and validates a table file; :class:`CheckpointError` names what is wrong."""
+        """Reads and validates a table file (:meth:`save`); :class:`CheckpointError` names what is wrong."""
         from safetensors import SafetensorError, safe_open
 
         try:
             with safe_open(str(path), framework="numpy") as f:
                 metadata = f.metadata() or {}
-                missing = [name for name in _TENSORS if name not in f.keys()]
-                if metadata.get("format") != CONTEXT_FORMAT or missing:
+                if metadata.get("format") != CONTEXT_FORMAT:
                     raise CheckpointError(f"{path}: not a pacp context-table file ({CONTEXT_FORMAT})")
-                arrays = {name: f.get_tensor(name) for name in _TENSORS}
-            tables = cls(**arrays, model_id=bytes.fromhex(metadata.get("model_id", "")),
-                         info=json.loads(metadata.get("info", "{}")))
+                arrays = {name: f.get_tensor(name) for name in f.keys()}
+            model_id, info = bytes.fromhex(metadata.get("model_id", "")), json.loads(metadata.get("info", "{}"))
         except (SafetensorError, OSError, ValueError, TypeError) as exc:
             raise CheckpointError(f"{path}: unreadable context tables ({exc})") from None
-        tables.validate(path)
-        return tables
+        return cls.from_stored(arrays, model_id, info, path)
 
     def validate(self, where: object = "context tables") -> None:
         """Checks every shape, index and CDF, so that coding can trust them; CheckpointError otherwise."""
@@ -385,34 +416,52 @@ class StreamPlan:
 class ContextStreamCoder:
     """CompressAI's rANS coder driven by the context model: the coder that an IsolatedEntropyCoder wraps.
 
-    Its ``encode_with_indexes``/``decode_with_indexes`` take a :class:`StreamPlan`
-    in place of the index list and no tables (the plan holds them), so that
-    the isolated decoder runs the whole stage-wise decode, and its
-    re-encoding check, in the child process.
+    Its ``encode_with_indexes``/``decode_with_indexes`` take, in place of the
+    index list, a stream's key ``(band, stream, height, width)`` (plain
+    integers: what a request to a decoder child carries) and no tables: the
+    coder holds the tables, and builds and keeps each key's
+    :class:`StreamPlan`, on either side of the fork. So the isolated decoder
+    runs the whole stage-wise decode, and its re-encoding check, in the child.
     """
 
     name = "rangecoder-context"
+    #: decode-time budget per symbol in the isolated child (IsolatedEntropyCoder uses it in place of
+    #: DECODE_S_PER_SYMBOL): the stage-wise decode and its check cost some 10x the factorized coder's
+    #: CPU per symbol, and on a loaded 2-core machine a decode of 768x512 took up to 2.6 s of wall time
+    seconds_per_symbol = 2e-5
 
-    def __init__(self) -> None:
-        from compressai import ans
-
+    def __init__(self, tables: ContextTables) -> None:
         self._ans = ans
+        self.tables = tables
+        self._plans: dict = {}
 
-    def encode_latent(self, symbols: np.ndarray, plan: StreamPlan, bins: np.ndarray) -> bytes:
-        """Encodes the stream ``plan`` of a latent (C, H, W) whose bins (C, H·W) are known."""
-        return plan.encode(self._ans.RansEncoder(), symbols, bins)
+    def plan(self, key: tuple[int, int, int, int]) -> StreamPlan:
+        """The plan of stream ``key`` = (band, stream, height, width), built once."""
+        if key not in self._plans:
+            band, stream, h, w = key
+            self._plans[key] = StreamPlan(self.tables.band_coder(band), stream, (h, w))
+        return self._plans[key]
 
-    def encode_with_indexes(self, values: list[int], plan: StreamPlan, *_unused) -> bytes:
+    def symbol_count(self, key: tuple[int, int, int, int]) -> int:
+        """How many symbols stream ``key`` holds (IsolatedEntropyCoder bounds and checks a decode by it)."""
+        return len(self.plan(key))
+
+    def encode_latent(self, symbols: np.ndarray, key: tuple, bins: np.ndarray) -> bytes:
+        """Encodes stream ``key`` of a latent (C, H, W) whose bins (C, H·W) are known."""
+        return self.plan(key).encode(self._ans.RansEncoder(), symbols, bins)
+
+    def encode_with_indexes(self, values: list[int], key: tuple, *_unused) -> bytes:
         """Encodes a stream's symbols (coding order), the other streams' channels taken as zero."""
+        plan = self.plan(key)
         symbols = np.zeros((plan.band.channels, *plan.size), dtype=np.int32)
         plan.place(np.asarray(values, dtype=np.int32), symbols)
-        return self.encode_latent(symbols, plan, plan.band.all_bins(symbols, plan.channels))
+        return self.encode_latent(symbols, key, plan.band.all_bins(symbols, plan.channels))
 
-    def decode_with_indexes(self, string: bytes, plan: StreamPlan, *_unused) -> list[int]:
+    def decode_with_indexes(self, string: bytes, key: tuple, *_unused) -> list[int]:
         """Decodes a stream stage by stage (:meth:`StreamPlan.decode`)."""
         decoder = self._ans.RansDecoder()
         decoder.set_stream(string)
-        return plan.decode(decoder)
+        return self.plan(key).decode(decoder)
 
 
 class ContextCoder:
@@ -424,37 +473,35 @@ class ContextCoder:
     """
 
     def __init__(self, tables: ContextTables) -> None:
-        from .isolated_coder import IsolatedEntropyCoder
-
         self.tables = tables
-        self._coder = ContextStreamCoder()
+        self._coder = ContextStreamCoder(tables)
         self.entropy_coder = IsolatedEntropyCoder(self._coder)
-        self._plans: dict = {}
+        self._keys: dict = {}
+
+    def keys(self, lmbda: float, size: tuple[int, int]) -> list[tuple[int, int, int, int]]:
+        """The stream keys of a latent of spatial ``size`` at float32 ``lmbda`` (the same list each time)."""
+        band = self.tables.band(lmbda)
+        h, w = size
+        if (band, h, w) not in self._keys:
+            self._keys[(band, h, w)] = [(band, s, h, w) for s in range(self.tables.streams)]
+        return self._keys[(band, h, w)]
 
     def plans(self, lmbda: float, size: tuple[int, int]) -> list[StreamPlan]:
-        """The stream plans of a latent of spatial ``size`` at float32 ``lmbda`` (kept, so children keep them)."""
-        key = (self.tables.band(lmbda), tuple(size))
-        if key not in self._plans:
-            band = self.tables.band_coder(key[0])
-            self._plans[key] = [StreamPlan(band, s, size) for s in range(len(band.streams))]
-        return self._plans[key]
+        """The stream plans of a latent of spatial ``size`` at float32 ``lmbda``."""
+        return [self._coder.plan(key) for key in self.keys(lmbda, size)]
 
     def compress(self, symbols: np.ndarray, lmbda: float) -> list[bytes]:
         """The streams of one latent's symbols (C, H, W) int32 at float32 ``lmbda``."""
-        from .isolated_coder import MAX_SYMBOL, symbols_in_range
-
         if not symbols_in_range(symbols):
             raise ValueError(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
-        plans = self.plans(lmbda, symbols.shape[-2:])
-        bins = plans[0].band.all_bins(symbols)
-        return [self._coder.encode_latent(symbols, plan, bins) for plan in plans]
+        keys = self.keys(lmbda, symbols.shape[-2:])
+        bins = self._coder.plan(keys[0]).band.all_bins(symbols)
+        return [self._coder.encode_latent(symbols, key, bins) for key in keys]
 
     def decompress_then(self, strings: list[bytes], size: tuple[int, int], lmbda: float, then):
         """The symbols (C, H, W) int32 of one latent's streams, handed to ``then``; its result once every stream passed."""
         plans = self.plans(lmbda, size)
         if len(strings) != len(plans):
-            from .errors import BitstreamError
-
             raise BitstreamError(f"corrupt payload: a latent at this λ is coded in {len(plans)} streams")
 
         def consume(values: np.ndarray):
@@ -465,4 +512,4 @@ class ContextCoder:
                 at += len(plan)
             return then(symbols)
 
-        return self.entropy_coder.decode_then(strings, plans, (), consume)
+        return self.entropy_coder.decode_then(strings, self.keys(lmbda, size), (), consume)

@@ -59,6 +59,7 @@ from torch import Tensor, nn
 
 from . import bitstream
 from .checkpoint import MODEL_FORMAT, model_id
+from .context import ContextTables, context_path
 from .errors import ConfigError, PacpError
 from .fileio import recorded_path
 from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d, gdn_inference, modulation_scales, subpixel_conv
@@ -74,7 +75,9 @@ SCRIPTS = ("standalone_decode.py", "standalone_encode.py")
 #: (their relative imports hold there). Each imports only the standard library, torch, numpy, Pillow and the
 #: others listed (tests/test_export.py checks it); a module a new bitstream format needs is added here.
 STANDALONE_MODULES = ("errors.py", "fileio.py", "bitstream.py", "image.py", "entropy_tables.py", "isolated_coder.py",
-                      "compressai_import.py", "untrusted.py")
+                      "compressai_import.py", "untrusted.py", "context.py")
+#: the model's causal-context tables in an export of a model that has them (ContextTables.stored_arrays, and model_id)
+CONTEXT_FILE = "context_tables.npz"
 MODULES_PACKAGE = "pacp_modules"
 #: λ at which reference gains and tables go into entropy_model.npz: this many, log-spaced over the range.
 REFERENCE_LAMBDAS = 3
@@ -340,6 +343,7 @@ FILES = {
     "synthesis.pt2": "torch.export program: as synthesis.pt, batch 1",
     "latent_gain.pt2": "torch.export program: as latent_gain.pt",
     "entropy_model.npz": "the entropy model as data (numpy .npz, no pickles): see entropy_model",
+    CONTEXT_FILE: "the causal-context tables (numpy .npz; pacp_codec/context.py), when the model has them",
     "standalone_decode.py": "python standalone_decode.py IN.pacp OUT.png [--modules torchscript|pt2]",
     "standalone_encode.py": "python standalone_encode.py IN.png OUT.pacp --lmbda L [--modules torchscript|pt2]",
     f"{MODULES_PACKAGE}/__init__.py": "the package of the pacp modules the scripts import",
@@ -359,20 +363,26 @@ def write_scripts(folder: Path) -> None:
         shutil.copyfile(TEMPLATES / script, folder / script)
 
 
-def manifest(model: ModulatedAutoencoder, source: str | None) -> dict:
+def manifest(model: ModulatedAutoencoder, source: str | None, context: ContextTables | None = None) -> dict:
     """MANIFEST.json without its "files" entry (the SHA-256 of what is written)."""
     config = model.config
+    weights_id = model_id(model).hex()
     return {
         "format": EXPORT_FORMAT,
-        "model_id": model_id(model).hex(),
+        "model_id": context.coding_id.hex() if context else weights_id,
+        "weights_id": weights_id,
+        "context_tables": CONTEXT_FILE if context else None,
         "model_format": MODEL_FORMAT,
         "source": source,
         "architecture": {"name": "ModulatedAutoencoder", **config.to_dict()},
         "lmbda_range": [bitstream.float32(config.lmbda_min), bitstream.float32(config.lmbda_max)],
         "stride": bitstream.STRIDE,
-        "bitstream": {"magic": bitstream.MAGIC.decode(), "version": bitstream.FACTORIZED_VERSION,
-                      "entropy_coding": "the factorized bottleneck (format version 2, which pacp reads too); the "
-                                        "causal-context coding of version 3 (pacp_codec.context) is not exported",
+        "bitstream": {"magic": bitstream.MAGIC.decode(),
+                      "version": bitstream.VERSION if context else bitstream.FACTORIZED_VERSION,
+                      "entropy_coding": "version 3: the causal-context tables of context_tables.npz, model_id naming "
+                                        "the weights and the tables; version 2 (the factorized bottleneck, weights_id) "
+                                        "is read too" if context else
+                                        "version 2: the factorized bottleneck (the model has no context tables)",
                       "layout": f"{MODULES_PACKAGE}/bitstream.py (a copy of pacp_codec/bitstream.py)"},
         "arithmetic": "float32: bit for bit what pacp encode/decode compute with --precision fp32 (what auto picks on "
                       "CPUs without AMX or AVX512-BF16), on the same PyTorch build; bf16 is not exported (a file made "
@@ -494,12 +504,12 @@ def _test_images() -> list[np.ndarray]:
             rng.integers(0, 256, (45, 20, 3), dtype=np.uint8)]
 
 
-def self_check(folder: Path, model: ModulatedAutoencoder) -> None:
+def self_check(folder: Path, model: ModulatedAutoencoder, context: ContextTables | None = None) -> None:
     """Runs the written export's standalone code on two images at both ends of the λ range, with each kind of module;
     :class:`ExportError` unless it writes the codec's bytes and decodes the codec's pixels."""
     from .codec import Codec
 
-    codec = Codec(_inference_copy(model), precision="fp32")
+    codec = Codec(_inference_copy(model), precision="fp32", context=context)
     standalone, standalone_encode = load_scripts(folder)
     lo, hi = (bitstream.float32(v) for v in model.lmbda_range)
     cases = list(zip(_test_images(), (lo, hi)))
@@ -521,8 +531,9 @@ def self_check(folder: Path, model: ModulatedAutoencoder) -> None:
 
 
 def write_export(model: ModulatedAutoencoder, out: str | os.PathLike, source: str | None = None,
-                 force: bool = False) -> dict:
-    """Writes the export of ``model`` to the folder ``out``, atomically; returns its manifest.
+                 force: bool = False, context: ContextTables | None = None) -> dict:
+    """Writes the export of ``model`` (with its causal-context tables ``context``, if any) to the folder ``out``,
+    atomically; returns its manifest.
 
     Everything is written into a temporary folder beside ``out``, checked
     (:func:`self_check`) and only then renamed to ``out``: an error leaves
@@ -533,7 +544,7 @@ def write_export(model: ModulatedAutoencoder, out: str | os.PathLike, source: st
     old_export = _check_target(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     model = _inference_copy(model)
-    info = manifest(model, source)
+    info = manifest(model, source, context)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
         modules = build_modules(model)
@@ -550,10 +561,15 @@ def write_export(model: ModulatedAutoencoder, out: str | os.PathLike, source: st
         lo, hi = (bitstream.float32(v) for v in model.lmbda_range)
         reference = [bitstream.float32(v) for v in np.geomspace(lo, hi, REFERENCE_LAMBDAS)]
         np.savez_compressed(tmp / "entropy_model.npz", **entropy_arrays(model, reference))
+        if context is not None:
+            np.savez_compressed(tmp / CONTEXT_FILE, **context.stored_arrays(),
+                                model_id=np.frombuffer(context.model_id, dtype=np.uint8))
         write_scripts(tmp)
         info["files"] = {}
         for name, what in FILES.items():
             path = tmp / name
+            if name == CONTEXT_FILE and context is None:
+                continue
             _fsync(path)
             info["files"][name] = {"sha256": _sha256(path), "bytes": path.stat().st_size, "what": what}
         (tmp / "MANIFEST.json").write_text(json.dumps(info, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
@@ -563,7 +579,7 @@ def write_export(model: ModulatedAutoencoder, out: str | os.PathLike, source: st
         for script in SCRIPTS:
             os.chmod(tmp / script, 0o777 & ~umask)
         os.chmod(tmp, 0o777 & ~umask)
-        self_check(tmp, model)
+        self_check(tmp, model, context)
         if old_export:
             aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
             os.rename(out, aside / out.name)
@@ -604,4 +620,6 @@ def export_checkpoint(checkpoint: str | os.PathLike | None, out: str | os.PathLi
     path = Path(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint)
     _check_target(Path(out), force)  # before the model is loaded: a quick error for a bad --out
     model, _ = load_model(path)
-    return write_export(model, out, source=recorded_path(path), force=force)
+    tables = context_path(path)
+    context = ContextTables.load(tables) if tables.is_file() else None
+    return write_export(model, out, source=recorded_path(path), force=force, context=context)

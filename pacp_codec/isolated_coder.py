@@ -33,7 +33,8 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 #: A decode may take this long plus DECODE_S_PER_SYMBOL per symbol before it is a hang
-#: (a real payload decodes at well under a microsecond per symbol).
+#: (a real payload decodes at well under a microsecond per symbol); a wrapped coder may set its own
+#: ``seconds_per_symbol`` (the context coder does).
 DECODE_BASE_S = 2.0
 DECODE_S_PER_SYMBOL = 2e-6
 #: Largest symbol magnitude coded. Real latents stay within a few hundred; the
@@ -231,12 +232,14 @@ class IsolatedEntropyCoder:
         say, overlaps the check); its result is returned only if every stream
         re-encodes to itself, else BitstreamError.
         """
-        budget = DECODE_BASE_S + DECODE_S_PER_SYMBOL * max(len(i) for i in indexes)
+        per_symbol = getattr(self._coder, "seconds_per_symbol", DECODE_S_PER_SYMBOL)
+        count = getattr(self._coder, "symbol_count", len)  # a coder may take a key in place of the index list
+        budget = DECODE_BASE_S + per_symbol * max(count(i) for i in indexes)
         with self._lock:
             checked = False
             try:
                 deadline = self._start(strings, indexes, tables, budget)
-                parts = [self._wait(lambda: worker.symbols(len(i), deadline)) for worker, i in zip(self._workers, indexes)]
+                parts = [self._wait(lambda: worker.symbols(count(i), deadline)) for worker, i in zip(self._workers, indexes)]
                 # the children's word is not trusted: sizes and ranges are checked here
                 values = None if None in parts else np.frombuffer(b"".join(parts), dtype=np.int32)
                 if values is None or not symbols_in_range(values):

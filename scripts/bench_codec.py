@@ -106,7 +106,7 @@ def decode_stages(codec, data: bytes, repeats: int) -> dict:
     gain = model.latent_gain(header.lmbda)[0]
     if header.version == bitstream.VERSION:  # causal context: the plans hold the tables
         coder = model.context_coder.entropy_coder._coder
-        indexes, tables = model.context_coder.plans(header.lmbda, size), ()
+        indexes, tables = model.context_coder.keys(header.lmbda, size), ()
     else:
         indexes, tables = eb._indexes(size), eb.tables(gain)
         coder = eb.entropy_coder._coder  # CompressAI's own coder, in process
@@ -114,8 +114,8 @@ def decode_stages(codec, data: bytes, repeats: int) -> dict:
     symbols = np.frombuffer(b"".join(map(symbols_to_int32, values)), dtype=np.int32)
     if header.version == bitstream.VERSION:
         placed = np.zeros((model.config.M, *size), dtype=np.int32)
-        for plan, part in zip(indexes, values):
-            plan.place(np.array(part, dtype=np.int32), placed)
+        for key, part in zip(indexes, values):
+            coder.plan(key).place(np.array(part, dtype=np.int32), placed)
         symbols = placed
     y_hat = eb.latent(symbols, size, gain)[None]
     with torch.no_grad():

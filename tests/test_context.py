@@ -126,14 +126,15 @@ def test_the_context_decoder_runs_without_torch(codec, image):
 import sys, numpy as np
 sys.modules["torch"] = None  # any import of torch fails
 from pacp_codec import bitstream
-from pacp_codec.context import ContextTables, ContextStreamCoder, StreamPlan
+from pacp_codec.context import ContextTables, ContextStreamCoder
 tables = ContextTables.load({str(context_path(DEFAULT_CHECKPOINT))!r})
 header, streams = bitstream.unpack(open(sys.argv[1], "rb").read(), bitstream.STRIDE)
-band = tables.band_coder(tables.band(header.lmbda))
-symbols = np.zeros((tables.channels, *header.latent_size(bitstream.STRIDE)), dtype=np.int32)
+h, w = header.latent_size(bitstream.STRIDE)
+coder = ContextStreamCoder(tables)
+symbols = np.zeros((tables.channels, h, w), dtype=np.int32)
 for s, string in enumerate(streams):
-    plan = StreamPlan(band, s, header.latent_size(bitstream.STRIDE))
-    plan.place(np.array(ContextStreamCoder().decode_with_indexes(string, plan), dtype=np.int32), symbols)
+    key = (tables.band(header.lmbda), s, h, w)
+    coder.plan(key).place(np.array(coder.decode_with_indexes(string, key), dtype=np.int32), symbols)
 sys.stdout.buffer.write(symbols.tobytes())
 """
     path = REPO / "runs" / "ctx_no_torch.pacp"

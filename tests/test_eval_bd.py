@@ -51,6 +51,20 @@ def test_too_few_points_or_no_overlap_is_nan_with_a_note():
     assert math.isnan(d["bd_rate"]) and "share no quality range" in d["note"] and d["bd_rate_overlap"] == 0
 
 
+def test_compare_runs_takes_another_codec_of_the_anchor_run(tmp_path):
+    """compare_runs(anchor_codec=...): B's mae against A's jpeg (a run of the MAE alone against a full run)."""
+    from pacp_eval.compare import compare_runs
+
+    def curve(scale):
+        return [{"bpp": r * scale, "psnr": q, "ms_ssim_db": q - 15} for r, q in zip(RATES, PSNR)]
+
+    (tmp_path / "full.json").write_text(json.dumps({"codecs": {"mae": {"mean": curve(4.0)}, "jpeg": {"mean": curve(1.0)}}}))
+    (tmp_path / "mae.json").write_text(json.dumps({"codecs": {"mae": {"mean": curve(0.5)}}}))
+    rows = compare_runs(tmp_path / "full.json", tmp_path / "mae.json", "mae", anchor_codec="jpeg")
+    assert [round(d["bd_rate"], 6) for d in rows] == [-50.0, -50.0]
+    assert [round(d["bd_rate"], 6) for d in compare_runs(tmp_path / "full.json", tmp_path / "mae.json")] == [-87.5, -87.5]
+
+
 @pytest.mark.slow
 def test_compare_reports_the_bd_rate_between_two_eval_runs(tmp_path):
     """pacp compare: the same curve at 2^(-1/3) of the rate (+1 dB at 3 dB/doubling) is BD-rate -20.6 %."""
@@ -63,7 +77,7 @@ def test_compare_reports_the_bd_rate_between_two_eval_runs(tmp_path):
 
     out = subprocess.run([*PACP, "compare", write("old.json", 1.0), write("new.json", 2 ** (-1 / 3))],
                          capture_output=True, text=True, check=True).stdout
-    assert out.count("BD-rate -20.6 %, BD-quality +1.00 dB") == 2
+    assert out.count("mae of B vs mae of A: BD-rate -20.6 %, BD-quality +1.00 dB") == 2
     bad = subprocess.run([*PACP, "compare", str(tmp_path / "none.json"), write("new.json", 1.0)],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and "none.json" in bad.stderr and "Traceback" not in bad.stderr

@@ -46,16 +46,6 @@ def _jit_roundtrip(module):
 
 
 @pytest.fixture(scope="module")
-def codec():
-    """The shipped model's weights without its context tables: the export codes version-2 (factorized) files."""
-    from pacp_codec.checkpoint import load_model
-    from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec
-
-    model, provenance = load_model(DEFAULT_CHECKPOINT)
-    return Codec(model, provenance)
-
-
-@pytest.fixture(scope="module")
 def scripts(tmp_path_factory):
     """The scripts' (standalone_decode, standalone_encode) modules, beside the pacp modules copied for them."""
     folder = tmp_path_factory.mktemp("scripts")
@@ -216,7 +206,7 @@ def test_cli_export_writes_what_the_manifest_says(export_dir, codec):
     manifest = json.loads((export_dir / "MANIFEST.json").read_text())
     assert manifest["format"] == EXPORT_FORMAT
     assert manifest["model_id"] == codec.model_id.hex()
-    assert manifest["stride"] == bitstream.STRIDE and manifest["bitstream"]["version"] == bitstream.FACTORIZED_VERSION
+    assert manifest["stride"] == bitstream.STRIDE and manifest["bitstream"]["version"] == bitstream.VERSION
     assert manifest["lmbda_range"] == [bitstream.float32(v) for v in codec.lmbda_range]
     assert manifest["source"] == "pacp_codec/pretrained/mae_default.safetensors"
     assert sorted(p.name for p in export_dir.iterdir()) == sorted({*(name.split("/")[0] for name in FILES), "MANIFEST.json"})
@@ -261,6 +251,16 @@ def test_standalone_scripts_write_pacps_bytes_and_pixels(export_dir, codec, samp
     assert np.array_equal(np.asarray(Image.open(tmp_path / "full.png")), codec.decompress(data))
     save_image(codec.decompress(data), tmp_path / "pacp.png")  # and the same file as pacp decode writes
     assert (tmp_path / "full.png").read_bytes() == (tmp_path / "pacp.png").read_bytes()
+
+    # a version-2 (factorized) file of the same weights decodes too, to pacp's pixels
+    from pacp_codec.checkpoint import load_model
+    from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec
+
+    v2 = Codec(load_model(DEFAULT_CHECKPOINT)[0], precision="fp32").compress(crop, lmbda)
+    (tmp_path / "v2.pacp").write_bytes(v2)
+    result = _isolated([str(export_dir / "standalone_decode.py"), "v2.pacp", "v2.png", "--modules", modules], tmp_path)
+    assert result.returncode == 0 and v2[4] == bitstream.FACTORIZED_VERSION, result.stderr
+    assert np.array_equal(np.asarray(Image.open(tmp_path / "v2.png")), codec.decompress(v2))
 
 
 @pytest.mark.slow

@@ -43,6 +43,7 @@ import torch  # noqa: E402
 
 from pacp_modules import compressai_import  # noqa: E402,F401,I001  (first: compressai.ans without compressai/__init__.py)
 from pacp_modules import bitstream, entropy_tables  # noqa: E402
+from pacp_modules.context import ContextCoder, ContextTables  # noqa: E402
 from pacp_modules.errors import PacpError  # noqa: E402
 from pacp_modules.image import save_image, to_uint8  # noqa: E402
 from pacp_modules.isolated_coder import IsolatedEntropyCoder, RansCoder  # noqa: E402
@@ -52,8 +53,10 @@ from pacp_modules.untrusted import excerpt, is_number, read_json  # noqa: E402
 EXPORT_FORMAT = "pacp-export/2"
 
 
-#: Most bytes entropy_model.npz may unpack to (the shipped model's are 0.1 MB).
+#: Most bytes entropy_model.npz or context_tables.npz may unpack to (the shipped model's are 0.1 MB and 0.8 MB).
 MAX_ENTROPY_MODEL_BYTES = 64 << 20
+#: Bytes of a model id (a .pacp header's, MANIFEST.json's, context_tables.npz's).
+MODEL_ID_BYTES = 8
 
 
 class Refused(PacpError):
@@ -70,21 +73,15 @@ class EntropyModel:
     built by ``pacp_modules/entropy_tables.py`` as the codec builds them."""
 
     def __init__(self, path: Path) -> None:
+        data = read_npz(path, "a pacp entropy model")
         try:
-            with zipfile.ZipFile(path) as archive:  # the sizes it declares bound what reading it can allocate
-                size = sum(member.file_size for member in archive.infolist())
-            if size > MAX_ENTROPY_MODEL_BYTES:
-                raise Refused(f"{path}: {size:,} bytes of arrays, more than the {MAX_ENTROPY_MODEL_BYTES:,} accepted")
-            with np.load(path, allow_pickle=False) as npz:
-                data = {name: npz[name] for name in npz.files}
             self.channels, self.precision, self.scale_grid, self.streams, filters = (
                 int(data[key].item()) for key in ("channels", "precision", "scale_grid", "streams", "filters"))
             self.quantiles = torch.from_numpy(data["quantiles"])  # (C, 1, 3): lower tail, median, upper tail
             self.density = ([torch.from_numpy(data[f"matrix{i}"]) for i in range(filters + 1)],
                             [torch.from_numpy(data[f"bias{i}"]) for i in range(filters + 1)],
                             [torch.from_numpy(data[f"factor{i}"]) for i in range(filters)])
-        except (OSError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError, KeyError, ValueError,
-                TypeError) as exc:  # NotImplementedError: a compression method zipfile does not read
+        except (KeyError, ValueError, TypeError, AttributeError) as exc:
             raise Refused(f"{path}: not a pacp entropy model ({excerpt(str(exc))})") from None
         self._check(path)
         self._tables: tuple | None = None  # the last coding scale's tables, as the codec keeps them
@@ -138,6 +135,30 @@ def manifest_entry(manifest: dict, folder: Path, keys: tuple):
     return value
 
 
+def read_npz(path: Path, what: str, limit: int = MAX_ENTROPY_MODEL_BYTES) -> dict:
+    """The arrays of an export's npz file, at most ``limit`` bytes of them as its zip directory declares
+    (checked before any is read); :class:`Refused` naming ``what`` otherwise."""
+    try:
+        with zipfile.ZipFile(path) as archive:  # the sizes it declares bound what reading it can allocate
+            size = sum(member.file_size for member in archive.infolist())
+        if size > limit:
+            raise Refused(f"{path}: {size:,} bytes of arrays, more than the {limit:,} accepted")
+        with np.load(path, allow_pickle=False) as npz:
+            return {name: npz[name] for name in npz.files}
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError, KeyError, ValueError,
+            TypeError) as exc:  # NotImplementedError: a compression method zipfile does not read
+        raise Refused(f"{path}: not {what} ({excerpt(str(exc))})") from None
+
+
+def load_context(path: Path) -> ContextTables:
+    """The causal-context tables of an export (``context_tables.npz``), validated as pacp validates its own."""
+    arrays = read_npz(path, "pacp context tables")
+    model_id = arrays.pop("model_id", None)
+    if not isinstance(model_id, np.ndarray) or model_id.dtype != np.uint8 or model_id.shape != (MODEL_ID_BYTES,):
+        raise Refused(f"{path}: not pacp context tables (no model_id of {MODEL_ID_BYTES} bytes)")
+    return ContextTables.from_stored(arrays, model_id.tobytes(), {}, path)
+
+
 def sha256(path: Path) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -149,6 +170,17 @@ def sha256(path: Path) -> str:
 class Export:
     """A ``pacp export`` folder: its manifest, entropy model and the modules ``names`` (checked against their SHA-256)."""
 
+    @staticmethod
+    def _hex(text: str, key: str) -> bytes:
+        """A model id of MANIFEST.json (``key``) as bytes; :class:`Refused` unless it is 8 bytes in hexadecimal."""
+        try:
+            value = bytes.fromhex(text)
+        except ValueError:
+            value = b""
+        if len(value) != MODEL_ID_BYTES:
+            raise Refused(f"MANIFEST.json's {key} is not {MODEL_ID_BYTES} bytes in hexadecimal")
+        return value
+
     def __init__(self, folder: Path, names: tuple, modules: str = "torchscript") -> None:
         self.folder = folder = Path(folder)
         if modules not in ("torchscript", "pt2"):
@@ -158,17 +190,18 @@ class Export:
             got = manifest.get("format") if isinstance(manifest, dict) else manifest
             raise Refused(f"{folder}: not a {EXPORT_FORMAT} export (format {excerpt(got)})")
         entry = lambda *keys: manifest_entry(manifest, folder, keys)  # noqa: E731
-        try:
-            self.model_id = bytes.fromhex(entry("model_id", str))
-        except ValueError:
-            raise Refused(f"{folder}: MANIFEST.json's model_id is not hexadecimal") from None
+        self.model_id = self._hex(entry("model_id", str), "model_id")  # what version-3 files carry (context tables)
+        self.weights_id = self._hex(entry("weights_id", str), "weights_id")  # what version-2 files carry
         self.stride = entry("stride", int)
         lmbda_range = entry("lmbda_range", list)
         if self.stride != bitstream.STRIDE or len(lmbda_range) != 2 or not all(is_number(v) and v > 0 for v in lmbda_range):
             raise Refused(f"{folder}: MANIFEST.json's stride or lmbda_range is not one pacp writes")
         self.lmbda_range = tuple(bitstream.float32(v) for v in lmbda_range)
         files = [entry("entropy_model", "file", str)] + [entry("modules", name, modules, str) for name in names]
-        for name in files:
+        tables = manifest.get("context_tables")
+        if tables is not None:
+            entry("context_tables", str)
+        for name in files + ([tables] if tables is not None else []):
             path = folder / name
             if Path(name).is_absolute() or ".." in Path(name).parts:
                 raise Refused(f"{folder}: MANIFEST.json names {excerpt(name)}, a file outside the export")
@@ -177,6 +210,7 @@ class Export:
             if sha256(path) != entry("files", name, "sha256", str):
                 raise Refused(f"{path}: damaged (its SHA-256 differs from MANIFEST.json's)")
         self.entropy = EntropyModel(folder / files[0])
+        self.context = ContextCoder(load_context(folder / tables)) if tables else None
         self.coder = range_coder()
         self.modules = {}
         for name, file in zip(names, files[1:]):
@@ -194,14 +228,15 @@ class Export:
 def decode(export: Export, data: bytes) -> np.ndarray:
     """A ``.pacp`` file's image, (H, W, 3) uint8; a :class:`PacpError` for a damaged file or another model's."""
     header, streams = bitstream.unpack(data, export.stride)
-    if header.version != bitstream.FACTORIZED_VERSION:
-        raise Refused(f"format version {header.version} (causal-context coding) is not exported: this script decodes "
-                      f"version {bitstream.FACTORIZED_VERSION}, the factorized files it and pacp write for a model without context tables")
-    bitstream.check_model(header, export.model_id, export.lmbda_range, "the export of the model")
+    context = header.version == bitstream.VERSION
+    if context and export.context is None:
+        raise Refused(f"format version {header.version} needs the model's context tables, which this export has not")
+    bitstream.check_model(header, export.model_id if context else export.weights_id, export.lmbda_range,
+                          "the export of the model")
     size = header.latent_size(export.stride)
     entropy = export.entropy
     indexes = entropy.indexes(size)
-    if len(streams) != len(indexes):
+    if not context and len(streams) != len(indexes):
         raise Refused(f"corrupt payload: a latent of this size is coded in {len(indexes)} streams")
     lmbda = export.lmbda_tensor(header.lmbda)
     with torch.no_grad():
@@ -212,7 +247,10 @@ def decode(export: Export, data: bytes) -> np.ndarray:
             y_hat = torch.from_numpy(symbols.astype(np.float32)).reshape(entropy.channels, *size) + offsets
             return export.modules["synthesis"](y_hat[None], lmbda).clamp_(0, 1)
 
-        x_hat = export.coder.decode_then(streams, indexes, entropy.tables(s), synthesise)
+        if context:
+            x_hat = export.context.decompress_then(streams, size, header.lmbda, synthesise)
+        else:
+            x_hat = export.coder.decode_then(streams, indexes, entropy.tables(s), synthesise)
     return to_uint8(x_hat[..., : header.height, : header.width])
 
 

@@ -41,14 +41,17 @@ def encode(export: Export, image: np.ndarray, lmbda: float) -> bytes:
         s = entropy.coding_scale(gain[0])
         symbols = torch.round(y[0] - entropy.symbol_offsets(s)).int().numpy()  # (C, h, w), channel-major
     size = tuple(symbols.shape[-2:])
-    tables = entropy.tables(s)
     try:
-        streams = [export.coder.encode_with_indexes(symbols[group.start : group.stop].reshape(-1), indexes, *tables)
-                   for group, indexes in zip(entropy.stream_channels(size), entropy.indexes(size))]
+        if export.context is not None:  # causal context, as pacp codes with the model's tables
+            streams, model_id, version = export.context.compress(symbols, lmbda), export.model_id, bitstream.VERSION
+        else:
+            tables = entropy.tables(s)
+            streams = [export.coder.encode_with_indexes(symbols[group.start : group.stop].reshape(-1), indexes, *tables)
+                       for group, indexes in zip(entropy.stream_channels(size), entropy.indexes(size))]
+            model_id, version = export.weights_id, bitstream.FACTORIZED_VERSION
     except ValueError as exc:  # a latent the coder refuses (symbols out of range, a stream of one symbol)
         raise Refused(str(exc)) from None
-    header = bitstream.Header(export.model_id, lmbda, h, w, pad_b, pad_r, bitstream.FACTORIZED_VERSION)
-    return bitstream.pack(header, streams)
+    return bitstream.pack(bitstream.Header(model_id, lmbda, h, w, pad_b, pad_r, version), streams)
 
 
 def main(argv=None) -> int:
