@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 from compressai import ans
 
-from .errors import BitstreamError, CheckpointError
+from .errors import BitstreamError, CheckpointError, ValueOutOfRange
 from .isolated_coder import MAX_SYMBOL, IsolatedEntropyCoder, symbols_in_range
 
 #: Format of a context-table file.
@@ -240,6 +240,9 @@ class ContextTables:
             fail("a band's order is not a permutation of the channels")
         if self.stream.min() < 0 or self.stream.max() >= 16:
             fail("stream index out of range")
+        counts = [np.bincount(self.stream[k], minlength=self.streams) for k in range(b)]
+        if min(int(n.min()) for n in counts) < 2:  # so that a stream never holds one symbol (CompressAI aborts on it)
+            fail("a stream of fewer than 2 channels")
         if (np.abs(self.weights[..., :3]).max(initial=0) > MAX_WEIGHT or np.abs(self.weights[..., 3]).max(initial=0) > MAX_BIAS
                 or np.abs(self.thresholds).max(initial=0) >= 2**31 or np.any(np.diff(self.thresholds, axis=-1) < 0)):
             fail("weights or thresholds out of range, or thresholds not sorted")
@@ -323,7 +326,7 @@ class BandTables:
         used = np.unique(refs[refs >= 0])
         a = magnitudes(symbols)
         box = np.zeros((c + 1, h * w), dtype=np.int32)  # row c: no reference
-        box[used] = box3(a[used]).reshape(used.size, -1)
+        box[used] = box3(a[used]).reshape(used.size, h * w)
         own = four_sum(a[rows]).reshape(rows.size, -1)
         refs = np.where(refs >= 0, refs, c)
         bins = np.zeros((c, h * w), dtype=np.int64)
@@ -493,7 +496,7 @@ class ContextCoder:
     def compress(self, symbols: np.ndarray, lmbda: float) -> list[bytes]:
         """The streams of one latent's symbols (C, H, W) int32 at float32 ``lmbda``."""
         if not symbols_in_range(symbols):
-            raise ValueError(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
+            raise ValueOutOfRange(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
         keys = self.keys(lmbda, symbols.shape[-2:])
         bins = self._coder.plan(keys[0]).band.all_bins(symbols)
         return [self._coder.encode_latent(symbols, key, bins) for key in keys]

@@ -245,16 +245,20 @@ def _with_crc(body: bytes) -> bytes:
     return body + struct.pack(">I", zlib.crc32(body))
 
 
-def pacp_reader(folder: Path) -> Reader:
-    """``.pacp`` files, decoded by the shipped codec (``pacp decode``)."""
-    from pacp_codec.codec import Codec
+def pacp_readers(folder: Path) -> list[Reader]:
+    """``.pacp`` files, decoded by the shipped codec (``pacp decode``): a version-3 file (the shipped causal-context
+    coder) and a version-2 file (the factorized coder, which the shipped codec still reads)."""
+    from pacp_codec.checkpoint import load_model
+    from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec
     from pacp_codec.image import load_image
 
     codec = Codec.from_checkpoint()
-    seed = codec.compress(load_image(REPO / "samples" / "dashcam_000.png")[:48, :64].copy(), 0.01)
-    return Reader("pacp", ".pacp", seed, lambda p: codec.decompress(p.read_bytes()),
-                  lambda p, out: ["pacp", "decode", str(p), str(out / "x.png")],
-                  reframe=lambda d: _with_crc(d[:-4]) if len(d) > 4 else d)
+    factorized = Codec(*load_model(DEFAULT_CHECKPOINT))
+    image = load_image(REPO / "samples" / "dashcam_000.png")[:48, :64].copy()
+    return [Reader(name, ".pacp", coder.compress(image, 0.01), lambda p: codec.decompress(p.read_bytes()),
+                   lambda p, out: ["pacp", "decode", str(p), str(out / "x.png")],
+                   reframe=lambda d: _with_crc(d[:-4]) if len(d) > 4 else d)
+            for name, coder in (("pacp", codec), ("pacp v2", factorized))]
 
 
 def update_reader(folder: Path) -> Reader:
@@ -333,19 +337,24 @@ def export_readers(folder: Path) -> list[Reader]:
     with the manifest's SHA-256 fixed up, so that the file itself is read), and the .pacp file it decodes."""
     import torch
 
+    from pacp_codec.checkpoint import model_id
     from pacp_codec.codec import Codec
-    from pacp_codec.export import _sha256, load_scripts, write_export
-    from pacp_codec.image import load_image
+    from pacp_codec.export import CONTEXT_FILE, _sha256, load_scripts, write_export
+    from pacp_codec.image import load_image, to_tensor
     from pacp_codec.models import MAEConfig, ModulatedAutoencoder
+    from pacp_training.context_fit import fit_context_tables
 
     torch.manual_seed(0)
     model = ModulatedAutoencoder(MAEConfig(N=16, M=24, hidden=16, lmbda_min=0.0018, lmbda_max=0.0932)).eval()
-    export = folder / "export"
-    write_export(model, export)
-    decoder, _ = load_scripts(export)
     image = load_image(REPO / "samples" / "dashcam_000.png")[:32, :48].copy()
-    pacp_seed = Codec(model, precision="fp32").compress(image, 0.01)
+    crops = [to_tensor(load_image(REPO / "samples" / f"dashcam_{i:03d}.png")[:64, :64].copy()) for i in (0, 60)]
+    tables = fit_context_tables(model, model_id(model), crops, bands=2, bins=4)
+    export = folder / "export"
+    write_export(model, export, context=tables)
+    decoder, _ = load_scripts(export)
+    pacp_seed = Codec(model, precision="fp32", context=tables).compress(image, 0.01)
     (folder / "seed.pacp").write_bytes(pacp_seed)
+    v2_seed = Codec(model, precision="fp32").compress(image, 0.01)
     manifest = json.loads((export / "MANIFEST.json").read_text())
 
     def copy_with(name: str, data: bytes, where: Path) -> Path:
@@ -379,13 +388,15 @@ def export_readers(folder: Path) -> list[Reader]:
         Reader("export entropy model", "", npz, lambda t: read_folder(t, folder / "seed.pacp"),
                lambda t, out: script(t, folder / "seed.pacp", out), errors=errors, run=run,
                place=lambda data, where: copy_with("entropy_model.npz", data, where)),
-        Reader("export .pacp", ".pacp", pacp_seed, lambda p: read_folder(export, p),
-               lambda p, out: script(export, p, out), errors=errors, run=run,
-               reframe=lambda d: _with_crc(d[:-4]) if len(d) > 4 else d),
-    ]
+        Reader("export context tables", "", (export / CONTEXT_FILE).read_bytes(),
+               lambda t: read_folder(t, folder / "seed.pacp"), lambda t, out: script(t, folder / "seed.pacp", out),
+               errors=errors, run=run, place=lambda data, where: copy_with(CONTEXT_FILE, data, where)),
+    ] + [Reader(name, ".pacp", seed, lambda p: read_folder(export, p), lambda p, out: script(export, p, out),
+                errors=errors, run=run, reframe=lambda d: _with_crc(d[:-4]) if len(d) > 4 else d)
+         for name, seed in (("export .pacp", pacp_seed), ("export .pacp v2", v2_seed))]
 
 
-READERS = {"pacp": pacp_reader, "update": update_reader, "scenario": scenario_reader, "config": config_reader,
+READERS = {"pacp": pacp_readers, "update": update_reader, "scenario": scenario_reader, "config": config_reader,
            "lut": lut_reader, "export": export_readers}
 
 

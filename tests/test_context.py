@@ -72,9 +72,9 @@ def test_a_version_2_file_of_the_previous_release_decodes(codec):
     """Written by the factorized coder before version 3 existed (its decode then, fp32, beside it)."""
     data = (DATA / "dashcam_64x64_v2.pacp").read_bytes()
     assert codec.read_header(data).version == 2
-    expected = load_image(DATA / "dashcam_64x64_v2_decoded.png").astype(int)
+    expected = load_image(DATA / "dashcam_64x64_v2_decoded.png")
     fp32 = Codec.from_checkpoint(precision="fp32")
-    assert np.abs(fp32.decompress(data).astype(int) - expected).max() <= 1
+    assert np.array_equal(fp32.decompress(data), expected)
 
 
 def test_a_version_3_file_needs_the_tables_it_was_coded_with(codec, factorized, image):
@@ -117,7 +117,7 @@ def test_one_and_two_threads_give_the_same_bytes_and_pixels(codec, image):
     assert one == two and np.array_equal(pixels_one, pixels_two)
 
 
-def test_the_context_decoder_runs_without_torch(codec, image):
+def test_the_context_decoder_runs_without_torch(codec, image, tmp_path):
     """No float network chooses a CDF: the stream decodes in a process where PyTorch cannot be imported."""
     data = codec.compress(image, 0.01)
     header, streams = bitstream.unpack(data, bitstream.STRIDE)
@@ -137,13 +137,9 @@ for s, string in enumerate(streams):
     coder.plan(key).place(np.array(coder.decode_with_indexes(string, key), dtype=np.int32), symbols)
 sys.stdout.buffer.write(symbols.tobytes())
 """
-    path = REPO / "runs" / "ctx_no_torch.pacp"
-    path.parent.mkdir(exist_ok=True)
+    path = tmp_path / "ctx_no_torch.pacp"
     path.write_bytes(data)
-    try:
-        out = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, check=True).stdout
-    finally:
-        path.unlink()
+    out = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, check=True).stdout
     assert np.array_equal(np.frombuffer(out, dtype=np.int32).reshape(expected.shape), expected)
 
 

@@ -44,7 +44,8 @@ def _fuzz(reader, budget: int, fixed: bool, check, tmp_path):
     case()
 
 
-NAMES = ["pacp", "update", "scenario", "config", "lut", "export manifest", "export entropy model", "export .pacp"]
+NAMES = ["pacp", "pacp v2", "update", "scenario", "config", "lut", "export manifest", "export entropy model",
+         "export context tables", "export .pacp", "export .pacp v2"]
 
 
 @pytest.mark.parametrize("budget", BUDGETS)

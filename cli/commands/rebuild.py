@@ -6,8 +6,12 @@ codec-coupled scenario's table built by ``pacp lut --scenario`` from that
 scenario's own cameras) and ``measurements`` (the evaluations in ``results/``,
 whose figures the docs quote). Each entry's ``command`` is a ``pacp`` command
 or a ``python scripts/...`` one, run in the repository root (where the declared
-inputs, such as ``../shared/data``, are found). After a table is written its
-model id is checked against the model's.
+inputs, such as ``../shared/data``, are found). The model's causal-context
+tables (``pacp context-fit``) come first when declared: the λ tables are
+measured with them. After a table is written its model id is checked: a
+context-table file's against the weights' id, a λ table's against the id the
+codec's files carry (the weights' and the context tables' together,
+:attr:`pacp_codec.codec.Codec.model_id`).
 
     pacp rebuild [--measurements] [--only OUT ...] [--list] [--artefacts FILE]
 """
@@ -80,7 +84,8 @@ def _run(command: list[str], root: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from pacp_codec.checkpoint import load_model, model_id
-    from pacp_codec.codec import DEFAULT_CHECKPOINT
+    from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec
+    from pacp_codec.context import ContextTables
     from pacp_codec.errors import ConfigError
     from pacp_codec.fileio import REPO_ROOT
     from pacp_codec.lambda_table import LambdaTable
@@ -99,10 +104,17 @@ def run(args: argparse.Namespace) -> int:
               f"{' '.join(artefact.command)}", flush=True)
     if args.list:
         return 0
-    expected = model_id(load_model(DEFAULT_CHECKPOINT)[0]).hex()
+    weights = model_id(load_model(DEFAULT_CHECKPOINT)[0]).hex()
     for kind, artefact in entries:
         _run(artefact.command, root)
-        if kind == "table" and (stamp := LambdaTable.load(root / artefact.out).model_id) != expected:
+        if kind != "table":
+            continue
+        if artefact.out.endswith(".safetensors"):  # context tables: stamped with the weights they were fitted to
+            stamp, expected = ContextTables.load(root / artefact.out).model_id.hex(), weights
+        else:  # read after any refit of the context tables: the id the codec's files now carry
+            stamp, expected = LambdaTable.load(root / artefact.out).model_id, Codec.from_checkpoint().model_id.hex()
+        if stamp != expected:
             raise ConfigError(f"{artefact.out}: written with model {stamp}, the shipped model is {expected}")
-    print(f"rebuilt {len(entries)} file(s) for model {expected}")
+    print(f"rebuilt {len(entries)} file(s) for model {weights} ({Codec.from_checkpoint().model_id.hex()} with its "
+          "context tables)")
     return 0

@@ -1,9 +1,11 @@
 # Every shipped file stamped with the shipped model's id, and the command that rebuilds it from its declared
-# inputs (paths relative to the repository root). `pacp rebuild` runs the tables' commands (minutes);
+# inputs (paths relative to the repository root). `pacp rebuild` runs the tables' commands (the context tables first; minutes);
 # `pacp rebuild --measurements` the measurements' too (hours); `pacp rebuild --list` prints them all.
 # Rebuild after a new model ships: tests/test_rebuild.py checks that every tracked file naming the
 # model's id is declared here, and tests/test_optimizer_codec.py that the tables carry the shipped id.
 tables:
+  - out: pacp_codec/pretrained/mae_default_context.safetensors
+    command: [pacp, context-fit, --data, ../shared/data/cid22/train, --threads, "2"]
   - out: pacp_codec/pretrained/mae_default_lut.json
     command: [pacp, lut, --data, ../shared/data/cid22/val, --out, pacp_codec/pretrained/mae_default_lut.json,
               --precision, fp32, --threads, "2"]

@@ -191,7 +191,8 @@ class Export:
             raise Refused(f"{folder}: not a {EXPORT_FORMAT} export (format {excerpt(got)})")
         entry = lambda *keys: manifest_entry(manifest, folder, keys)  # noqa: E731
         self.model_id = self._hex(entry("model_id", str), "model_id")  # what version-3 files carry (context tables)
-        self.weights_id = self._hex(entry("weights_id", str), "weights_id")  # what version-2 files carry
+        self.weights_id = (self._hex(entry("weights_id", str), "weights_id") if "weights_id" in manifest
+                           else self.model_id)  # what version-2 files carry (an export without context tables: model_id)
         self.stride = entry("stride", int)
         lmbda_range = entry("lmbda_range", list)
         if self.stride != bitstream.STRIDE or len(lmbda_range) != 2 or not all(is_number(v) and v > 0 for v in lmbda_range):
