@@ -8,6 +8,7 @@ import pytest
 
 from pacp_cli.main import main
 from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec, bits_per_pixel
+from pacp_codec.context import context_path
 from pacp_codec.image import load_image
 from pacp_codec.lambda_table import LambdaTable, LutError, RateTargetWarning, default_table_path, ratio_from_bpp
 from pacp_codec.rate_control import EXACT_TOLERANCE, compress_to_rate
@@ -66,6 +67,7 @@ def test_table_mode_clamps_out_of_range_targets_with_a_warning(codec, table):
 def test_table_beside_the_checkpoint_is_found_and_a_missing_one_is_an_error(table, tmp_path):
     model = tmp_path / "m.safetensors"
     shutil.copy(DEFAULT_CHECKPOINT, model)
+    shutil.copy(context_path(DEFAULT_CHECKPOINT), context_path(model))  # the table was measured with them
     codec = Codec.from_checkpoint(model)
     image = load_image("samples/cid22_val_0.png")[:64, :64].copy()
     with pytest.raises(LutError, match="no λ table beside the checkpoint"):
