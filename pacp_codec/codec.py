@@ -19,6 +19,7 @@ from . import bitstream
 from .bitstream import bits_per_pixel  # noqa: F401  (re-exported: the one bpp definition)
 from .checkpoint import load_model, model_id
 from .context import ContextTables, context_path
+from .context_file import load_tables
 from .errors import BitstreamError, CheckpointError, ImageError
 from .image import check_size, load_image, pad_to_multiple, to_tensor, to_uint8
 from .models import STRIDE, ModulatedAutoencoder
@@ -71,7 +72,7 @@ class Codec:
         path = Path(DEFAULT_CHECKPOINT if path is None else path)
         model, provenance = load_model(path)
         tables = context_path(path)
-        codec = cls(model, provenance, precision, ContextTables.load(tables) if tables.is_file() else None)
+        codec = cls(model, provenance, precision, load_tables(tables) if tables.is_file() else None)
         codec.checkpoint_path = path
         return codec
 

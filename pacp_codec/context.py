@@ -23,7 +23,7 @@ independently. Here a symbol's CDF is chosen by what is already decoded:
 Every step is integer arithmetic on decoded symbols and integer tables, so the
 decoder reads the same CDFs on every machine, precision and thread count. The
 tables are fitted by ``pacp context-fit`` (:mod:`pacp_training.context_fit`)
-and stored beside the model file as ``NAME_context.safetensors``, stamped with
+and stored beside the model file as ``NAME_context.safetensors`` (:mod:`pacp_codec.context_file`), stamped with
 the model's id; :attr:`ContextTables.coding_id` (model id and tables) is what a
 version-3 file carries.
 
@@ -38,7 +38,6 @@ from __future__ import annotations
 from . import compressai_import  # noqa: F401,I001  (first: `compressai.ans` without compressai/__init__.py, which imports torch)
 
 import hashlib
-import json
 import os
 import struct
 from dataclasses import dataclass
@@ -50,8 +49,6 @@ from compressai import ans
 from .errors import BitstreamError, CheckpointError, ValueOutOfRange
 from .isolated_coder import MAX_SYMBOL, IsolatedEntropyCoder, symbols_in_range
 
-#: Format of a context-table file.
-CONTEXT_FORMAT = "pacp-context/1"
 #: Magnitudes above this count as this much in a context; with the weights' and bias' bounds
 #: it keeps every context value inside int32 (3·2^15·9·255 + 2^24 < 2^31).
 CLIP = 255
@@ -193,31 +190,6 @@ class ContextTables:
             raise CheckpointError(f"{where}: unreadable context tables ({exc})") from None
         tables.validate(where)
         return tables
-
-    def save(self, path: str | os.PathLike) -> None:
-        """Writes the tables (safetensors, the model id and ``info`` in its metadata), atomically."""
-        from safetensors.numpy import save_file
-
-        from .fileio import atomic_write
-
-        metadata = {"format": CONTEXT_FORMAT, "model_id": self.model_id.hex(), "info": json.dumps(self.info)}
-        atomic_write(path, lambda tmp: save_file(self.stored_arrays(), tmp, metadata=metadata))
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> ContextTables:
-        """Reads and validates a table file (:meth:`save`); :class:`CheckpointError` names what is wrong."""
-        from safetensors import SafetensorError, safe_open
-
-        try:
-            with safe_open(str(path), framework="numpy") as f:
-                metadata = f.metadata() or {}
-                if metadata.get("format") != CONTEXT_FORMAT:
-                    raise CheckpointError(f"{path}: not a pacp context-table file ({CONTEXT_FORMAT})")
-                arrays = {name: f.get_tensor(name) for name in f.keys()}
-            model_id, info = bytes.fromhex(metadata.get("model_id", "")), json.loads(metadata.get("info", "{}"))
-        except (SafetensorError, OSError, ValueError, TypeError) as exc:
-            raise CheckpointError(f"{path}: unreadable context tables ({exc})") from None
-        return cls.from_stored(arrays, model_id, info, path)
 
     def validate(self, where: object = "context tables") -> None:
         """Checks every shape, index and CDF, so that coding can trust them; CheckpointError otherwise."""

@@ -60,6 +60,7 @@ from torch import Tensor, nn
 from . import bitstream
 from .checkpoint import MODEL_FORMAT, model_id
 from .context import ContextTables, context_path
+from .context_file import load_tables
 from .errors import ConfigError, PacpError
 from .fileio import recorded_path
 from .layers import InPlaceGDN, ModulationNetwork, SubpixelConvTranspose2d, gdn_inference, modulation_scales, subpixel_conv
@@ -621,5 +622,5 @@ def export_checkpoint(checkpoint: str | os.PathLike | None, out: str | os.PathLi
     _check_target(Path(out), force)  # before the model is loaded: a quick error for a bad --out
     model, _ = load_model(path)
     tables = context_path(path)
-    context = ContextTables.load(tables) if tables.is_file() else None
+    context = load_tables(tables) if tables.is_file() else None
     return write_export(model, out, source=recorded_path(path), force=force, context=context)

@@ -17,6 +17,7 @@ from pacp_codec import bitstream
 from pacp_codec.checkpoint import load_model, model_id
 from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec
 from pacp_codec.context import ContextTables, context_path
+from pacp_codec.context_file import load_tables, save_tables
 from pacp_codec.errors import BitstreamError, CheckpointError
 from pacp_codec.image import load_image, pad_to_multiple, to_tensor
 from pacp_codec.runtime import torch_threads
@@ -126,8 +127,9 @@ def test_the_context_decoder_runs_without_torch(codec, image, tmp_path):
 import sys, numpy as np
 sys.modules["torch"] = None  # any import of torch fails
 from pacp_codec import bitstream
-from pacp_codec.context import ContextTables, ContextStreamCoder
-tables = ContextTables.load({str(context_path(DEFAULT_CHECKPOINT))!r})
+from pacp_codec.context import ContextStreamCoder
+from pacp_codec.context_file import load_tables
+tables = load_tables({str(context_path(DEFAULT_CHECKPOINT))!r})
 header, streams = bitstream.unpack(open(sys.argv[1], "rb").read(), bitstream.STRIDE)
 h, w = header.latent_size(bitstream.STRIDE)
 coder = ContextStreamCoder(tables)
@@ -190,7 +192,7 @@ def test_tables_of_another_model_or_damaged_tables_are_refused(codec, tmp_path, 
         bad.validate()
     broken.write_bytes(b"not safetensors")
     with pytest.raises(CheckpointError, match="unreadable context tables|not a pacp context-table file"):
-        ContextTables.load(broken)
+        load_tables(broken)
 
 
 def test_context_fit_is_deterministic_and_its_tables_code(tmp_path):
@@ -203,8 +205,8 @@ def test_context_fit_is_deterministic_and_its_tables_code(tmp_path):
         a = fit_context_tables(model, model_id(model), images, bands=2, bins=4)
         b = fit_context_tables(model, model_id(model), images, bands=2, bins=4)
     assert a.coding_id == b.coding_id
-    a.save(tmp_path / "t.safetensors")
-    loaded = ContextTables.load(tmp_path / "t.safetensors")
+    save_tables(a, tmp_path / "t.safetensors")
+    loaded = load_tables(tmp_path / "t.safetensors")
     assert loaded.coding_id == a.coding_id and loaded.bands == 2
     codec = Codec(load_model(DEFAULT_CHECKPOINT)[0], context=loaded)
     image = load_image(SAMPLES / "dashcam_180.png")[:48, :80].copy()

@@ -36,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from pacp_codec.checkpoint import load_model, model_id
     from pacp_codec.codec import DEFAULT_CHECKPOINT
     from pacp_codec.context import context_path
+    from pacp_codec.context_file import save_tables
     from pacp_codec.errors import ConfigError
     from pacp_codec.fileio import recorded_path
     from pacp_codec.runtime import torch_threads
@@ -62,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
                       "checkpoint": recorded_path(checkpoint), "limit": args.limit or None})
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    tables.save(out)
+    save_tables(tables, out)
     print(f"{out}: {tables.bands} λ bands, {tables.channels} channels in {tables.streams} streams, "
           f"{tables.cdf.size:,} CDF entries, model {tables.model_id.hex()}, coding id {tables.coding_id.hex()}, "
           f"{len(crops)} images {w}x{h}, {time.perf_counter() - start:.0f} s")

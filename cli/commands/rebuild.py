@@ -85,7 +85,7 @@ def _run(command: list[str], root: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from pacp_codec.checkpoint import load_model, model_id
     from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec
-    from pacp_codec.context import ContextTables
+    from pacp_codec.context_file import load_tables
     from pacp_codec.errors import ConfigError
     from pacp_codec.fileio import REPO_ROOT
     from pacp_codec.lambda_table import LambdaTable
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         if kind != "table":
             continue
         if artefact.out.endswith(".safetensors"):  # context tables: stamped with the weights they were fitted to
-            stamp, expected = ContextTables.load(root / artefact.out).model_id.hex(), weights
+            stamp, expected = load_tables(root / artefact.out).model_id.hex(), weights
         else:  # read after any refit of the context tables: the id the codec's files now carry
             stamp, expected = LambdaTable.load(root / artefact.out).model_id, Codec.from_checkpoint().model_id.hex()
         if stamp != expected:
