@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Speed and memory of the codec, and training throughput; prints its figures.
 
-    .venv/bin/python scripts/bench_codec.py [--image IMG] [--checkpoint CKPT] [--train-config CFG] [--train-data DIR]
+    .venv/bin/python scripts/bench_codec.py [--image IMG] [--checkpoint CKPT] [--threads N] [--train-config CFG] [--train-data DIR]
 
 * encode/decode time of one 768x512 image (default: Kodak kodim01 when
   ../shared/data is present, else a sample upscaled to 768x512) for the MAE,
@@ -251,6 +251,7 @@ def main() -> None:
     p.add_argument("--image", help="768x512 test image (default: kodim01 or a sample)")
     p.add_argument("--checkpoint", help="model (default: shipped)")
     p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--threads", type=int, metavar="N", help="PyTorch CPU threads for the codec timings (default: PyTorch's)")
     p.add_argument("--precisions", nargs="+", choices=PRECISIONS, default=list(PRECISIONS),
                    help="the MAE's arithmetic to time (default: both)")
     p.add_argument("--train-config", type=Path, default=REPO / "configs" / "default.yaml",
@@ -261,6 +262,10 @@ def main() -> None:
     args = p.parse_args()
 
     image = load_768x512(args.image)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     speed = {}
     for allocator in ("glibc_defaults", "pacp_malloc"):
         if allocator == "pacp_malloc" and not tune_malloc():
