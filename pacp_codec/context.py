@@ -404,6 +404,9 @@ class ContextStreamCoder:
     #: DECODE_S_PER_SYMBOL): the stage-wise decode and its check cost some 10x the factorized coder's
     #: CPU per symbol, and on a loaded 2-core machine a decode of 768x512 took up to 2.6 s of wall time
     seconds_per_symbol = 2e-5
+    #: and a longer fixed part: a child builds the plan of a latent size or λ band it has not decoded yet (tenths
+    #: of a second of CPU), and with 2 s a 48x32 decode missed its deadline on the 2-core machine at load 7
+    seconds_base = 10.0
 
     def __init__(self, tables: ContextTables) -> None:
         self._ans = ans

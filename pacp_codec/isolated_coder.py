@@ -34,7 +34,7 @@ R = TypeVar("R")
 
 #: A decode may take this long plus DECODE_S_PER_SYMBOL per symbol before it is a hang
 #: (a real payload decodes at well under a microsecond per symbol); a wrapped coder may set its own
-#: ``seconds_per_symbol`` (the context coder does).
+#: ``seconds_base`` and ``seconds_per_symbol`` (the context coder does).
 DECODE_BASE_S = 2.0
 DECODE_S_PER_SYMBOL = 2e-6
 #: Largest symbol magnitude coded. Real latents stay within a few hundred; the
@@ -232,9 +232,10 @@ class IsolatedEntropyCoder:
         say, overlaps the check); its result is returned only if every stream
         re-encodes to itself, else BitstreamError.
         """
+        base = getattr(self._coder, "seconds_base", DECODE_BASE_S)
         per_symbol = getattr(self._coder, "seconds_per_symbol", DECODE_S_PER_SYMBOL)
         count = getattr(self._coder, "symbol_count", len)  # a coder may take a key in place of the index list
-        budget = DECODE_BASE_S + per_symbol * max(count(i) for i in indexes)
+        budget = base + per_symbol * max(count(i) for i in indexes)
         with self._lock:
             checked = False
             try:

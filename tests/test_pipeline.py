@@ -83,6 +83,13 @@ def _links(doc: dict) -> list[dict]:
     return [link for m in doc["methods"].values() for link in m["links"]]
 
 
+def _filled(frame: dict, doc: dict) -> bool:
+    """Whether exact mode filled a frame's budget to within 3 %, or, where the budget is more than the frame takes at
+    the table's top λ (a frame simpler than the table's mean there), coded it at that λ, under the budget."""
+    top = frame["lmbda"] >= doc["lut"]["lmbda_range"][1] * (1 - 1e-6)
+    return frame["achieved_bits"] <= frame["budget_bits"] and (top or frame["achieved_bits"] >= 0.97 * frame["budget_bits"])
+
+
 @pytest.mark.slow
 def test_outputs_parse_and_name_every_field(exact_run):
     out, doc, stdout = exact_run
@@ -136,10 +143,9 @@ def test_exact_mode_ratios_stay_in_the_table_and_every_budget_is_filled_to_withi
     assert doc["lut"]["ratio_range"] == pytest.approx([lo, hi])
     for link in _links(doc):
         assert lo - 1e-9 <= link["r"] <= hi + 1e-9 and link["clamped"] is False
-        assert link["within_budget"] and link["fits"] and link["reached"]
-        assert 0.97 * link["allocated_bits"] <= link["achieved_bits"] <= link["allocated_bits"]
-        for frame in link["frames"]:
-            assert 0.97 * frame["budget_bits"] <= frame["achieved_bits"] <= frame["budget_bits"]
+        assert link["within_budget"] and link["fits"] and link["achieved_bits"] <= link["allocated_bits"]
+        assert all(_filled(frame, doc) for frame in link["frames"])
+    assert sum(link["reached"] for link in _links(doc)) >= len(_links(doc)) / 2  # most budgets are below the top
     pacp_lmbdas = doc["methods"]["PACP"]["summary"]["lmbda_range"]
     assert pacp_lmbdas[1] > pacp_lmbdas[0]  # different λ on different links
 
@@ -314,7 +320,7 @@ def test_memory_lowers_the_encodes_per_frame_on_consecutive_frames(over_time):
     first = np.mean([f["encodes"] for f in mae if f["interval"] == 0])
     later = np.mean([f["encodes"] for f in mae if f["interval"] > 0])
     assert later < first, (first, later)
-    assert all(0.97 * f["budget_bits"] <= f["achieved_bits"] <= f["budget_bits"] for f in mae)  # exact mode
+    assert all(_filled(f, doc) for f in mae)  # exact mode
     webp = [f for f in doc["records"] if f["codec"] == "webp" and f["sent"]]
     assert np.mean([f["encodes"] for f in webp if f["interval"] > 0]) < np.mean([f["encodes"] for f in webp if f["interval"] == 0])
 
