@@ -1,18 +1,17 @@
-"""RSU fine-tuning on one dash-camera clip: the net gain on frames never seen, the update's cost counted.
+"""RSU fine-tuning on one dash-camera clip: the grid of ``pacp finetune`` runs, beside JPEG, WebP and Kodak.
 
 What it does (docs/rsu_finetuning.md has the figures):
 
-1. ``pacp finetune`` on the first ``--adapt-frames`` frames of ``--video``, for each
-   run of :data:`RUNS` (parameter set x time budget), 1 PyTorch thread;
-2. every model (the base and each adapted one, the latter checked to be what its
-   update gives when applied to the base) and JPEG and WebP on the unseen frames
-   (every ``--eval-every``-th frame from ``--eval-start``): real files, bpp, PSNR, MS-SSIM;
-3. BD-rate and BD-PSNR / BD-MS-SSIM of each adapted model against the base and
-   against JPEG (and WebP), gross and net of the update: its bits spread over 25,
-   100 and 250 frames (added to every frame's bpp), and the frame count from which
-   the adaptation pays for itself (net BD-rate against the base <= 0);
-4. the PSNR and MS-SSIM gap to JPEG at a few rates, beside the paper's claim;
-5. the headline adapted model on Kodak against the base (the price of specialising).
+1. ``pacp finetune --heldout`` for each run of :data:`RUNS` (parameter set x time budget), 1 PyTorch
+   thread: it adapts on the first ``--adapt-frames`` frames of ``--video`` and reports the product's figures
+   on the unseen frames (every ``--eval-every``-th frame from ``--eval-start``): BD-rate and BD-PSNR /
+   BD-MS-SSIM against the base, gross and net of the update spread over :data:`SERVED` frames, and the
+   break-even frame count (:func:`pacp_eval.adaptation.heldout_gain`); the adapted model is checked to be
+   what its update gives when applied to the base;
+2. JPEG and WebP on the same frames (real files, bpp, PSNR, MS-SSIM), and each model (the base's and the
+   adapted curves of ``finetune.json``) against them: BD, net of the update, and the PSNR and MS-SSIM gap
+   at a few rates, beside the paper's claim;
+3. the headline adapted model on Kodak against the base (the price of specialising).
 
 Each step's result is kept under ``--work`` (a run, an evaluation), so the script
 continues where it stopped; ``--out`` gets ``experiment.json``, and the tables
@@ -34,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pacp_eval.adaptation import SERVED, bd, break_even, json_safe
+from pacp_eval.adaptation import METRICS, SERVED, bd, json_safe
 
 REPO = Path(__file__).resolve().parents[1]
 #: (name, parameter sets, training budget in seconds), in the order they run.
@@ -54,10 +53,39 @@ GAP_BPPS = (0.1, 0.2, 0.3, 0.5)
 PAPER_CLAIM = {"psnr_over_jpeg_db": [2.0, 5.0], "ms_ssim_over_jpeg_db_high_rates": 1.0,
                "text": "the fine-tuned PACP consistently improves PSNR over JPEG by 2-5 dB across all BPP levels; "
                        "at higher BPP levels it maintains at least a 1 dB MS-SSIM advantage"}
+DEFINITIONS = {
+    "net": "each frame's bpp plus 8 * update bytes / (N * H * W): the update's bits spread over N frames",
+    "break_even_frames": "smallest N with net BD-rate against the base <= 0 (per metric)",
+    "bd": "pacp_eval.bd.bd_delta: pchip over the overlapping range; bd_quality in dB",
+    "gaps": "quality minus JPEG's at equal bpp, linear interpolation in log bpp, where both curves reach",
+    "vs_base, net_vs_base, break_even_frames": "pacp finetune --heldout (finetune.json's heldout)",
+}
 
 
 def log(msg: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """The command line; ``--quick`` also shrinks the λ grid, the tables and Kodak."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--video", type=Path, default=REPO.parent / "shared" / "data" / "dashcam" / "solidWhiteRight.mp4")
+    p.add_argument("--kodak", type=Path, default=REPO.parent / "shared" / "data" / "kodak")
+    p.add_argument("--kodak-limit", type=int, default=24, help="Kodak images for the specialisation check (default 24)")
+    p.add_argument("--work", type=Path, default=REPO / "runs" / "rsu_experiment", help="runs and cached evaluations")
+    p.add_argument("--out", type=Path, default=REPO / "results" / "rsu_dashcam", help="folder of experiment.json")
+    p.add_argument("--adapt-frames", type=int, default=8)
+    p.add_argument("--eval-start", type=int, default=50)
+    p.add_argument("--eval-every", type=int, default=10)
+    p.add_argument("--lmbdas", type=int, default=6, help="MAE λ per curve, log-spaced over the range, ends included (default 6)")
+    p.add_argument("--lut-points", type=int, default=6, help="λ grid of each run's rebuilt table (default 6)")
+    p.add_argument("--quick", action="store_true", help="two 8-s runs, 2 unseen frames, 4 λ, 2 Kodak images")
+    p.add_argument("--only", nargs="*", help="only these runs (names of RUNS)")
+    p.add_argument("--skip-kodak", action="store_true", help="leave out the Kodak check")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.lmbdas, args.kodak_limit, args.lut_points = 4, 2, 2
+    return args
 
 
 def cut_eval_frames(video: Path, folder: Path, start: int, every: int) -> list[int]:
@@ -76,13 +104,16 @@ def cut_eval_frames(video: Path, folder: Path, start: int, every: int) -> list[i
     return list(range(start, total, every))[:count]
 
 
-def finetune_run(name: str, sets: str, budget: float, args, work: Path) -> dict:
+def finetune_run(name: str, sets: str, budget: float, args, work: Path, heldout: Path, count: int) -> dict:
+    """``finetune.json`` of one run of the grid (``pacp finetune --heldout``), run unless kept in ``work``."""
     out = work / name
     summary = out / "finetune.json"
-    if not summary.is_file():
+    if not summary.is_file() or "heldout" not in json.loads(summary.read_text()):
         cmd = [sys.executable, "-m", "pacp_cli", "finetune", "--frames", str(args.video),
                "--num-frames", str(args.adapt_frames), "--out", str(out), "--adapt", sets,
-               "--budget-s", str(budget), "--threads", "1", "--lut-points", str(args.lut_points)]
+               "--budget-s", str(budget), "--threads", "1", "--lut-points", str(args.lut_points),
+               "--heldout", str(heldout), "--heldout-frames", str(count), "--heldout-lmbdas", str(args.lmbdas),
+               "--over", *map(str, SERVED)]
         log("run: " + " ".join(cmd[2:]))
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, cwd=REPO)
@@ -136,127 +167,115 @@ def kodak_base_points(rd_path: Path, model_hex: str, lmbdas: list[float], names:
     return points if len(points) == len(names) * len(lmbdas) else None
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--video", type=Path, default=REPO.parent / "shared" / "data" / "dashcam" / "solidWhiteRight.mp4")
-    p.add_argument("--kodak", type=Path, default=REPO.parent / "shared" / "data" / "kodak")
-    p.add_argument("--kodak-limit", type=int, default=24, help="Kodak images for the specialisation check (default 24)")
-    p.add_argument("--work", type=Path, default=REPO / "runs" / "rsu_experiment", help="runs and cached evaluations")
-    p.add_argument("--out", type=Path, default=REPO / "results" / "rsu_dashcam", help="folder of experiment.json")
-    p.add_argument("--adapt-frames", type=int, default=8)
-    p.add_argument("--eval-start", type=int, default=50)
-    p.add_argument("--eval-every", type=int, default=10)
-    p.add_argument("--lmbdas", type=int, default=6, help="MAE λ per curve, log-spaced over the range, ends included (default 6)")
-    p.add_argument("--lut-points", type=int, default=6, help="λ grid of each run's rebuilt table (default 6)")
-    p.add_argument("--quick", action="store_true", help="two 8-s runs, 2 unseen frames, 4 λ, 2 Kodak images")
-    p.add_argument("--only", nargs="*", help="only these runs (names of RUNS)")
-    p.add_argument("--skip-kodak", action="store_true", help="leave out the Kodak check")
-    args = p.parse_args(argv)
+def check_update(name: str, work: Path, base_model) -> None:
+    """The run's update applied to the base gives its adapted model (the same model id)."""
+    from pacp_codec.checkpoint import load_model, model_id
+    from pacp_codec.update import apply_update, read_update
 
+    applied = apply_update(base_model, read_update(work / name / "update.pacpu"))
+    adapted, _ = load_model(work / name / "model.safetensors")
+    if model_id(applied) != model_id(adapted):
+        raise RuntimeError(f"{name}: the update does not give the adapted model")
+
+
+def run_row(sets: str, budget: float, summary: dict, classical: dict, pixels: int) -> dict:
+    """One run's row of experiment.json: what ``pacp finetune --heldout`` reported, and the run against JPEG and
+    WebP (gross, and net of the update over each of :data:`SERVED` frames for JPEG)."""
+    held = summary["heldout"]
+    c, jpeg_c, webp_c = held["adapted"], classical["jpeg"], classical["webp"]
+    metrics = [m for m in METRICS if m in held["vs_base"]]
+    bits = 8 * summary["update_bytes"]
+    return {
+        "sets": sets, "budget_s": budget, "steps": summary["steps"], "train_s": summary["train_s"],
+        "s_per_step": summary["s_per_step"], "adapted_weights": summary["adapted_weights"],
+        "changed_weights": summary["changed_weights"], "update_bytes": summary["update_bytes"],
+        "update_symbol_entropy_bytes": summary["update_symbol_entropy_bytes"],
+        "update_bpp_one_frame": bits / pixels, "model_id": summary["adapted_model_id"],
+        "update_applied_gives_model": True, "curve": c,
+        "vs_base": held["vs_base"], "net_vs_base": held["net_vs_base"], "break_even_frames": held["break_even_frames"],
+        "vs_jpeg": {m: bd(jpeg_c, c, m) for m in metrics},
+        "vs_webp": {m: bd(webp_c, c, m) for m in metrics},
+        "net_vs_jpeg": {str(n): {m: bd(jpeg_c, c, m, bits / (n * pixels)) for m in metrics} for n in SERVED},
+        "psnr_gap_to_jpeg_db": gaps(c, jpeg_c, "psnr"), "ms_ssim_gap_to_jpeg_db": gaps(c, jpeg_c, "ms_ssim_db"),
+    }
+
+
+def kodak_check(args, head: str, base_model, work: Path) -> dict:
+    """The headline adapted model against the base on Kodak (the base's points from results/kodak/rd.json
+    when it was measured with the same model, λ and images)."""
+    from pacp_codec.checkpoint import model_id
+    from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec
+    from pacp_eval.data import load_eval_images
+    from pacp_eval.evaluate import default_lmbdas, mean_curves
+
+    kimages, _ = load_eval_images(args.kodak, limit=args.kodak_limit)
+    names = [im.name for im in kimages]
+    lmbdas = default_lmbdas(Codec.from_checkpoint(DEFAULT_CHECKPOINT, "fp32"), args.lmbdas)
+    base_points = kodak_base_points(REPO / "results" / "kodak" / "rd.json", model_id(base_model).hex(), lmbdas, names)
+    if base_points is not None:
+        kb = mean_curves(base_points)["mae"]
+        base_source = "results/kodak/rd.json (same model id and λ, same images)"
+    else:
+        kb = evaluate_models(f"kodak{len(names)}_base", DEFAULT_CHECKPOINT, kimages, args.lmbdas, work)["curves"]["mae"]
+        base_source = "measured here"
+    ka = evaluate_models(f"kodak{len(names)}_{head}", work / head / "model.safetensors", kimages, args.lmbdas,
+                         work)["curves"]["mae"]
+    kodak = {"images": names, "base_points_from": base_source, "base": kb, "adapted": ka, "model": head,
+             "vs_base": {m: bd(kb, ka, m) for m in METRICS}}
+    log(f"Kodak ({len(names)} images): {head} vs base BD-PSNR {kodak['vs_base']['psnr']['bd_quality']:+.3f} dB")
+    return kodak
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
     import torch
 
     torch.set_num_threads(1)
     from pacp_codec.checkpoint import load_model, model_id
     from pacp_codec.codec import DEFAULT_CHECKPOINT
+    from pacp_codec.errors import ConfigError
     from pacp_codec.fileio import atomic_write_text, recorded_path, recorded_paths
-    from pacp_codec.update import apply_update, read_update
     from pacp_eval.data import load_eval_images
 
     runs = QUICK_RUNS if args.quick else [r for r in RUNS if not args.only or r[0] in args.only]
-    if args.quick:
-        args.lmbdas, args.kodak_limit, args.lut_points = 4, 2, 2
-    work = args.work
+    if not runs:
+        raise ConfigError(f"--only names none of the runs ({', '.join(r[0] for r in RUNS)})")
+    work, t_start = args.work, time.perf_counter()
     work.mkdir(parents=True, exist_ok=True)
-    t_start = time.perf_counter()
-
     frames = cut_eval_frames(args.video, work / "eval_frames", args.eval_start, args.eval_every)
     images, _ = load_eval_images(work / "eval_frames", limit=2 if args.quick else None)
     h, w = images[0].array.shape[:2]
-    pixels = h * w
     log(f"{len(images)} unseen frames ({frames[0]}, {frames[1]}, ..., every {args.eval_every}), {w}x{h}")
-
     base_model, _ = load_model(DEFAULT_CHECKPOINT)
-    base = evaluate_models("base", DEFAULT_CHECKPOINT, images, args.lmbdas, work)
-    classical = evaluate_models("classical", None, images, 0, work, classical=("jpeg", "webp"))
-    base_c, jpeg_c, webp_c = base["curves"]["mae"], classical["curves"]["jpeg"], classical["curves"]["webp"]
-
-    results = {}
+    classical = evaluate_models("classical", None, images, 0, work, classical=("jpeg", "webp"))["curves"]
+    results, held = {}, None
     for name, sets, budget in runs:
-        summary = finetune_run(name, sets, budget, args, work)
-        model_path = work / name / "model.safetensors"
-        applied = apply_update(base_model, read_update(work / name / "update.pacpu"))
-        adapted, _ = load_model(model_path)
-        assert model_id(applied) == model_id(adapted), f"{name}: the update does not give the adapted model"
-        ev = evaluate_models(name, model_path, images, args.lmbdas, work)
-        c = ev["curves"]["mae"]
-        bits = 8 * summary["update_bytes"]
-        row = {
-            "sets": sets, "budget_s": budget, "steps": summary["steps"], "train_s": summary["train_s"],
-            "s_per_step": summary["s_per_step"], "adapted_weights": summary["adapted_weights"],
-            "changed_weights": summary["changed_weights"], "update_bytes": summary["update_bytes"],
-            "update_symbol_entropy_bytes": summary["update_symbol_entropy_bytes"],
-            "update_bpp_one_frame": bits / pixels, "model_id": summary["adapted_model_id"],
-            "update_applied_gives_model": True, "eval_s": ev["seconds"], "curve": c,
-            "vs_base": {m: bd(base_c, c, m) for m in ("psnr", "ms_ssim_db")},
-            "vs_jpeg": {m: bd(jpeg_c, c, m) for m in ("psnr", "ms_ssim_db")},
-            "vs_webp": {m: bd(webp_c, c, m) for m in ("psnr", "ms_ssim_db")},
-            "net_vs_base": {str(n): {m: bd(base_c, c, m, bits / (n * pixels)) for m in ("psnr", "ms_ssim_db")}
-                            for n in SERVED},
-            "net_vs_jpeg": {str(n): {m: bd(jpeg_c, c, m, bits / (n * pixels)) for m in ("psnr", "ms_ssim_db")}
-                            for n in SERVED},
-            "break_even_frames": {m: break_even(base_c, c, bits, pixels, m) for m in ("psnr", "ms_ssim_db")},
-            "psnr_gap_to_jpeg_db": gaps(c, jpeg_c, "psnr"), "ms_ssim_gap_to_jpeg_db": gaps(c, jpeg_c, "ms_ssim_db"),
-        }
-        results[name] = row
-        g, n250 = row["vs_base"]["psnr"], row["net_vs_base"]["250"]["psnr"]
-        log(f"{name}: {row['steps']} steps, update {row['update_bytes']} B; vs base BD-PSNR {g['bd_quality']:+.3f} dB "
-            f"(BD-rate {g['bd_rate']:+.2f} %), net of 250 frames {n250['bd_quality']:+.3f} dB ({n250['bd_rate']:+.2f} %)")
-
-    kodak = None
+        summary = finetune_run(name, sets, budget, args, work, work / "eval_frames", len(images))
+        check_update(name, work, base_model)
+        results[name], held = run_row(sets, budget, summary, classical, h * w), summary["heldout"]
+        g, n250 = results[name]["vs_base"]["psnr"], results[name]["net_vs_base"]["250"]["psnr"]
+        log(f"{name}: {summary['steps']} steps, update {summary['update_bytes']} B; vs base BD-PSNR "
+            f"{g['bd_quality']:+.3f} dB (BD-rate {g['bd_rate']:+.2f} %), net of 250 frames "
+            f"{n250['bd_quality']:+.3f} dB ({n250['bd_rate']:+.2f} %)")
     head = HEADLINE if HEADLINE in results else runs[0][0]
-    if args.kodak.is_dir() and head in results and not args.skip_kodak:
-        from pacp_codec.codec import Codec
-        from pacp_eval.evaluate import default_lmbdas
-
-        kimages, _ = load_eval_images(args.kodak, limit=args.kodak_limit)
-        names = [im.name for im in kimages]
-        lmbdas = default_lmbdas(Codec.from_checkpoint(DEFAULT_CHECKPOINT, "fp32"), args.lmbdas)
-        base_points = kodak_base_points(REPO / "results" / "kodak" / "rd.json", model_id(base_model).hex(), lmbdas, names)
-        from pacp_eval.evaluate import mean_curves
-
-        if base_points is not None:
-            kb = mean_curves(base_points)["mae"]
-            base_source = "results/kodak/rd.json (same model id and λ, same images)"
-        else:
-            kb = evaluate_models(f"kodak{len(names)}_base", DEFAULT_CHECKPOINT, kimages, args.lmbdas, work)["curves"]["mae"]
-            base_source = "measured here"
-        ka = evaluate_models(f"kodak{len(names)}_{head}", work / head / "model.safetensors", kimages, args.lmbdas,
-                             work)["curves"]["mae"]
-        kodak = {"images": names, "base_points_from": base_source, "base": kb, "adapted": ka, "model": head,
-                 "vs_base": {m: bd(kb, ka, m) for m in ("psnr", "ms_ssim_db")}}
-        log(f"Kodak ({len(names)} images): {head} vs base BD-PSNR {kodak['vs_base']['psnr']['bd_quality']:+.3f} dB")
-
+    use_kodak = args.kodak.is_dir() and head in results and not args.skip_kodak
+    base_c, jpeg_c, webp_c = held["base"], classical["jpeg"], classical["webp"]
     record = {
-        "format": "pacp-rsu-experiment", "version": 1, "created": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "format": "pacp-rsu-experiment", "version": 2, "created": time.strftime("%Y-%m-%d %H:%M:%S"),
         "video": recorded_path(args.video), "frame_size": [w, h],
         "adaptation_frames": list(range(args.adapt_frames)), "eval_frames": frames[: len(images)],
-        "lmbdas": base["lmbdas"], "threads": 1, "cpu": _cpu(),
+        "lmbdas": held["lmbdas"], "threads": 1, "cpu": _cpu(),
         "base_model_id": model_id(base_model).hex(), "base": base_c, "jpeg": jpeg_c, "webp": webp_c,
-        "base_vs_jpeg": {m: bd(jpeg_c, base_c, m) for m in ("psnr", "ms_ssim_db")},
-        "base_vs_webp": {m: bd(webp_c, base_c, m) for m in ("psnr", "ms_ssim_db")},
+        "base_vs_jpeg": {m: bd(jpeg_c, base_c, m) for m in METRICS},
+        "base_vs_webp": {m: bd(webp_c, base_c, m) for m in METRICS},
         "base_psnr_gap_to_jpeg_db": gaps(base_c, jpeg_c, "psnr"),
         "base_ms_ssim_gap_to_jpeg_db": gaps(base_c, jpeg_c, "ms_ssim_db"),
-        "served_frames": list(SERVED), "runs": results, "kodak": kodak, "paper_claim": PAPER_CLAIM,
-        "definitions": {
-            "net": "each frame's bpp plus 8 * update bytes / (N * H * W): the update's bits spread over N frames",
-            "break_even_frames": "smallest N with net BD-rate against the base <= 0 (per metric)",
-            "bd": "pacp_eval.bd.bd_delta: pchip over the overlapping range; bd_quality in dB",
-            "gaps": "quality minus JPEG's at equal bpp, linear interpolation in log bpp, where both curves reach",
-        },
+        "served_frames": list(SERVED), "runs": results,
+        "kodak": kodak_check(args, head, base_model, work) if use_kodak else None,
+        "paper_claim": PAPER_CLAIM, "definitions": DEFINITIONS,
         # the runs and evaluations already in --work are read, not repeated: see each run's train_s and the
         # evaluations' seconds in --work/eval_*.json for what they cost
-        "wall_s_this_invocation": time.perf_counter() - t_start,
-        "command": recorded_paths(sys.argv),
+        "wall_s_this_invocation": time.perf_counter() - t_start, "command": recorded_paths(sys.argv),
     }
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "experiment.json", json.dumps(json_safe(record), indent=1) + "\n")

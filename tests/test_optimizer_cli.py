@@ -228,7 +228,12 @@ def test_a_codec_coupled_allocation_records_its_reading_and_lambdas_without_torc
 
 
 def test_a_paper_allocation_records_the_paper_reading(allocation):
+    """The allocation records the scenario's own compression reading (read from the file, not restated)."""
+    from pacp_optimizer.output import READINGS
+    from pacp_optimizer.scenario import load_scenario
+
     _, doc = allocation
-    p = doc["params"]
-    assert p["ratios"] == "paper" and (p["r_min"], p["r_max"], p["eta"], p["eta_scale"]) == (0.3, 0.95, 1, 1)
+    p, cm = doc["params"], load_scenario(SMALL).compression
+    assert cm.ratios == "paper" and p["ratios"] == cm.ratios and p["reading"] == READINGS["paper"]
+    assert (p["r_min"], p["r_max"], p["eta"], p["eta_scale"]) == (cm.r_min, cm.r_max, cm.eta, cm.eta_scale)
     assert "table" not in p
