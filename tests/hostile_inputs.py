@@ -262,13 +262,19 @@ def pacp_readers(folder: Path) -> list[Reader]:
 
 
 def update_reader(folder: Path) -> Reader:
-    """Update files of a tiny random base (``pacp apply``): the seed moves a few weights and carries a λ table."""
+    """Update files of a tiny random base with context tables (``pacp apply``): the seed moves a few weights,
+    carries a λ table and the base's tables with their CDFs refitted to two frames."""
     import torch
 
-    from pacp_codec.checkpoint import save_model
+    from pacp_codec.checkpoint import model_id, save_model
+    from pacp_codec.context import context_path
+    from pacp_codec.context_file import save_tables
+    from pacp_codec.image import load_image, to_tensor
     from pacp_codec.models import MAEConfig, ModulatedAutoencoder
     from pacp_codec.update import (adapted_names, apply_update, decode_update, encode_update, fresh_copy, make_update,
                                    quantization_steps)
+    from pacp_training.context_adapt import adapt_tables
+    from pacp_training.context_fit import fit_context_tables
 
     torch.manual_seed(0)
     base = ModulatedAutoencoder(MAEConfig(N=16, M=24, hidden=16, lmbda_min=0.0018, lmbda_max=0.0932)).eval()
@@ -277,10 +283,16 @@ def update_reader(folder: Path) -> Reader:
     with torch.no_grad():
         weight = dict(adapted.named_parameters())["g_s.0.weight"].view(-1)
         weight[:5] += 3 * steps["g_s.0.weight"]
+    frames = [load_image(REPO / "samples" / f"dashcam_{i:03d}.png")[:64, :64].copy() for i in (0, 60)]
+    base_tables = fit_context_tables(base, model_id(base), [to_tensor(f) for f in frames], bands=2, bins=4)
+    tables = adapt_tables(base_tables, adapted, frames, model_id(adapted), prior=4.0, min_saving=0.0)
     table = {"lmbdas": [0.002, 0.01, 0.09], "bpps": [0.1, 0.3, 0.9], "psnrs": [24.0, 27.0, 30.0]}
-    seed = encode_update(make_update(base, adapted, ["all"], steps, {"relative": 0.1, "small": 5e-4}, table))
+    seed = encode_update(make_update(base, adapted, ["all"], steps, {"relative": 0.1, "small": 5e-4}, table,
+                                     context=tables, base_context=base_tables))
     save_model(base, folder / "base.safetensors")
-    return Reader("update", ".pacpu", seed, lambda p: apply_update(base, decode_update(p.read_bytes(), base)),
+    save_tables(base_tables, context_path(folder / "base.safetensors"))
+    return Reader("update", ".pacpu", seed,
+                  lambda p: apply_update(base, decode_update(p.read_bytes(), base, base_tables)),
                   lambda p, out: ["pacp", "apply", str(p), "--out", str(out / "m.safetensors"),
                                   "--checkpoint", str(folder / "base.safetensors")],
                   reframe=lambda d: _with_crc(d[:-4]) if len(d) > 4 else d)

@@ -272,3 +272,43 @@ def test_break_even_is_where_the_net_bd_rate_crosses_zero():
     assert bd(base, adapted, "psnr", bits / (n * pixels))["bd_rate"] == pytest.approx(0.0, abs=1e-6)
     assert bd(base, adapted, "psnr", bits / (0.9 * n * pixels))["bd_rate"] > 0
     assert break_even(base, base, bits, pixels) is None
+
+
+def test_a_base_with_context_tables_gets_them_adapted_carried_and_applied(base_file, frames_dir, tmp_path, capsys):
+    """BASE with context tables beside it: the run writes the adapted tables (the adapted model's id, the λ table
+    measured with them), the update carries them, ``pacp apply`` writes the same tables, and the applied model
+    codes the fine-tuned model's files byte for byte and decodes them to the same pixels."""
+    import shutil
+
+    from pacp_cli.main import main
+    from pacp_codec.context import context_path
+    from pacp_codec.context_file import load_tables, save_tables
+    from pacp_codec.image import to_tensor
+    from pacp_training.context_fit import fit_context_tables
+
+    base_path = tmp_path / "base.safetensors"
+    shutil.copy(base_file, base_path)
+    base, _ = load_model(base_path)
+    crops = [to_tensor(load_image(f)[:128, :128].copy()) for f in FRAMES]
+    base_tables = fit_context_tables(base, model_id(base), crops, bands=2, bins=4)
+    save_tables(base_tables, context_path(base_path))
+    out = tmp_path / "run"
+    s = finetune(base_path, frames_dir, out, 2, tiny_settings(steps=5, context_prior=4.0, context_min_saving=0.0))
+    tables = load_tables(out / s["context_tables"])
+    assert tables.model_id.hex() == s["adapted_model_id"] and tables.coding_id.hex() == s["context_coding_id"]
+    assert s["context"]["refitted_cdfs"] > 0 and tables.coding_id != base_tables.coding_id
+    assert LambdaTable.load(default_table_path(out / "model.safetensors")).model_id == tables.coding_id.hex()
+    assert s["update_bytes"] > s["update_bytes_without_tables"]
+
+    applied = tmp_path / "cam.safetensors"
+    assert main(["apply", str(out / UPDATE_NAME), "--out", str(applied), "--checkpoint", str(base_path)]) == 0
+    assert "context tables (carried by the update)" in capsys.readouterr().out
+    written = load_tables(context_path(applied))
+    for name, value in tables.stored_arrays().items():
+        assert written.stored_arrays()[name].tobytes() == value.tobytes(), name
+    tuned_codec, applied_codec = Codec.from_checkpoint(out / "model.safetensors"), Codec.from_checkpoint(applied)
+    image = load_image(FRAMES[1])[:96, :128].copy()
+    coded = tuned_codec.compress(image, 0.01)
+    assert tuned_codec.read_header(coded).version == 3 and applied_codec.compress(image, 0.01) == coded
+    assert np.array_equal(applied_codec.decompress(coded), tuned_codec.decompress(coded))
+    assert LambdaTable.load(default_table_path(applied)).model_id == tables.coding_id.hex()

@@ -103,7 +103,7 @@ HEADER_CASES = {
     "table huge integer": (_set(["table", "bpps"], [0.1, 0.3, 10**400]), "table.bpps is"),
     "config of another architecture": (_set(["config", "N"], 4096), "the update is for architecture"),
     "version 1 in the header": (_set(["version"], 1), "not a pacp update \\(format 'pacp-update', version 1\\)"),
-    "a very long format string": (_set(["format"], "x" * 100_000), "format 'xxxx.*\\.\\.\\., version 2\\)$"),
+    "a very long format string": (_set(["format"], "x" * 100_000), "format 'xxxx.*\\.\\.\\., version 3\\)$"),
 }
 
 
@@ -147,13 +147,13 @@ def test_sizes_and_framing_are_checked(base, update_bytes):
     payload = json.dumps(header).encode() + b"\n" + blob
     ids = update_bytes[8:24]
     cases = [
-        (update_bytes[:7] + b"\x01" + update_bytes[8:], "update format version 1: this build reads version 2"),
+        (update_bytes[:7] + b"\x01" + update_bytes[8:], "update format version 1: this build reads versions 2 and 3"),
         (update_bytes[:20], "truncated update: 20 bytes"),
         (frame(ids, payload, size=len(payload) + 1), "its content is .* bytes, it announces"),
         (frame(ids, payload, size=len(payload) - 1), "longer than the"),
         (frame(ids, payload, size=2**32 - 1), "announces 4,294,967,295 bytes of content, more than the"),
         (frame(ids, payload[:-1]), "arrays end before the last coded tensor"),
-        (frame(ids, payload + b"\x00"), "1 bytes after its last coded tensor"),
+        (frame(ids, payload + b"\x00"), "1 bytes after its last coded array"),
         (frame(ids, json.dumps(header).encode()), "no header line"),
     ]
     body = update_bytes[:-4]

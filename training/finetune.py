@@ -16,6 +16,13 @@ later frames of that camera are coded with the adapted model. Here:
   with a straight-through gradient into the continuous θ, and the model
   written is that grid point, so the model evaluated is the one the update
   reproduces;
+* when BASE has causal-context tables (``BASE_context.safetensors``), their
+  CDFs are refitted on the adapted model's symbols of the frames, the base's
+  pmfs weighing as ``context_prior`` symbols, each kept where it saves at
+  least ``context_min_saving`` bits per entry (:mod:`pacp_training.context_adapt`;
+  the rest of the tables' structure is the base's), and written as
+  ``OUT/model_context.safetensors`` with the adapted model's id; the update
+  carries them;
 * ``OUT/model.safetensors`` is the adapted model, ``OUT/model_lut.json`` its
   λ table measured on the adaptation frames (so ``--ratio``/``--bpp`` work with
   ``--checkpoint OUT/model.safetensors``), ``OUT/update.pacpu`` the coded
@@ -30,7 +37,7 @@ import os
 import shutil
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +46,8 @@ from torch.func import functional_call
 from tqdm import tqdm
 
 from pacp_codec.checkpoint import load_model, model_id
+from pacp_codec.context import ContextTables, context_path
+from pacp_codec.context_file import load_tables, save_tables
 from pacp_codec.errors import ConfigError, ImageError
 from pacp_codec.fileio import atomic_write_text, recorded_path
 from pacp_codec.image import check_size, list_images, load_image
@@ -50,8 +59,11 @@ from pacp_codec.update import (
     DEFAULT_SMALL_STEP,
     UPDATE_NAME,
     adapted_names,
+    UpdateError,
     apply_update,
+    decode_update,
     dequantize,
+    encode_update,
     fresh_copy,
     make_update,
     parse_sets,
@@ -62,6 +74,7 @@ from pacp_codec.update import (
 )
 
 from .config import Phase, Sections, TrainConfig, _validate
+from .context_adapt import DEFAULT_MIN_SAVING, DEFAULT_PRIOR, adapt_tables
 from .data import MemoryImages
 from .frames import VIDEO_SUFFIXES, read_frames
 from .train import MODEL_NAME, Trainer
@@ -97,6 +110,8 @@ class FineTuneSettings:
     #: the rebuilt table's cut, dB per bpp (pacp_codec.lambda_table.efficient_points; None: judge the rate alone)
     lut_min_gain: float | None = MIN_GAIN_DB_PER_BPP
     log_every: int = 10
+    context_prior: float = DEFAULT_PRIOR  # pseudo-counts of the base's pmf in each refitted context CDF
+    context_min_saving: float = DEFAULT_MIN_SAVING  # bits per CDF entry a refitted CDF must save on the frames
 
 
 DEFAULT_STEPS = 500
@@ -227,13 +242,51 @@ class FineTuner(Trainer):
         self.snapshot = self._state()
 
     # ---------------------------------------------------------------- after
+    def _adapt_context(self, model_path: Path) -> tuple[ContextTables | None, ContextTables | None]:
+        """(BASE's context tables, the adapted ones written beside ``model_path``), or (None, None) if BASE has
+        none (and then no stale tables stay beside ``model_path``)."""
+        where = context_path(model_path)
+        if not context_path(self.base_path).is_file():
+            where.unlink(missing_ok=True)
+            return None, None
+        base_tables = load_tables(context_path(self.base_path))
+        adapted, _ = load_model(model_path)
+        s = self.settings
+        tables = adapt_tables(base_tables, adapted, self.frames, model_id(adapted), s.context_prior, s.context_min_saving,
+                              info={"base": recorded_path(context_path(self.base_path)), "frames": self.cfg.data.train})
+        save_tables(tables, where)
+        return base_tables, tables
+
+    def _write_update(self, model_path: Path, table, base_tables, tables) -> tuple[dict, object]:
+        """Writes the update; applies it to the base (refused unless it gives the adapted model and tables); returns
+        its figures for the summary and the update."""
+        adapted, _ = load_model(model_path)
+        update = make_update(self.base, adapted, self.sets, self.steps,
+                             {"relative": self.settings.relative_step, "small": self.settings.small_step},
+                             table={"lmbdas": list(table.lmbdas), "bpps": list(table.bpps), "psnrs": list(table.psnrs)},
+                             context=tables, base_context=base_tables)
+        size = write_update(model_path.parent / UPDATE_NAME, update)
+        read = decode_update(read_update(model_path.parent / UPDATE_NAME), self.base, base_tables)
+        applied = apply_update(self.base, read)  # refuses unless it gives the adapted model
+        if tables is not None and (read.context is None or read.context.coding_id != tables.coding_id):
+            raise UpdateError("the update read back gives other context tables than the adapted ones")
+        figures = {"update_bytes": size, "applied_model_id": model_id(applied).hex()}
+        if tables is not None:
+            figures |= {"update_bytes_without_tables": len(encode_update(replace(update, context=None))),
+                        "context_tables": context_path(model_path).name, "context_coding_id": tables.coding_id.hex(),
+                        "context": tables.info["adaptation"]}
+        return figures, update
+
     def finish(self, model_path: Path, frame_names: list[str], threads: int | None = None) -> dict:
-        """After :meth:`run`: the λ table of the adapted model on the frames, the update (checked by applying
-        it to the base), and ``finetune.json``; returns that summary."""
+        """After :meth:`run`: the adapted context tables (if BASE has some), the λ table of the adapted model on the
+        frames, the update (checked by applying it to the base), and ``finetune.json``; returns that summary."""
         from pacp_codec.codec import Codec
         from pacp_codec.rate_control import build_table
 
         out = model_path.parent
+        t0 = time.perf_counter()
+        base_tables, tables = self._adapt_context(model_path)
+        context_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         codec = Codec.from_checkpoint(model_path, self.settings.precision)
         lmbdas = [codec.check_lmbda(float(v)) for v in np.geomspace(*codec.lmbda_range, self.settings.lut_points)]
@@ -246,13 +299,7 @@ class FineTuner(Trainer):
         table_s = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        adapted, _ = load_model(model_path)
-        update = make_update(self.base, adapted, self.sets, self.steps,
-                             {"relative": self.settings.relative_step, "small": self.settings.small_step},
-                             table={"lmbdas": list(table.lmbdas), "bpps": list(table.bpps), "psnrs": list(table.psnrs)})
-        update_path = out / UPDATE_NAME
-        size = write_update(update_path, update)
-        applied = apply_update(self.base, read_update(update_path))  # refuses unless it gives the adapted model
+        figures, update = self._write_update(model_path, table, base_tables, tables)
         code_s = time.perf_counter() - t0
         summary = {
             "base": recorded_path(self.base_path), "base_model_id": update.base_id.hex(),
@@ -262,12 +309,11 @@ class FineTuner(Trainer):
                        "size": [int(self.frames[0].shape[1]), int(self.frames[0].shape[0])]},
             "settings": asdict(self.settings) | {"threads": threads},
             "adapted_sets": self.sets, "adapted_tensors": len(self.names), "adapted_weights": update.adapted,
-            "changed_weights": update.nonzero,
-            "update_bytes": size, "update_symbol_entropy_bytes": update.symbol_entropy_bits() / 8,
+            "changed_weights": update.nonzero, **figures,
+            "update_symbol_entropy_bytes": update.symbol_entropy_bits() / 8,
             "steps": self.step, "train_s": self.timing["wall_s"], "model_s": self.timing["model_s"],
             "s_per_step": self.timing["wall_s"] / max(self.step, 1),
-            "table_s": table_s, "update_s": code_s, "table_bpp": list(table.bpp_range),
-            "applied_model_id": model_id(applied).hex(),
+            "context_s": context_s, "table_s": table_s, "update_s": code_s, "table_bpp": list(table.bpp_range),
         }
         atomic_write_text(out / SUMMARY_NAME, json.dumps(summary, indent=1) + "\n")
         return summary

@@ -5,9 +5,11 @@ The RSU fine-tuning of the paper's appendix "Fine-tuning Phase"
 random crops of K frames of one camera (a video file, or a folder of frames),
 only the chosen parameter sets adapting, on the update's quantisation grid.
 DIR gets the adapted model (``model.safetensors``, for every ``--checkpoint``),
+when BASE has context tables the adapted ones (``model_context.safetensors``:
+the base's with their CDFs refitted on the frames, :mod:`pacp_training.context_adapt`),
 its λ table measured on the frames (``model_lut.json``, so ``--ratio`` and
 ``--bpp`` work), the update (``update.pacpu``: the quantised, entropy-coded
-difference from BASE, which ``pacp apply`` turns back into the adapted model),
+difference from BASE and its tables, which ``pacp apply`` turns back into the adapted model),
 ``finetune.json`` (what was done, its times, the update's size) and the
 TensorBoard log (``tb/``).
 
@@ -53,6 +55,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "fraction of each one's RMS (default 0.1): larger gives a smaller update and a coarser adaptation")
     p.add_argument("--small-step", type=float, metavar="S",
                    help="the update's quantisation step for every other tensor, absolute (default 5e-4)")
+    p.add_argument("--context-prior", type=float, default=256.0, metavar="N",
+                   help="when the base has context tables: the weight of the base's pmf in each refitted CDF, in "
+                        "symbols (default 256)")
+    p.add_argument("--context-min-saving", type=float, default=16.0, metavar="BITS",
+                   help="a refitted context CDF replaces the base's where it saves at least this many bits per CDF "
+                        "entry on the frames (default 16): larger gives a smaller update")
     p.add_argument("--lut-points", type=int, default=16, help="λ grid of the rebuilt λ table (default 16)")
     p.add_argument("--lut-min-gain", type=float, default=MIN_GAIN_DB_PER_BPP, metavar="DB_PER_BPP",
                    help="the rebuilt table's cut: it ends below the first step that buys less PSNR than this per bpp "
@@ -108,6 +116,9 @@ def run(args: argparse.Namespace) -> int:
     if args.lut_points < 2:
         raise ConfigError(f"--lut-points must be at least 2, got {args.lut_points}")
     check_min_gain(args.lut_min_gain, "--lut-min-gain")
+    if not args.context_prior > 0 or not args.context_min_saving >= 0:
+        raise ConfigError(f"--context-prior must be positive and --context-min-saving at least 0, got "
+                          f"{args.context_prior} and {args.context_min_saving}")
     if args.threads < 1:
         raise ConfigError(f"--threads must be at least 1, got {args.threads}")
     if args.heldout is not None and (args.heldout_lmbdas < 2 or min(args.over) < 1):
@@ -116,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
         adapt=parse_sets(args.adapt), steps=args.steps, budget_s=args.budget_s, crop=args.crop,
         batch_size=args.batch_size, lr=args.lr, seed=args.seed, lut_points=args.lut_points,
         lut_min_gain=args.lut_min_gain, precision=args.precision,
+        context_prior=args.context_prior, context_min_saving=args.context_min_saving,
         relative_step=DEFAULT_RELATIVE_STEP if args.update_step is None else args.update_step,
         small_step=DEFAULT_SMALL_STEP if args.small_step is None else args.small_step,
     )
@@ -128,6 +140,11 @@ def run(args: argparse.Namespace) -> int:
           f"({s['table_bpp'][0]:.4f} to {s['table_bpp'][1]:.4f} bpp on the frames)")
     print(f"{args.out}/{s['update']}: {s['update_bytes']:,} bytes for base {s['base_model_id']} "
           f"({8 * s['update_bytes'] / s['frames']['size'][0] / s['frames']['size'][1]:.4f} bits per pixel of one frame)")
+    if "context" in s:
+        c = s["context"]
+        print(f"{args.out}/{s['context_tables']}: {c['refitted_cdfs']:,} of {c['cdfs']:,} context CDFs refitted "
+              f"({c['bits_saved_on_frames'] / 8:,.0f} bytes saved on the frames), coding id {s['context_coding_id']}; "
+              f"the update is {s['update_bytes_without_tables']:,} bytes without them")
     if args.heldout is not None:
         _report_heldout(args, base, s)
     return 0
