@@ -7,7 +7,7 @@ model's id), and tables adapted on frames 0-7 (:mod:`pacp_training.context_adapt
 ``--min-saving``; it also writes each variant's update (version 3) and reports its size against the update
 without tables. Real files (bytes of ``.pacp``). Writes ``results/rsu_dashcam/context_tables.json``.
 
-    nice -n 10 .venv/bin/python scripts/rsu_context_tables.py        # about 15 min here
+    nice -n 10 .venv/bin/python scripts/rsu_context_tables.py        # 17 min here (2 cores, shared)
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ def heldout_bytes(model, tables, frames, lmbdas) -> list[int]:
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--video", type=Path, default=REPO.parent / "shared" / "data" / "dashcam" / "solidWhiteRight.mp4")
-    p.add_argument("--priors", type=float, nargs="+", default=[64, 256, 1024])
-    p.add_argument("--min-savings", type=float, nargs="+", default=[0, 4, 16, 64])
+    p.add_argument("--priors", type=float, nargs="+", default=[64, 512])
+    p.add_argument("--min-savings", type=float, nargs="+", default=[4, 16, 64])
     p.add_argument("--out", type=Path, default=REPO / "results" / "rsu_dashcam" / "context_tables.json")
     p.add_argument("--quick", action="store_true", help="2 unseen frames, 2 λ, one variant")
     args = p.parse_args(argv)

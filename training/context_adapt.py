@@ -38,7 +38,7 @@ from pacp_codec.models import STRIDE
 from .context_fit import latent_symbols
 
 #: pseudo-counts of the base's pmf in a refitted CDF (pacp finetune's default)
-DEFAULT_PRIOR = 256.0
+DEFAULT_PRIOR = 64.0
 #: bits a refitted CDF must save on the adaptation frames per CDF entry to replace the base's
 DEFAULT_MIN_SAVING = 16.0
 

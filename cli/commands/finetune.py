@@ -55,9 +55,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "fraction of each one's RMS (default 0.1): larger gives a smaller update and a coarser adaptation")
     p.add_argument("--small-step", type=float, metavar="S",
                    help="the update's quantisation step for every other tensor, absolute (default 5e-4)")
-    p.add_argument("--context-prior", type=float, default=256.0, metavar="N",
+    p.add_argument("--context-prior", type=float, default=64.0, metavar="N",
                    help="when the base has context tables: the weight of the base's pmf in each refitted CDF, in "
-                        "symbols (default 256)")
+                        "symbols (default 64)")
     p.add_argument("--context-min-saving", type=float, default=16.0, metavar="BITS",
                    help="a refitted context CDF replaces the base's where it saves at least this many bits per CDF "
                         "entry on the frames (default 16): larger gives a smaller update")
