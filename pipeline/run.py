@@ -207,17 +207,23 @@ def load_instance(scenario, *, checkpoint, precision: str, lut, frames, interval
 
 
 def _adapted(checkpoint, precision: str, update) -> tuple[Codec, LambdaTable, int]:
-    """The adapted codec of ``checkpoint``, checked to be what ``update`` makes of the shipped base model, its λ
-    table (beside the checkpoint) and the update's size in bits."""
-    from pacp_codec.checkpoint import load_model, model_id
+    """The adapted codec of ``checkpoint``, checked to be what ``update`` makes of the shipped base model (weights
+    and context tables: the id its files carry), its λ table (beside the checkpoint) and the update's size in bits."""
+    from pacp_codec.checkpoint import load_model
     from pacp_codec.codec import DEFAULT_CHECKPOINT
-    from pacp_codec.update import apply_update, read_update
+    from pacp_codec.context import context_path
+    from pacp_codec.context_file import load_tables
+    from pacp_codec.update import adapted_tables, apply_update, decode_update, read_update
 
     if checkpoint is None:
         raise ConfigError("--update needs --checkpoint ADAPTED: the model the update makes of the shipped one")
     data = read_update(update)
     base, _ = load_model(DEFAULT_CHECKPOINT)
-    made = model_id(apply_update(base, data))
+    base_tables = load_tables(context_path(DEFAULT_CHECKPOINT)) if context_path(DEFAULT_CHECKPOINT).is_file() else None
+    read = decode_update(data, base, base_tables)
+    apply_update(base, read)  # refuses unless it gives the adapted model the update names
+    tables = adapted_tables(read, base_tables)
+    made = read.adapted_id if tables is None else tables.coding_id
     adapted = Codec.from_checkpoint(checkpoint, precision)
     if made != adapted.model_id:
         raise ConfigError(f"--update {update} makes model {made.hex()} of the shipped one, but --checkpoint {checkpoint} "

@@ -168,11 +168,17 @@ def kodak_base_points(rd_path: Path, model_hex: str, lmbdas: list[float], names:
 
 
 def check_update(name: str, work: Path, base_model) -> None:
-    """The run's update applied to the base gives its adapted model (the same model id)."""
+    """The run's update applied to the base (the shipped model, its context tables) gives its adapted model (the
+    same model id)."""
     from pacp_codec.checkpoint import load_model, model_id
+    from pacp_codec.codec import DEFAULT_CHECKPOINT
+    from pacp_codec.context import context_path
+    from pacp_codec.context_file import load_tables
     from pacp_codec.update import apply_update, read_update
 
-    applied = apply_update(base_model, read_update(work / name / "update.pacpu"))
+    tables = context_path(DEFAULT_CHECKPOINT)
+    applied = apply_update(base_model, read_update(work / name / "update.pacpu"),
+                           load_tables(tables) if tables.is_file() else None)
     adapted, _ = load_model(work / name / "model.safetensors")
     if model_id(applied) != model_id(adapted):
         raise RuntimeError(f"{name}: the update does not give the adapted model")
