@@ -46,7 +46,8 @@ value by value. The tables read back are validated field by field
 monotone CDFs), stamped with the adapted model's id, and their coding id must
 be the one the header names: so a file coded with other tables is refused by
 the codec, never decoded with wrong ones. Version 2 (no tables) is still
-read: the adapted model it gives has no context tables, as when it was made.
+read; :func:`adapted_tables` gives the model it makes BASE's tables,
+restamped with its id.
 Version 1 (no size, no checksum) is no longer read.
 
 Reading trusts nothing (:func:`decode_update`): BASE's id is checked first,
