@@ -1,6 +1,6 @@
 # From scratch on one GPU: the paper's model trained on a user's images in one phase, no surgery.
 #   pacp train --config configs/gpu_scratch.yaml --train-data DATA... --val-data VAL... --out runs/scratch
-# (--workers 8 on a machine of 16 CPUs; the data paths below are this repository's CID22 copy).
+# (--workers 15 on 16 CPUs, the default stopping at 8; the data paths below are this repository's CID22 copy).
 # * Widths N = 128, M = 192 (the paper's defaults): 2.33 M parameters, a 9.3 MB model file in float32
 #   (the shipped model, N = 128, M = 160: 8.4 MB).
 # * Latent channels kept alive from the start: optim.rate_ramp [0, 5000] gives no channel the rate's

@@ -6,16 +6,18 @@ Prints, each figure measured in this run:
 
 1. Peak RSS and the time to the first step of ``pacp train --config configs/smoke.yaml --max-steps 20``
    (the time of the whole run too) on folders of 150 and 3,000 JPEGs of 512x384 that it cuts from
-   CID22 train under ``--tmp`` (and deletes at the end), in a fresh process each (VmHWM of the
-   training process; the DataLoader workers' own peaks apart), and a straight-line extrapolation of
-   both to 50,000 images.
+   CID22 train under ``--tmp`` (and deletes at the end), and on a list of 50,000 lines naming those
+   3,000 over and over, in a fresh process each (VmHWM of the training process; the DataLoader
+   workers' own peaks apart); and a straight-line extrapolation of the folders' figures to 50,000.
 2. The index of a 1,000,000-line list of images (the 3,000 JPEGs named over and over): its bytes,
    the RSS it adds and the time to build it (every line's header read).
 3. Steps per second on CID22 train at the default recipe's last phase (N = 128, M = 160, batch 8 of
    128x128 crops, fp32, one PyTorch thread) with 0, 1 and 2 workers, against the in-memory path
    (every image decoded before the first step, crops cut in the training process), two rounds
    interleaved (--rounds, default 3; the median of each), each over steps 41 to 80 of its run (--warm,
-   --steps: by step 40 the workers' cache holds most of CID22); 1 worker without its cache too.
+   --steps: by step 40 the workers' cache holds most of CID22); 1 worker without its cache too; and the
+   milliseconds each step waits for its batch (in memory and with 0 workers: the crops cut in the training
+   process), which the machine's other load changes less than the steps per second.
 """
 
 from __future__ import annotations
@@ -135,17 +137,23 @@ def driver_steps(cid22: str, out: str, arm: str, steps: str, warm: str) -> dict:
     else:
         workers, _, nocache = arm.partition("-")
         trainer = Trainer(cfg, workers=int(workers), **({"cache_mb": 0} if nocache else {}))
-    ends, step = [], trainer._train_step
+    ends, waits, step, next_batch = [], [], trainer._train_step, trainer._next_batch
 
     def timed(x, lmbda):
         metrics = step(x, lmbda)
         ends.append(time.perf_counter())
         return metrics
 
-    trainer._train_step = timed
+    def waited():
+        t0 = time.perf_counter()
+        batch = next_batch()
+        waits.append(time.perf_counter() - t0)
+        return batch
+
+    trainer._train_step, trainer._next_batch = timed, waited
     trainer.run()
     return {"steps_per_s": (len(ends) - warm) / (ends[-1] - ends[warm - 1]),
-            "model_share": trainer.timing["model_s"] / trainer.timing["wall_s"]}
+            "wait_ms": 1e3 * statistics.mean(waits[warm:len(ends)])}
 
 
 def measure(kind: str, *args) -> dict:
@@ -159,9 +167,13 @@ def measure(kind: str, *args) -> dict:
 
 def part_first_steps(tmp: Path) -> dict:
     print("\n1. pacp train --config configs/smoke.yaml --max-steps 20 --train-data FOLDER (default workers)")
-    first = {n: measure("first", tmp / str(n), tmp / f"run{n}") for n in (150, 3000)}
+    listing = tmp / "3000" / "list50000.txt"
+    listing.write_text("".join(f"{k % 3000:05d}.jpg\n" for k in range(50_000)))
+    sources = {150: tmp / "150", 3000: tmp / "3000", 50000: listing}
+    first = {n: measure("first", source, tmp / f"run{n}") for n, source in sources.items()}
     for n, r in first.items():
-        print(f"  {n:6,d} images: peak RSS {r['peak_rss_mb']:7.1f} MB (each of {r['workers']} worker(s) "
+        what = "images" if n < 50000 else "lines of a list (the 3,000 JPEGs over and over)"
+        print(f"  {n:6,d} {what}: peak RSS {r['peak_rss_mb']:7.1f} MB (each of {r['workers']} worker(s) "
               f"{r['worker_peak_mb']:.1f} MB), first step at {r['first_step_s']:5.2f} s, 20 steps {r['total_s']:5.2f} s")
     slope_rss = (first[3000]["peak_rss_mb"] - first[150]["peak_rss_mb"]) / 2850
     slope_first = (first[3000]["first_step_s"] - first[150]["first_step_s"]) / 2850
@@ -194,13 +206,15 @@ def part_steps(cid22: str, tmp: Path, rounds_: int, steps: int, warm: int) -> di
     rounds = {arm: [] for arm in arms}
     for _ in range(rounds_):
         for arm in arms:
-            rounds[arm].append(measure("steps", cid22, tmp / f"steps-{arm}", arm, steps, warm)["steps_per_s"])
-    base = statistics.median(rounds["memory"])
+            rounds[arm].append(measure("steps", cid22, tmp / f"steps-{arm}", arm, steps, warm))
+    base = statistics.median(r["steps_per_s"] for r in rounds["memory"])
     for arm in arms:
-        median = statistics.median(rounds[arm])
+        rates = [r["steps_per_s"] for r in rounds[arm]]
+        median = statistics.median(rates)
         name = {"memory": "in memory", "1-nocache": "1 worker, no cache"}.get(arm, f"{arm} worker(s)")
-        print(f"  {name:18s}: {median:.3f} steps/s (median of {', '.join(f'{v:.3f}' for v in rounds[arm])}), "
-              f"{median / base:.3f}x the in-memory path")
+        print(f"  {name:18s}: {median:.3f} steps/s (median of {', '.join(f'{v:.3f}' for v in rates)}), "
+              f"{median / base:.3f}x the in-memory path; the step waits "
+              f"{statistics.median(r['wait_ms'] for r in rounds[arm]):.1f} ms for its batch (median)")
     return rounds
 
 
