@@ -608,8 +608,8 @@ DDP_PHASES = [{"steps": 4}, {"steps": 8, "seed": 1}]
 DDP_LOSS_RTOL = 0.01
 
 
-def ddp_recipe(tmp_path, name: str, batch: int) -> Path:
-    return write_recipe(tmp_path, DDP_PHASES, name=f"{name}.yaml", data={"val": ""},
+def ddp_recipe(tmp_path, name: str, batch: int, phases: list = DDP_PHASES) -> Path:
+    return write_recipe(tmp_path, phases, name=f"{name}.yaml", data={"val": ""},
                         optim={"batch_size": batch, "lr": 2.0e-4},
                         log={"out": str(tmp_path / name), "ckpt_every": 3, "log_every": 1})
 
@@ -696,9 +696,9 @@ def test_two_processes_of_batch_4_follow_one_process_of_batch_8(two_processes, o
     gaps = [abs(a - b) / b for a, b in zip(r0["loss"], one_process["loss"])]
     assert max(gaps) < DDP_LOSS_RTOL, gaps
     # the tolerance tells runs apart: one process on other crops (other seeds) is far outside it
-    cfg = load_config(ddp_recipe(tmp_path, "other", batch=8))
-    for phase in cfg.phases:
-        phase.optim.seed += 10
+    other_seeds = [{**phase, "seed": phase.get("seed", 0) + 10} for phase in DDP_PHASES]
+    cfg = load_config(ddp_recipe(tmp_path, "other", batch=8, phases=other_seeds))
+    assert [phase.optim.seed for phase in cfg.phases] == [10, 11]
     other = Trainer(cfg)
     record = recorded(other)
     other.run()
