@@ -74,8 +74,8 @@ def _scatter_methods(doc: dict, ax1, ax2) -> list[float]:
 
 
 #: Line styles and markers of the codecs in the delivered-quality panels.
-CODEC_STYLES = {"mae": ("-", "o"), "avif": ("--", "s"), "webp": ("-.", "^"), "jpeg": (":", "v"), "jxl": ("--", "D"),
-                "jpeg-cv": (":", "x")}
+CODEC_STYLES = {"mae": ("-", "o"), "mae-adapted": ("-", "*"), "avif": ("--", "s"), "webp": ("-.", "^"),
+                "jpeg": (":", "v"), "jxl": ("--", "D"), "jpeg-cv": (":", "x")}
 
 
 def _delivered_panels(doc: dict, ax3, ax4) -> None:

@@ -100,6 +100,7 @@ class Instance:
     adapted: Codec | None = None  # with an update: the adapted model, its λ table, the update's size in bits
     adapted_table: LambdaTable | None = None
     update_bits: int = 0
+    build_s: float = 0.0  # the time build_problem took for the first interval
 
 
 @dataclass
@@ -201,9 +202,11 @@ def load_instance(scenario, *, checkpoint, precision: str, lut, frames, interval
             "which no learned codec produces for a camera frame (try --scenario v2v_sidelink)")
     codec = Codec.from_checkpoint(checkpoint, precision)
     table = load_table_for(codec, cm.table)
+    t0 = time.perf_counter()
     problem = build_problem(scn)
+    build_s = time.perf_counter() - t0
     streams, names = camera_streams(frames, problem.n * cams.count, intervals, cams.width_px, cams.height_px)
-    return Instance(scn, problem, codec, table, streams, names, classical, adapted, adapted_table, update_bits)
+    return Instance(scn, problem, codec, table, streams, names, classical, adapted, adapted_table, update_bits, build_s)
 
 
 def _adapted(checkpoint, precision: str, update) -> tuple[Codec, LambdaTable, int]:
@@ -499,7 +502,8 @@ def run_pipeline(scenario, out: Path, *, checkpoint=None, precision: str = "auto
             if move and t > 0:
                 problem = build_problem(inst.scn, world=moved(inst.problem.world, t * inst.scn.frame_interval_s))
             allocations = allocate(problem)
-            entry = {"interval": t, "optimiser_s": json_number(time.perf_counter() - t0, 4), "methods": {}}
+            built = inst.build_s if t == 0 else 0.0  # interval 0's instance was built by load_instance
+            entry = {"interval": t, "optimiser_s": json_number(time.perf_counter() - t0 + built, 4), "methods": {}}
             for name, alloc in allocations.items():
                 utilities.setdefault(name, []).append(float(alloc.utility))
                 entry["methods"][name] = {"utility": json_number(alloc.utility), "links": int(alloc.s.sum()), "codecs": {}}

@@ -329,6 +329,7 @@ def test_memory_lowers_the_encodes_per_frame_on_consecutive_frames(over_time):
     "extra, message",
     [
         (["--codecs", "mae", "h266"], "unknown codec(s) h266"),
+        (["--codecs", "mae,h266"], "unknown codec(s) h266"),  # commas separate names as spaces do
         (["--codecs", "jpeg2000"], "no quality setting"),
         (["--intervals", "5"], "--intervals 5: the bundled samples has only 4 frames"),
         (["--intervals", "0"], "--intervals must be at least 1"),

@@ -35,7 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "and re-allocating the problem each time")
     p.add_argument("--codecs", nargs="+", default=["mae"], metavar="NAME",
                    help="codecs every allocation is coded with, each frame at the highest setting that fits its "
-                        "share: mae and any of jpeg, jpeg-cv, webp, avif, jxl (default: mae)")
+                        "share: mae and any of jpeg, jpeg-cv, webp, avif, jxl, space- or comma-separated (default: mae)")
     p.add_argument("--update", metavar="FILE",
                    help="an RSU update (update.pacpu) of the shipped model, with --checkpoint the adapted model it makes: "
                         "each link carries it in half its budget until it is all there, then codes with the adapted "
@@ -91,9 +91,10 @@ def run(args: argparse.Namespace) -> int:
     from pacp_optimizer.scenario import scenario_path
 
     out = output_folder(args.out)
+    codecs = tuple(name for arg in args.codecs for name in arg.split(",") if name)
     doc = run_pipeline(scenario_path(args.scenario or DEFAULT_SCENARIO), out, checkpoint=args.checkpoint,
                        precision=args.precision, lut=args.lut, exact=args.exact, threads=args.threads, frames=args.frames,
-                       intervals=args.intervals, codecs=tuple(args.codecs), move=args.move, update=args.update,
+                       intervals=args.intervals, codecs=codecs, move=args.move, update=args.update,
                        progress=print)
     p, cams, alloc = doc["params"], doc["cameras"], doc["allocation"]
     print(f"{doc['scenario']['name']}: ratios {doc['ratios']}, r in [{p['r_min']:.5f}, {p['r_max']:.5f}] (λ table "
