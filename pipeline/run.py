@@ -122,14 +122,18 @@ class CodedFrame:
 
 @dataclass
 class Coder:
-    """Codes frames into shares of link budgets, each link starting from what its last frame cost (rate control
-    with memory, per codec, method, link and camera); a frame and share that several links (or methods) send in
-    the same interval is coded once. ``files`` collects the first interval's files (path -> bytes)."""
+    """Codes frames into shares of link budgets with rate control with memory (per codec, model and method, as
+    one sender running one system would): a frame starts from what the same picture cost on another of the
+    sender's links in this interval, else from what the link's last frame cost (per link and camera), else from
+    the camera's last frame on any link (a new link); a frame and share that several links (or methods) send
+    in the same interval is coded once. ``files`` collects the first interval's files (path -> bytes)."""
 
     inst: Instance
     exact: bool
     frames: dict[tuple, CodedFrame] = field(default_factory=dict)
     memory: dict[tuple, BudgetResult | int] = field(default_factory=dict)
+    # (codec, model, method, sender, camera) -> (interval, what its last coded frame cost)
+    pictures: dict[tuple, tuple[int, BudgetResult | int]] = field(default_factory=dict)
     files: dict[str, bytes] = field(default_factory=dict)
     update_sent: dict[tuple, int] = field(default_factory=dict)  # (method, tx, rx) -> update bits on the link
 
@@ -148,13 +152,16 @@ class Coder:
         """Sender ``sender``'s camera ``camera`` in ``interval`` coded by ``codec`` (the MAE with the ``model``
         "base" or "adapted") into at most ``share`` bytes, starting from ``link``'s memory, decoded by the receiver."""
         key = (codec, model, interval, sender, camera, share)
-        remember = (codec, model, *link, camera)
+        remember, picture = (codec, model, *link, camera), (codec, model, link[0], sender, camera)
         if key not in self.frames:
             image = self.inst.streams[sender * self.inst.scn.cameras.count + camera][interval]
-            self.frames[key] = self._code(codec, image, share, self.memory.get(remember), model)
+            seen, last = self.pictures.get(picture, (None, None))
+            start = last if seen == interval else self.memory.get(remember, last)
+            self.frames[key] = self._code(codec, image, share, start, model)
         coded = self.frames[key]
         if coded.memory is not None:
             self.memory[remember] = coded.memory
+            self.pictures[picture] = (interval, coded.memory)
         return coded
 
     def _code(self, codec: str, image: np.ndarray, share: int, last, model: str) -> CodedFrame:

@@ -424,3 +424,24 @@ def test_a_missing_update_or_one_without_the_adapted_model_exits_2(tmp_path, tin
     assert rc == 2 and len(lines) == 1 and "no such update file" in lines[0] and not out.exists(), stderr
     rc, _, stderr = run_pipeline("--scenario", tiny, "--out", out, "--update", tmp_path / "none.pacpu")
     assert rc == 2 and "--update needs --checkpoint ADAPTED" in stderr and not out.exists()
+
+
+@pytest.mark.slow
+def test_a_frame_starts_from_its_picture_on_another_of_the_senders_links_of_the_same_method(tiny, clip):
+    from pacp_pipeline.run import Coder, load_instance
+
+    inst = load_instance(tiny, checkpoint=None, precision="auto", lut=None, frames=clip, intervals=2)
+    share = int(0.7 * CAMERA[0] * CAMERA[1] / 8)  # bytes, about 0.7 bpp
+    cold = Coder(inst, exact=True).code("mae", 0, 0, 0, share, ("PACP", 0, 2))
+    coder = Coder(inst, exact=True)
+    coder.code("mae", 0, 0, 0, int(1.06 * share), ("DMDDA", 0, 1))  # another method: another sender's system
+    again = coder.code("mae", 0, 0, 0, share, ("PACP", 0, 2))
+    assert (again.data, again.encodes) == (cold.data, cold.encodes)
+    coder.code("mae", 0, 0, 0, int(1.06 * share), ("PACP", 0, 1))
+    other = int(0.97 * share)  # not a share coded before: no cached frame
+    warm = coder.code("mae", 0, 0, 0, other, ("PACP", 0, 3))  # PACP 0→3: the same picture coded for 0→1 first
+    cold = Coder(inst, exact=True).code("mae", 0, 0, 0, other, ("PACP", 0, 3))
+    assert warm.encodes < cold.encodes and 0.97 * other <= len(warm.data) <= other
+    new = coder.code("mae", 1, 0, 0, share, ("PACP", 0, 4))  # a link new in interval 1: from the camera's last frame
+    fresh = Coder(inst, exact=True).code("mae", 1, 0, 0, share, ("PACP", 0, 4))
+    assert new.encodes < fresh.encodes and 0.97 * share <= len(new.data) <= share
