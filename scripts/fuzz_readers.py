@@ -7,9 +7,10 @@ tables, the export folder's MANIFEST.json, entropy_model.npz and .pacp files as 
 them): ``--cases`` damaged files read in this process and ``--cli`` more through the command line in fresh
 processes (hypothesis draws them, afresh each run unless ``--seed``), and the crafted files of the issue (the
 billion laughs, a 50 MB YAML file, an LZMA bomb). Prints, per reader: cases run, refused cleanly, accepted,
-the worst time of a case, the growth of this process's peak memory over the batch, and the fresh processes'
-worst time and peak memory. A case that ends in a traceback, a hang or a message of more than one line stops
-the run with that case's error: that is a bug.
+the worst time of a case, the growth of this process's peak memory over the batch (after the valid file was
+read once, so that imports are not counted), and the fresh processes' worst time and peak memory, beside the
+peak of a fresh process reading the valid file (what starting the command costs). A case that ends in a
+traceback, a hang or a message of more than one line stops the run with that case's error: that is a bug.
 """
 
 from __future__ import annotations
@@ -95,22 +96,24 @@ def main(argv=None) -> int:
             folder.mkdir()
             built = READERS[name](folder)
             for reader in built if isinstance(built, list) else [built]:
+                judge(reader, reader.seed, folder)  # the valid file once: imports and first-use caches not counted
                 before = peak_rss_mb()
                 t0 = time.perf_counter()
                 inproc = batch(reader, args.cases, judge, folder, args.seed)
                 grown = peak_rss_mb() - before
                 cli = batch(reader, args.cli, judge_cli, folder, args.seed) if args.cli else []
+                valid_mb = judge_cli(reader, reader.seed, folder).max_rss_mb if args.cli else 0.0
                 rows.append((reader.name, len(inproc), sum(o.refused for o in inproc), sum(not o.refused for o in inproc),
                              max(o.seconds for o in inproc), grown, len(cli), sum(o.refused for o in cli),
                              max((o.seconds for o in cli), default=0.0), max((o.max_rss_mb for o in cli), default=0.0),
-                             time.perf_counter() - t0))
+                             valid_mb, time.perf_counter() - t0))
                 print(f"{reader.name}: done in {rows[-1][-1]:.0f} s", file=sys.stderr, flush=True)
         crafted = crafted_cases(tmp)
     print(f"{'reader':22} {'cases':>6} {'refused':>8} {'accepted':>9} {'worst s':>8} {'peak +MB':>9} | "
-          f"{'cli':>4} {'refused':>8} {'worst s':>8} {'peak MB':>8}")
+          f"{'cli':>4} {'refused':>8} {'worst s':>8} {'peak MB':>8} {'valid MB':>9}")
     for r in rows:
         print(f"{r[0]:22} {r[1]:6d} {r[2]:8d} {r[3]:9d} {r[4]:8.3f} {r[5]:9.1f} | {r[6]:4d} {r[7]:8d} {r[8]:8.2f} "
-              f"{r[9]:8.0f}")
+              f"{r[9]:8.0f} {r[10]:9.0f}")
     print("\ncrafted files of issue #43: refused in this process (s, growth of the peak MB), and through the command in "
           "a fresh process (s, including Python's and pacp's start; peak MB):")
     for name, seconds, grown, cli_s, cli_mb, message in crafted:

@@ -3,6 +3,7 @@ pacp_codec.yamlio.load_yaml with one short line, before anything large is built.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -75,3 +76,26 @@ def test_a_long_extends_chain_is_refused(tmp_path):
         (tmp_path / f"c{i}.yaml").write_text(f"extends: c{i + 1}.yaml\n")
     with pytest.raises(ConfigError, match="'extends' chains more than 16 files"):
         load_config(tmp_path / "c0.yaml")
+
+
+#: The crafted scenarios of issue #43, as `pacp optimize` met them (the billion laughs hung past 60 s at 2.8 GB,
+#: five levels of it exited with a 481,671-byte line, 50 MB hung in the parser, the tag gave four lines).
+ISSUE_CASES = ["billion laughs", "five levels of laughs", "50 MB", "python object"]
+
+
+@pytest.mark.parametrize("case", ISSUE_CASES)
+@pytest.mark.parametrize("command", ["optimize", "train"])
+def test_the_commands_refuse_the_issues_crafted_files_with_one_line_and_write_nothing(tmp_path, capsys, command,
+                                                                                      case):
+    from pacp_cli.main import main
+
+    text, message = CASES[case]
+    path, out = tmp_path / "crafted.yaml", tmp_path / "out"
+    path.write_text(text)
+    argv = (["optimize", "--scenario", str(path), "--out", str(out)] if command == "optimize"
+            else ["train", "--config", str(path), "--print-config"])
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.err.count("\n") == 1 and len(captured.err) < 400 and "Traceback" not in captured.err
+    assert captured.err.startswith(f"pacp {command}: error: {path}: ") and re.search(message, captured.err)
+    assert captured.out == "" and not out.exists()
