@@ -107,7 +107,7 @@ def main(argv=None) -> int:
                              max(o.seconds for o in inproc), grown, len(cli), sum(o.refused for o in cli),
                              max((o.seconds for o in cli), default=0.0), max((o.max_rss_mb for o in cli), default=0.0),
                              valid_mb, time.perf_counter() - t0))
-                print(f"{reader.name}: done in {rows[-1][-1]:.0f} s", file=sys.stderr, flush=True)
+                print(f"{reader.name}: done in {rows[-1][-1]:.0f} s: {rows[-1][:-1]}", file=sys.stderr, flush=True)
         crafted = crafted_cases(tmp)
     print(f"{'reader':22} {'cases':>6} {'refused':>8} {'accepted':>9} {'worst s':>8} {'peak +MB':>9} | "
           f"{'cli':>4} {'refused':>8} {'worst s':>8} {'peak MB':>8} {'valid MB':>9}")

@@ -11,6 +11,8 @@ figures (cases, refused, accepted, worst time and memory).
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -70,3 +72,34 @@ def test_in_a_fresh_process_too_within_a_time_limit(readers, name, tmp_path):
 def test_the_valid_file_is_read(readers, name, tmp_path):
     reader = readers[name]
     assert not judge(reader, reader.seed, tmp_path).refused
+
+
+#: Crafted manifests (a value of MANIFEST.json replaced) and a part of the message refusing each. The first is
+#: what scripts/fuzz_readers.py's batch of 1,000 found: a module's file name longer than the file system takes
+#: (a nasty fragment spliced into "latent_gain.pt") raised OSError (ENAMETOOLONG) from Path.is_file.
+MANIFEST_CASES = {
+    "a file name too long": (("modules", "latent_gain", "torchscript"), "latent_gain" + "[" * 3000 + ".pt",
+                             "which cannot be read \\(File name too long\\)"),
+    "a file outside the export": (("modules", "synthesis", "torchscript"), "../synthesis.pt", "a file outside the export"),
+    "an absolute path": (("entropy_model", "file"), "/etc/passwd", "a file outside the export"),
+    "a file not there": (("modules", "synthesis", "torchscript"), "elsewhere.pt", "missing from the export"),
+    "a name that is a number": (("entropy_model", "file"), 7, "entropy_model"),
+    "model_id not hexadecimal": (("model_id",), "zz" * 8, "model_id is not hexadecimal"),
+    "another format": (("format",), "x" * 5000, "not a pacp-export"),
+}
+
+
+@pytest.mark.parametrize("case", MANIFEST_CASES)
+def test_a_crafted_manifest_is_refused_by_the_standalone_decoder_in_one_line(readers, tmp_path, case):
+    import json
+
+    reader = readers["export manifest"]
+    keys, value, message = MANIFEST_CASES[case]
+    manifest = json.loads(reader.seed)
+    target = manifest
+    for key in keys[:-1]:
+        target = target[key]
+    target[keys[-1]] = value
+    outcome = judge(reader, json.dumps(manifest).encode(), tmp_path)
+    assert outcome.refused and re.search(message, outcome.message), outcome.message
+    assert judge_main(reader, json.dumps(manifest).encode(), tmp_path).refused

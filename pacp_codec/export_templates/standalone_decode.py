@@ -206,9 +206,14 @@ class Export:
             path = folder / name
             if Path(name).is_absolute() or ".." in Path(name).parts:
                 raise Refused(f"{folder}: MANIFEST.json names {excerpt(name)}, a file outside the export")
-            if not path.is_file():
-                raise Refused(f"{path}: missing from the export")
-            if sha256(path) != entry("files", name, "sha256", str):
+            try:  # a name the file system refuses (too long, say) is a bad manifest, not a crash
+                if not path.is_file():
+                    raise Refused(f"{folder}: MANIFEST.json names {excerpt(name)}, missing from the export")
+                digest = sha256(path)
+            except OSError as exc:
+                raise Refused(f"{folder}: MANIFEST.json names {excerpt(name)}, which cannot be read "
+                              f"({exc.strerror or type(exc).__name__})") from None
+            if digest != entry("files", name, "sha256", str):
                 raise Refused(f"{path}: damaged (its SHA-256 differs from MANIFEST.json's)")
         self.entropy = EntropyModel(folder / files[0])
         self.context = ContextCoder(load_context(folder / tables)) if tables else None
