@@ -2,9 +2,9 @@
 
     .venv/bin/python scripts/fuzz_readers.py --cases 300 --cli 10
 
-For each reader of ``tests/hostile_inputs.py`` (``.pacp``, update files, scenario and training-config YAML, λ
-tables, the export folder's MANIFEST.json, entropy_model.npz and .pacp files as the standalone decoder reads
-them): ``--cases`` damaged files read in this process and ``--cli`` more through the command line in fresh
+For each reader of ``tests/hostile_inputs.py`` (``.pacp`` of versions 3 and 2, update files, scenario and
+training-config YAML, λ tables, the export folder's MANIFEST.json, entropy_model.npz, context tables and .pacp
+files as the standalone decoder reads them): ``--cases`` damaged files read in this process and ``--cli`` more through the command line in fresh
 processes (hypothesis draws them, afresh each run unless ``--seed``), and the crafted files of the issue (the
 billion laughs, a 50 MB YAML file, an LZMA bomb). Prints, per reader: cases run, refused cleanly, accepted,
 the worst time of a case, the growth of this process's peak memory over the batch (after the valid file was

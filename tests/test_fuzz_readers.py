@@ -84,7 +84,7 @@ MANIFEST_CASES = {
     "an absolute path": (("entropy_model", "file"), "/etc/passwd", "a file outside the export"),
     "a file not there": (("modules", "synthesis", "torchscript"), "elsewhere.pt", "missing from the export"),
     "a name that is a number": (("entropy_model", "file"), 7, "entropy_model"),
-    "model_id not hexadecimal": (("model_id",), "zz" * 8, "model_id is not hexadecimal"),
+    "model_id not hexadecimal": (("model_id",), "zz" * 8, "model_id is not .*hexadecimal"),
     "another format": (("format",), "x" * 5000, "not a pacp-export"),
 }
 

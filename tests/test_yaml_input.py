@@ -64,7 +64,7 @@ def test_what_the_fuzz_found_in_training_configs(tmp_path):
     path.write_text(f"data: {{train: {samples}, crop: 64}}\nlog:\n  out:\n")
     assert load_config(path).log.out.endswith("runs/train")
     for text, message in [(f"data: {{train: {samples}}}\nmodel: {{\"a\\nb\": 1}}\n", "unknown key\\(s\\) 'a\\\\nb'"),
-                          ("data: {train: /" + "x" * 5000 + "}\n", "training data folder '/xxx.*\\.\\.\\. does not exist")]:
+                          ("data: {train: /" + "x" * 5000 + "}\n", "training data '/xxx.*\\.\\.\\. does not exist")]:
         path.write_text(text)
         with pytest.raises(ConfigError, match=message) as info:
             load_config(path)
