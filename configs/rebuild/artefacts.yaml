@@ -18,6 +18,12 @@ measurements:
     also: [results/kodak/report.html]
     command: [pacp, eval, --data, ../shared/data/kodak, --out, results/kodak,
               --reference, ../shared/reference/kodak_published_rd.json, --threads, "2"]
+  - out: results/kodak/context_savings.json
+    command: [python, scripts/context_savings.py, --data, ../shared/data/kodak, --json, results/kodak/context_savings.json]
+  - out: results/kodak_context/rd.json
+    also: [results/kodak_context/report.html]
+    command: [pacp, eval, --data, ../shared/data/kodak, --out, results/kodak_context, --codecs, mae,
+              --reference, ../shared/reference/kodak_published_rd.json, --threads, "2"]
   - out: results/cid22_val/rd.json
     also: [results/cid22_val/report.html]
     command: [pacp, eval, --data, ../shared/data/cid22/val, --out, results/cid22_val, --threads, "1"]
