@@ -29,6 +29,8 @@ measurements:
     command: [pacp, eval, --data, ../shared/data/cid22/val, --out, results/cid22_val, --threads, "1"]
   - out: results/rate_control_kodak.json
     command: [python, scripts/bench_rate_control.py, --data, ../shared/data/kodak, --json, results/rate_control_kodak.json]
+  - out: results/rsu_dashcam/context_tables.json
+    command: [python, scripts/rsu_context_tables.py]
   - out: results/rsu_dashcam/experiment.json
     also: [results/rsu_dashcam/all_600s/finetune.json]
     command: [python, scripts/rsu_experiment.py]
