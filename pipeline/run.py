@@ -123,10 +123,11 @@ class CodedFrame:
 @dataclass
 class Coder:
     """Codes frames into shares of link budgets with rate control with memory (per codec, model and method, as
-    one sender running one system would): a frame starts from what the same picture cost on another of the
-    sender's links in this interval, else from what the link's last frame cost (per link and camera), else from
-    the camera's last frame on any link (a new link); a frame and share that several links (or methods) send
-    in the same interval is coded once. ``files`` collects the first interval's files (path -> bytes)."""
+    one sender running one system would): an MAE frame starts from what the same picture cost on another of the
+    sender's links in this interval, else (and a classical codec's frame first) from what the link's last frame
+    cost (per link and camera), else from the camera's last frame on any link (a new link); a frame and share
+    that several links (or methods) send in the same interval is coded once. ``files`` collects the first
+    interval's files (path -> bytes)."""
 
     inst: Instance
     exact: bool
@@ -156,7 +157,10 @@ class Coder:
         if key not in self.frames:
             image = self.inst.streams[sender * self.inst.scn.cameras.count + camera][interval]
             seen, last = self.pictures.get(picture, (None, None))
-            start = last if seen == interval else self.memory.get(remember, last)
+            # the MAE's memory is a scale of the λ table, whatever the share: the same picture is the best start;
+            # a classical codec's is a quality, which only the link's own share makes a good start
+            same_picture = seen == interval and codec in (MAE, ADAPTED)
+            start = last if same_picture else self.memory.get(remember, last)
             self.frames[key] = self._code(codec, image, share, start, model)
         coded = self.frames[key]
         if coded.memory is not None:

@@ -1,7 +1,8 @@
 # v2v_sidelink scaled down for the measurement of issue #41 on a shared 2-core machine: one camera of 480 x 270
 # per vehicle (the clip at half size, like the bundled samples; A_i = 31.1 Mbit/s) instead of four of 960 x 540,
-# and the channel cut to 0.5 MHz (10 sub-channels) so that the budgets stay bound by the channel, r in
-# 0.027-0.037 (v2v_sidelink: 0.025-0.036), not by the λ table's top; everything else as v2v_sidelink.yaml.
+# and the channel cut to 0.5 MHz (10 sub-channels). With the factorized coder's table the budgets were bound by
+# the channel (r 0.027-0.037); with the context coder's table (r_max 0.0311) r lies in 0.027-0.031 and 41 % of
+# the frames sit at r_max, the table's top; everything else as v2v_sidelink.yaml.
 name: v2v_sidelink_small
 seed: 1
 road:
