@@ -1,4 +1,4 @@
-"""pacp_codec.runtime.tune_malloc: the codec stops faulting in fresh pages for each layer; pacp applies it."""
+"""pacp_codec.runtime: tune_malloc and keep_in_heap set glibc's thresholds and change no output; pacp applies them."""
 
 from __future__ import annotations
 
@@ -14,36 +14,43 @@ from pacp_codec import runtime
 
 SAMPLE = Path(__file__).resolve().parents[1] / "samples" / "dashcam_000.png"
 
-# Minor page faults per encode + decode of SAMPLE after a first round trip, in a fresh process.
-FAULTS = """
-import resource, sys, warnings
+# The bytes and pixels of an encode + decode of SAMPLE, and the thresholds in force, in a fresh process.
+ROUND_TRIP = """
+import hashlib, json, sys, warnings
 warnings.filterwarnings("ignore")
 import torch
 torch.set_num_threads(1)
-from pacp_codec.runtime import tune_malloc
+from pacp_codec import runtime
 if sys.argv[1] == "tuned":
-    assert tune_malloc()
+    assert runtime.tune_malloc()
 from pacp_codec.codec import Codec
 from pacp_codec.image import load_image
 codec, image = Codec.from_checkpoint(), load_image(sys.argv[2])
-codec.decompress(codec.compress(image, lmbda=0.01))
-before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-for _ in range(3):
-    codec.decompress(codec.compress(image, lmbda=0.01))
-print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 3)
+data = codec.compress(image, lmbda=0.01)
+pixels = codec.decompress(data)
+print(json.dumps({"bytes": hashlib.sha256(data).hexdigest(), "pixels": hashlib.sha256(pixels.tobytes()).hexdigest(),
+                  "thresholds": runtime._thresholds}))
 """
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
-def test_tuned_malloc_keeps_the_codec_from_faulting_in_fresh_pages():
-    def faults(mode: str) -> float:
-        proc = subprocess.run([sys.executable, "-c", FAULTS, mode, str(SAMPLE)], capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stderr
-        return float(proc.stdout.split()[-1])
+def test_tuned_malloc_sets_its_thresholds_and_changes_no_byte_or_pixel():
+    """What the allocator settings may change is time, never output. (The page faults they save are figures of
+    scripts/bench_metrics.py, not asserted here: on the codec's small blocks glibc's own dynamic threshold leaves
+    a difference of the size of the kernel's noise, 300-2,300 faults a round trip on a 2-core AMD EPYC.)"""
+    import json
 
-    default, tuned = faults("default"), faults("tuned")
-    assert tuned < default / 3, (default, tuned)
+    def run(mode: str) -> dict:
+        proc = subprocess.run([sys.executable, "-c", ROUND_TRIP, mode, str(SAMPLE)], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout.splitlines()[-1])
+
+    default, tuned = run("default"), run("tuned")
+    assert (default["bytes"], default["pixels"]) == (tuned["bytes"], tuned["pixels"])
+    assert default["thresholds"] == {}
+    assert tuned["thresholds"] == {str(runtime.M_MMAP_THRESHOLD): runtime.MMAP_THRESHOLD,
+                                   str(runtime.M_TRIM_THRESHOLD): runtime.TRIM_THRESHOLD}
 
 
 def test_tune_malloc_does_nothing_without_glibc(monkeypatch):
@@ -62,7 +69,10 @@ def test_the_pacp_command_and_the_scripts_apply_it(monkeypatch, capsys):
     assert "error" in capsys.readouterr().err
 
 
-# MS-SSIM of a 1024x1024 pair: its value, and minor page faults per call after a first one, in a fresh process.
+# MS-SSIM of a 2048x1536 pair: its value, and minor page faults per call after a first one, in a fresh process. At this
+# size its float tensors (37.7 MB) are above glibc's default 32 MiB mmap threshold, the case the heap setting is for; at
+# 1024x1024 every block is already in the heap and the fault counts are the kernel's noise (5,000-18,000 in both
+# settings on a 2-core AMD EPYC).
 METRIC = """
 import json, resource, sys
 import numpy as np, torch
@@ -74,7 +84,7 @@ assert runtime.tune_malloc()
 if sys.argv[1] == "fixed":
     metrics.keep_in_heap = lambda *a: False
 rng = np.random.default_rng(0)
-ref = rng.integers(0, 256, (1024, 1024, 3), dtype=np.uint8)
+ref = rng.integers(0, 256, (1536, 2048, 3), dtype=np.uint8)
 test = np.clip(ref.astype(int) + rng.integers(-20, 21, ref.shape), 0, 255).astype(np.uint8)
 value = metrics.ms_ssim(ref, test)
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
@@ -99,7 +109,7 @@ def test_metrics_keep_their_temporaries_in_the_heap_with_the_same_values():
     fixed, scaled = run("fixed"), run("scaled")
     assert fixed["value"] == scaled["value"] == scaled["direct"]  # the allocator never changes a value
     assert scaled["faults"] < fixed["faults"] / 3, (fixed["faults"], scaled["faults"])
-    pixels = 1024 * 1024
+    pixels = 2048 * 1536
     assert scaled["thresholds"][str(runtime.M_MMAP_THRESHOLD)] > 64 * pixels
     assert scaled["thresholds"][str(runtime.M_TRIM_THRESHOLD)] >= 240 * pixels
 
