@@ -34,3 +34,8 @@ measurements:
   - out: results/rsu_dashcam/experiment.json
     also: [results/rsu_dashcam/all_600s/finetune.json]
     command: [python, scripts/rsu_experiment.py]
+  - out: results/pipeline_dashcam/codecs_480x270/pipeline.json
+    also: [results/pipeline_dashcam/codecs_480x270/pipeline.csv, results/pipeline_dashcam/codecs_480x270/pipeline.png]
+    command: [pacp, pipeline, --scenario, results/pipeline_dashcam/v2v_sidelink_small.yaml, --frames,
+              ../shared/data/dashcam/solidWhiteRight.mp4, --exact, --intervals, "10", --move,
+              --codecs, mae,avif,webp,jpeg,jxl, --out, results/pipeline_dashcam/codecs_480x270]
