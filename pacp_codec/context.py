@@ -388,6 +388,10 @@ class StreamPlan:
         return decoded
 
 
+#: Stream plans a :class:`ContextStreamCoder` keeps: both streams of a few sizes and bands.
+KEPT_PLANS = 8
+
+
 class ContextStreamCoder:
     """CompressAI's rANS coder driven by the context model: the coder that an IsolatedEntropyCoder wraps.
 
@@ -414,11 +418,17 @@ class ContextStreamCoder:
         self._plans: dict = {}
 
     def plan(self, key: tuple[int, int, int, int]) -> StreamPlan:
-        """The plan of stream ``key`` = (band, stream, height, width), built once."""
-        if key not in self._plans:
+        """The plan of stream ``key`` = (band, stream, height, width), built once and kept while it is among the
+        :data:`KEPT_PLANS` used last (a plan holds arrays of the latent's size: files of ever new sizes, hostile or
+        not, must not grow a long-lived decoder's memory without bound)."""
+        plan = self._plans.pop(key, None)
+        if plan is None:
             band, stream, h, w = key
-            self._plans[key] = StreamPlan(self.tables.band_coder(band), stream, (h, w))
-        return self._plans[key]
+            plan = StreamPlan(self.tables.band_coder(band), stream, (h, w))
+        self._plans[key] = plan  # the most recently used last
+        while len(self._plans) > KEPT_PLANS:
+            self._plans.pop(next(iter(self._plans)))
+        return plan
 
     def symbol_count(self, key: tuple[int, int, int, int]) -> int:
         """How many symbols stream ``key`` holds (IsolatedEntropyCoder bounds and checks a decode by it)."""

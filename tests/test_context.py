@@ -213,3 +213,16 @@ def test_context_fit_is_deterministic_and_its_tables_code(tmp_path):
     for lmbda in (0.001, 0.2):
         data = codec.compress(image, lmbda)
         assert np.array_equal(_decoded_symbols(codec, data), _symbols(codec, image, lmbda))
+
+
+def test_a_coder_keeps_a_bounded_number_of_stream_plans():
+    """Files of ever new latent sizes (hostile or not) must not grow a long-lived decoder's plans without bound."""
+    from pacp_codec.context import KEPT_PLANS, ContextStreamCoder
+
+    coder = ContextStreamCoder(load_tables(context_path(DEFAULT_CHECKPOINT)))
+    first = coder.plan((0, 0, 2, 2))
+    assert coder.plan((0, 0, 2, 2)) is first  # kept while used
+    for h in range(3, 3 + 2 * KEPT_PLANS):
+        coder.plan((0, 0, h, 2))
+    assert len(coder._plans) == KEPT_PLANS and (0, 0, 2, 2) not in coder._plans
+    assert len(coder.plan((0, 0, 2, 2))) == len(first)  # rebuilt the same
