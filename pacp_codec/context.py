@@ -1,36 +1,45 @@
 """Causal-context entropy coding of the MAE's quantised latent, from integers only.
 
 The factorized bottleneck (:mod:`pacp_codec.entropy`) codes every latent symbol
-independently. Here a symbol's CDF is chosen by what is already decoded:
+independently. Here a symbol's CDF is chosen, and its value predicted, from what
+is already decoded:
 
 * **λ band.** The model's λ range is cut into bands; the band of a file is the
   position of its header's float32 λ *bits* among the stored band edges' bits
   (positive float32 values order like their bit patterns), so no float
   arithmetic picks it.
-* **Order.** Within a band the channels are coded in a stored order (most
-  energetic first) and split into independent streams (decoded in parallel
-  child processes); inside a channel a checkerboard: first the *anchors*
-  (row + column even), then the other half.
-* **Context.** For channel ``c`` at a position, with ``a = min(|ŷ|, CLIP)``:
-  ``f1, f2`` = the 3x3 sums of ``a`` in two stored *reference* channels (earlier
-  channels of the same stream, those whose magnitudes best predicted ``c``'s
-  in training), and, for non-anchors only, ``f3`` = the sum of ``a`` over the
-  four (decoded) anchor neighbours in channel ``c``. The integer
-  ``v = w1·f1 + w2·f2 + w3·f3 + w0`` (stored integer weights, bounded so that it fits int32) is compared with
-  the channel's stored integer thresholds: its bin picks one of the stored
-  16-bit CDFs of (band, channel, anchor kind, bin).
+* **Streams.** The latent's rows are cut into :func:`row_blocks` (two halves),
+  each coded as a latent of its own in its own stream (decoded in parallel
+  child processes). Within a block the channels are coded in the band's stored
+  order (most energetic first); inside a channel a checkerboard: first the
+  *anchors* (row + column even), then the other half.
+* **Context.** For channel ``c`` at a position, with ``a = min(|ŷ|, CLIP)`` and
+  ``s = clip(ŷ, ±CLIP)``, and ``REFERENCES`` stored earlier *reference*
+  channels ``r`` (those whose magnitudes best predicted ``c``'s in training):
+  the *scale* features are the 3x3 sums of ``a`` in each ``r``, ``a`` of each
+  ``r`` at the position, the *energy* ``Σ min(a, ENERGY_CLIP)`` over every
+  earlier channel at the position, and, for non-anchors only, the sum of ``a``
+  over the four (decoded) anchor neighbours in ``c``; the *mean* features are
+  ``s`` of each ``r`` at the position and, for non-anchors, the sum of ``s``
+  over the four anchor neighbours. With stored integer weights,
+  ``v = w·scale + w0`` picks the bin among the channel's stored integer
+  thresholds, and ``μ = (m·mean + m0 + 2^(MEAN_SHIFT-1)) >> MEAN_SHIFT`` is
+  the prediction: the coder codes ``ŷ - μ`` with the stored 16-bit CDF of
+  (band, channel, anchor kind, bin).
 
-Every step is integer arithmetic on decoded symbols and integer tables, so the
-decoder reads the same CDFs on every machine, precision and thread count. The
-tables are fitted by ``pacp context-fit`` (:mod:`pacp_training.context_fit`)
-and stored beside the model file as ``NAME_context.safetensors`` (:mod:`pacp_codec.context_file`), stamped with
-the model's id; :attr:`ContextTables.coding_id` (model id and tables) is what a
+Every step is integer arithmetic on decoded symbols and integer tables (int64),
+so the decoder reads the same CDFs on every machine, precision and thread
+count. The tables are fitted by ``pacp context-fit``
+(:mod:`pacp_training.context_fit`) and stored beside the model file as
+``NAME_context.safetensors`` (:mod:`pacp_codec.context_file`), stamped with the
+model's id; :attr:`ContextTables.coding_id` (model id and tables) is what a
 version-3 file carries.
 
 Decoding is stage-wise: CompressAI's ``RansDecoder`` reads one stream in
 consecutive ``decode_stream`` calls, one per channel and anchor kind, each
-given only that stage's CDFs, with the stage's context bins computed
-vectorised from the symbols decoded before it (:class:`ContextStreamCoder`).
+given only that stage's CDFs, with the stage's bins and predictions computed
+vectorised from the symbols decoded before it (:class:`StreamPlan`); the
+encoder computes the same from the whole block at once (:func:`block_context`).
 """
 
 from __future__ import annotations
@@ -49,17 +58,24 @@ from compressai import ans
 from .errors import BitstreamError, CheckpointError, ValueOutOfRange
 from .isolated_coder import MAX_SYMBOL, IsolatedEntropyCoder, symbols_in_range
 
-#: Magnitudes above this count as this much in a context; with the weights' and bias' bounds
-#: it keeps every context value inside int32 (3·2^15·9·255 + 2^24 < 2^31).
+#: Magnitudes above this count as this much in a context, signed values are clipped to ±this.
 CLIP = 255
+#: A channel's share of the energy feature: min(|ŷ|, ENERGY_CLIP).
+ENERGY_CLIP = 3
 MAX_WEIGHT = 2**15 - 1
 MAX_BIAS = 2**24
-#: Reference channels per channel, and the features of a context (two references, the anchors, a bias).
-REFERENCES = 2
-FEATURES = 4
+#: Reference channels per channel.
+REFERENCES = 6
+#: Scale features (each reference's 3x3 sum and its value, the energy, the anchors' sum) and a bias.
+FEATURES = 2 * REFERENCES + 3
+#: Mean features (each reference's signed value, the anchors' signed sum) and a bias; μ's fixed point.
+MEAN_FEATURES = REFERENCES + 2
+MEAN_SHIFT = 10
 #: Anchor kinds: 0 anchors (row + column even), 1 the others.
 KINDS = 2
-_TENSORS = ("band_edges", "order", "stream", "refs", "weights", "thresholds",
+#: Row blocks (streams) of a latent of 2 rows or more.
+STREAMS = 2
+_TENSORS = ("band_edges", "order", "refs", "weights", "mean_weights", "thresholds",
             "cdf", "cdf_start", "cdf_length", "cdf_offset")
 
 
@@ -72,6 +88,14 @@ def context_path(checkpoint: str | os.PathLike) -> Path:
     """Where a model file's context tables lie: ``NAME_context.safetensors`` beside ``NAME.safetensors``."""
     path = Path(checkpoint)
     return path.with_name(f"{path.stem}_context.safetensors")
+
+
+def row_blocks(height: int) -> list[tuple[int, int]]:
+    """The row ranges [start, end) of a latent of ``height`` rows that are coded as separate streams."""
+    if height < STREAMS:
+        return [(0, height)]
+    cuts = [height * k // STREAMS for k in range(STREAMS + 1)]
+    return list(zip(cuts[:-1], cuts[1:]))
 
 
 def anchor_masks(size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -98,8 +122,76 @@ def four_sum(a: np.ndarray) -> np.ndarray:
 
 
 def magnitudes(symbols: np.ndarray) -> np.ndarray:
-    """``min(|symbols|, CLIP)`` as int32: what a context counts (symbols are within ±2^20)."""
-    return np.minimum(np.abs(symbols.astype(np.int32)), CLIP)
+    """``min(|symbols|, CLIP)`` as int64: what a scale feature counts (symbols are within ±2^20)."""
+    return np.minimum(np.abs(symbols.astype(np.int64)), CLIP)
+
+
+def clipped(symbols: np.ndarray) -> np.ndarray:
+    """``clip(symbols, ±CLIP)`` as int64: what a mean feature counts."""
+    return np.clip(symbols.astype(np.int64), -CLIP, CLIP)
+
+
+@dataclass
+class LatentFeatures:
+    """What the context of every symbol of equally sized latents (N, C, H, W) is made of, as (C + 1, N·H·W) int64
+    arrays (row C is zero: the row of a missing reference): ``box`` 3x3 magnitude sums, ``value`` magnitudes,
+    ``signed`` clipped values, ``energy`` the energy of the channels before each in ``order``, ``own`` and
+    ``own_signed`` the four-neighbour sums of magnitudes and of clipped values."""
+
+    box: np.ndarray
+    value: np.ndarray
+    signed: np.ndarray
+    energy: np.ndarray
+    own: np.ndarray
+    own_signed: np.ndarray
+
+    @classmethod
+    def of(cls, symbols: np.ndarray, order: np.ndarray) -> LatentFeatures:
+        n, c, h, w = symbols.shape
+        a, s = magnitudes(symbols), clipped(symbols)
+        shares = np.minimum(a[:, order], ENERGY_CLIP)
+        energy = np.empty_like(a)
+        energy[:, order] = np.cumsum(shares, axis=1) - shares  # exclusive: the channels before each
+
+        def rows(x: np.ndarray) -> np.ndarray:
+            out = np.zeros((c + 1, n * h * w), dtype=np.int64)
+            out[:c] = x.transpose(1, 0, 2, 3).reshape(c, -1)
+            return out
+
+        return cls(rows(box3(a)), rows(a), rows(s), rows(energy), rows(four_sum(a)), rows(four_sum(s)))
+
+    def stage(self, channel: int, refs: np.ndarray, kind: int, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The scale (FEATURES-1, P) and mean (MEAN_FEATURES-1, P) features of ``channel``'s symbols of ``kind`` at
+        (flat) ``positions``; ``refs`` its references (-1: none)."""
+        r = np.where(refs >= 0, refs, self.box.shape[0] - 1)
+        own = channel if kind == 1 else self.box.shape[0] - 1
+        return stage_features(self.box[r][:, positions], self.value[r][:, positions], self.signed[r][:, positions],
+                              self.energy[channel, positions], self.own[own, positions],
+                              self.own_signed[own, positions])
+
+
+def stage_features(box, value, signed, energy, own, own_signed) -> tuple[np.ndarray, np.ndarray]:
+    """The scale and mean feature matrices of one stage from its parts (the references' rows, then the rest)."""
+    return (np.concatenate([box, value, energy[None], own[None]]).astype(np.int64),
+            np.concatenate([signed, own_signed[None]]).astype(np.int64))
+
+
+def scale_value(weights: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """``v = w·scale + w0`` (int64, clipped to int32) of a stage's scale features (FEATURES-1, P)."""
+    return np.clip(weights[:-1].astype(np.int64) @ scale + int(weights[-1]), -(2**31), 2**31 - 1)
+
+
+def predicted_mean(mean_weights: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """``μ = (m·mean + m0 + 2^(MEAN_SHIFT-1)) >> MEAN_SHIFT`` (int64) of a stage's mean features (MEAN_FEATURES-1, P)."""
+    total = mean_weights[:-1].astype(np.int64) @ mean + (int(mean_weights[-1]) + (1 << (MEAN_SHIFT - 1)))
+    return total >> MEAN_SHIFT
+
+
+def stage_context(weights: np.ndarray, mean_weights: np.ndarray, thresholds: np.ndarray,
+                  scale: np.ndarray, mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bins (``v`` among the thresholds) and the predictions μ of one stage's symbols from its features
+    (:func:`stage_features`) and its integer tables."""
+    return np.searchsorted(thresholds, scale_value(weights, scale), side="right"), predicted_mean(mean_weights, mean)
 
 
 def _stored_cdfs(stored: np.ndarray, start: np.ndarray, length: np.ndarray) -> np.ndarray:
@@ -119,19 +211,19 @@ class ContextTables:
     """The integer tables of the context model (shapes for B bands, C channels, K bins).
 
     ``band_edges`` (B-1,) float32 bits of λ where a band ends; ``order`` (B, C)
-    the coding order of the channels; ``stream`` (B, C) each channel's stream;
-    ``refs`` (B, C, 2) reference channels (-1: none); ``weights`` (B, C, 2, 4)
-    and ``thresholds`` (B, C, 2, K-1) the context's integer weights and bin
-    edges; ``cdf`` the 16-bit CDFs, one after the other, with ``cdf_start``,
-    ``cdf_length`` and ``cdf_offset`` (B, C, 2, K) where each lies, its
-    length and its lowest symbol (CompressAI's tables).
+    the coding order of the channels; ``refs`` (B, C, REFERENCES) reference
+    channels (-1: none); ``weights`` (B, C, 2, FEATURES), ``mean_weights``
+    (B, C, 2, MEAN_FEATURES) and ``thresholds`` (B, C, 2, K-1) the context's
+    integer weights and bin edges; ``cdf`` the 16-bit CDFs, one after the
+    other, with ``cdf_start``, ``cdf_length`` and ``cdf_offset`` (B, C, 2, K)
+    where each lies, its length and its lowest symbol (CompressAI's tables).
     """
 
     band_edges: np.ndarray
     order: np.ndarray
-    stream: np.ndarray
     refs: np.ndarray
     weights: np.ndarray
+    mean_weights: np.ndarray
     thresholds: np.ndarray
     cdf: np.ndarray
     cdf_start: np.ndarray
@@ -149,10 +241,6 @@ class ContextTables:
         return self.order.shape[1]
 
     @property
-    def streams(self) -> int:
-        return int(self.stream.max()) + 1
-
-    @property
     def coding_id(self) -> bytes:
         """8 bytes naming the model and these tables together: the id a version-3 file carries."""
         digest = hashlib.sha256(self.model_id)
@@ -163,11 +251,6 @@ class ContextTables:
     def band(self, lmbda: float) -> int:
         """The band of a float32 λ, by integer comparison of its bits with the edges' bits."""
         return int(np.searchsorted(self.band_edges, float32_bits(lmbda), side="right"))
-
-    def stream_channels(self, band: int) -> list[np.ndarray]:
-        """The channels of each stream of ``band``, in coding order."""
-        order = self.order[band]
-        return [order[self.stream[band, order] == s] for s in range(self.streams)]
 
     def stored_arrays(self) -> dict[str, np.ndarray]:
         """The tensors as stored (the safetensors file, an export's npz): the CDFs as uint16, each CDF's
@@ -181,7 +264,8 @@ class ContextTables:
         """Tables from :meth:`stored_arrays`' tensors, validated; :class:`CheckpointError` names what is wrong."""
         missing = [name for name in _TENSORS if name not in arrays]
         if missing:
-            raise CheckpointError(f"{where}: not pacp context tables (no {missing[0]})")
+            raise CheckpointError(f"{where}: not pacp context tables of this version (no {missing[0]}): "
+                                  "refit them with pacp context-fit")
         try:
             stored = {name: np.asarray(arrays[name]) for name in _TENSORS}
             stored["cdf"] = _stored_cdfs(stored["cdf"], stored["cdf_start"], stored["cdf_length"])
@@ -197,11 +281,11 @@ class ContextTables:
             raise CheckpointError(f"{where}: invalid context tables ({what})")
 
         b, c = self.order.shape if self.order.ndim == 2 else (0, 0)
-        if b < 1 or c < 1 or len(self.model_id) != 8:
-            fail("no bands, channels or model id")
+        if b < 1 or c < 2 or len(self.model_id) != 8:  # 2 channels or more: a stream never holds one symbol
+            fail("no bands, fewer than 2 channels or no model id")
         bins = self.thresholds.shape[-1] + 1 if self.thresholds.ndim == 4 else 0
-        shapes = {"band_edges": (b - 1,), "stream": (b, c), "refs": (b, c, REFERENCES),
-                  "weights": (b, c, KINDS, FEATURES), "thresholds": (b, c, KINDS, bins - 1),
+        shapes = {"band_edges": (b - 1,), "refs": (b, c, REFERENCES), "weights": (b, c, KINDS, FEATURES),
+                  "mean_weights": (b, c, KINDS, MEAN_FEATURES), "thresholds": (b, c, KINDS, bins - 1),
                   "cdf_start": (b, c, KINDS, bins), "cdf_length": (b, c, KINDS, bins), "cdf_offset": (b, c, KINDS, bins)}
         for name, shape in shapes.items():
             if getattr(self, name).shape != shape:
@@ -210,12 +294,9 @@ class ContextTables:
             fail("band edges not increasing")
         if any(sorted(self.order[k].tolist()) != list(range(c)) for k in range(b)):
             fail("a band's order is not a permutation of the channels")
-        if self.stream.min() < 0 or self.stream.max() >= 16:
-            fail("stream index out of range")
-        counts = [np.bincount(self.stream[k], minlength=self.streams) for k in range(b)]
-        if min(int(n.min()) for n in counts) < 2:  # so that a stream never holds one symbol (CompressAI aborts on it)
-            fail("a stream of fewer than 2 channels")
-        if (np.abs(self.weights[..., :3]).max(initial=0) > MAX_WEIGHT or np.abs(self.weights[..., 3]).max(initial=0) > MAX_BIAS
+        weights = np.concatenate([self.weights[..., :-1].ravel(), self.mean_weights[..., :-1].ravel()])
+        biases = np.concatenate([self.weights[..., -1].ravel(), self.mean_weights[..., -1].ravel()])
+        if (np.abs(weights).max(initial=0) > MAX_WEIGHT or np.abs(biases).max(initial=0) > MAX_BIAS
                 or np.abs(self.thresholds).max(initial=0) >= 2**31 or np.any(np.diff(self.thresholds, axis=-1) < 0)):
             fail("weights or thresholds out of range, or thresholds not sorted")
         self._validate_refs(fail)
@@ -227,10 +308,8 @@ class ContextTables:
             rank[self.order[k]] = np.arange(self.channels)
             for ch in range(self.channels):
                 for r in self.refs[k, ch]:
-                    if r == -1:
-                        continue
-                    if not (0 <= r < self.channels and rank[r] < rank[ch] and self.stream[k, r] == self.stream[k, ch]):
-                        fail(f"band {k} channel {ch}: reference {r} is not an earlier channel of its stream")
+                    if r != -1 and not (0 <= r < self.channels and rank[r] < rank[ch]):
+                        fail(f"band {k} channel {ch}: reference {r} is not an earlier channel")
 
     def _validate_cdfs(self, fail) -> None:
         start, length = self.cdf_start.astype(np.int64), self.cdf_length.astype(np.int64)
@@ -244,7 +323,7 @@ class ContextTables:
                 fail(f"CDF at {s} is not a 16-bit CDF")
 
     def band_coder(self, band: int) -> BandTables:
-        """The band's CDFs as the Python lists that CompressAI's coder takes (built once per band)."""
+        """The band's tables arranged for coding (built once per band)."""
         cache = self.__dict__.setdefault("_band_cache", {})
         if band not in cache:
             cache[band] = BandTables(self, band)
@@ -252,89 +331,65 @@ class ContextTables:
 
 
 class BandTables:
-    """One band's tables, arranged for coding: integer weights and edges, CDF lists per (channel, kind)."""
+    """One band's tables, arranged for coding: its order, references, integer weights and edges, and CDFs."""
 
     def __init__(self, tables: ContextTables, band: int) -> None:
         self.band = band
         self.channels = tables.channels
-        self.refs = tables.refs[band]
-        self.weights = tables.weights[band].astype(np.int32)
-        self.thresholds = tables.thresholds[band].astype(np.int32)
+        self.order = tables.order[band]
+        self.refs = tables.refs[band].astype(np.int64)
+        self.weights = tables.weights[band].astype(np.int64)
+        self.mean_weights = tables.mean_weights[band].astype(np.int64)
+        self.thresholds = tables.thresholds[band].astype(np.int64)
         self.bins = self.thresholds.shape[-1] + 1
-        #: per channel and kind: the context's (weight, reference channel, -1 for the anchors) terms, and its bias
-        self.terms = [[([(int(w[i]), int(r)) for i, r in enumerate(self.refs[ch]) if r >= 0 and w[i]]
-                        + ([(int(w[2]), -1)] if kind == 1 and w[2] else []), int(w[3]))
-                       for kind, w in enumerate(self.weights[ch])] for ch in range(tables.channels)]
         self.starts, self.lengths = tables.cdf_start[band], tables.cdf_length[band]
         self.offsets = tables.cdf_offset[band]
         self._cdf = tables.cdf
-        self.streams = tables.stream_channels(band)
 
     def cdf_lists(self, keys: list[tuple[int, int, int]]) -> tuple[list, list, list]:
         """The CDFs, lengths and offsets of (channel, kind, bin) ``keys`` as CompressAI's coder takes them."""
         cdfs = [self._cdf[self.starts[k] : self.starts[k] + self.lengths[k]].tolist() for k in keys]
         return cdfs, [int(self.lengths[k]) for k in keys], [int(self.offsets[k]) for k in keys]
 
-    def bins_of(self, channel: int, kind: int, boxes: np.ndarray, own: np.ndarray | None) -> np.ndarray:
-        """Context bins of ``channel``'s symbols of ``kind``.
+    def context(self, channel: int, kind: int, scale: np.ndarray, mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bins and predictions of ``channel``'s symbols of ``kind`` from their features (:func:`stage_context`)."""
+        return stage_context(self.weights[channel, kind], self.mean_weights[channel, kind],
+                             self.thresholds[channel, kind], scale, mean)
 
-        ``boxes[r]`` holds the 3x3 magnitude sums of decoded channel ``r`` at
-        the positions of ``kind``; ``own`` the four-neighbour sums of the
-        channel's anchors there (kind 1 only).
-        """
-        terms, bias = self.terms[channel][kind]
-        v = np.full(boxes.shape[-1], bias, dtype=np.int32)
-        for weight, r in terms:
-            v += weight * (own if r < 0 else boxes[r])
-        return np.searchsorted(self.thresholds[channel, kind], v, side="right")
 
-    def all_bins(self, symbols: np.ndarray, channels: np.ndarray | None = None) -> np.ndarray:
-        """Context bins (C, H·W) of the symbols of ``channels`` (default all; the other rows 0) in a fully
-        known latent (C, H, W), vectorised: the encoder's view of what :meth:`bins_of` computes stage by stage.
-        """
-        c, h, w = symbols.shape
-        rows = np.arange(c) if channels is None else np.asarray(channels)
-        refs = self.refs[rows]
-        used = np.unique(refs[refs >= 0])
-        a = magnitudes(symbols)
-        box = np.zeros((c + 1, h * w), dtype=np.int32)  # row c: no reference
-        box[used] = box3(a[used]).reshape(used.size, h * w)
-        own = four_sum(a[rows]).reshape(rows.size, -1)
-        refs = np.where(refs >= 0, refs, c)
-        bins = np.zeros((c, h * w), dtype=np.int64)
-        offset = (np.arange(rows.size, dtype=np.int64) << 32)[:, None]
-        for kind, positions in enumerate(anchor_masks((h, w))):
-            wk = self.weights[rows, kind, :, None]
-            at = box[:, positions]
-            v = wk[:, 3] + wk[:, 0] * at[refs[:, 0]] + wk[:, 1] * at[refs[:, 1]]
-            if kind == 1:
-                v += wk[:, 2] * own[:, positions]
-            # per-row searchsorted in one call: row r's values and edges shifted by r·2^32
-            edges = self.thresholds[rows, kind]
-            found = np.searchsorted((edges + offset).ravel(), (v + offset).ravel(), side="right")
-            bins[rows[:, None], positions[None, :]] = found.reshape(rows.size, -1) - np.arange(rows.size)[:, None] * edges.shape[1]
-        return bins
+def block_context(band: BandTables, symbols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bins (C, H·W) and residuals ``ŷ - μ`` (C, H·W) int64 of a fully known block (C, H, W): the encoder's view
+    of what :meth:`StreamPlan.decode` computes stage by stage."""
+    c, h, w = symbols.shape
+    features = LatentFeatures.of(symbols[None], band.order)
+    bins = np.zeros((c, h * w), dtype=np.int64)
+    residuals = symbols.reshape(c, -1).astype(np.int64)
+    for kind, positions in enumerate(anchor_masks((h, w))):
+        for ch in range(c):
+            k, mu = band.context(ch, kind, *features.stage(ch, band.refs[ch], kind, positions))
+            bins[ch, positions] = k
+            residuals[ch, positions] -= mu
+    return bins, residuals
 
 
 class StreamPlan:
-    """One stream of one band at one latent size: its coding order, its CDF lists, the encoder and the decode loop.
+    """One block (stream) of one band at one block size: its coding order, CDF lists, the encoder and decode loop.
 
     ``len()`` is the stream's symbol count (:class:`~pacp_codec.isolated_coder.IsolatedEntropyCoder`
     bounds its decode time and checks its output by it).
     """
 
-    def __init__(self, band: BandTables, stream: int, size: tuple[int, int]) -> None:
-        self.band, self.stream, self.size = band, stream, tuple(size)
-        self.channels = band.streams[stream].tolist()
+    def __init__(self, band: BandTables, size: tuple[int, int]) -> None:
+        self.band, self.size = band, tuple(size)
         h, w = self.size
         self.positions = anchor_masks(self.size)
-        #: flat positions (C·H·W) of the stream's symbols in coding order, and where their (channel, kind)'s
+        #: flat positions (C·H·W) of the block's symbols in coding order, and where their (channel, kind)'s
         #: bins start in ``uid`` (flat)
-        self.perm = np.concatenate([c * h * w + p for c in self.channels for p in self.positions])
+        self.perm = np.concatenate([c * h * w + p for c in band.order for p in self.positions])
         self.base = np.concatenate([np.full(p.size, (c * KINDS + k) * band.bins, dtype=np.int64)
-                                    for c in self.channels for k, p in enumerate(self.positions)])
-        # the stream's distinct CDFs, and uid[c, kind, bin], the index of each (channel, kind, bin)'s among them
-        keys = [(c, k, b) for c in self.channels for k in range(KINDS) for b in range(band.bins)]
+                                    for c in band.order for k, p in enumerate(self.positions)])
+        # the distinct CDFs, and uid[c, kind, bin], the index of each (channel, kind, bin)'s among them
+        keys = [(c, k, b) for c in range(band.channels) for k in range(KINDS) for b in range(band.bins)]
         ids = {}
         self.uid = np.zeros((band.channels, KINDS, band.bins), dtype=np.int64)
         for key in keys:
@@ -345,9 +400,7 @@ class StreamPlan:
         self.tables = band.cdf_lists([firsts[i] for i in range(len(ids))])
         #: per (channel, kind): the CDFs, lengths and offsets of its bins, for one decode_stream call
         self.stages = {(c, k): tuple([t[i] for i in self.uid[c, k]] for t in self.tables)
-                       for c in self.channels for k in range(KINDS)}
-        referenced = set(band.refs[self.channels].ravel().tolist())
-        self.referenced = [c in referenced for c in range(band.channels)]
+                       for c in range(band.channels) for k in range(KINDS)}
         padded = np.arange((h + 2) * (w + 2)).reshape(h + 2, w + 2)[1:-1, 1:-1].ravel()
         self.padded_positions = [padded[p] for p in self.positions]
         others = self.padded_positions[1]
@@ -357,38 +410,74 @@ class StreamPlan:
         return self.perm.size
 
     def place(self, values: np.ndarray, symbols: np.ndarray) -> None:
-        """Writes a stream's decoded ``values`` (coding order) into the latent ``symbols`` (C, H, W)."""
+        """Writes a stream's decoded ``values`` (coding order) into the block's ``symbols`` (C, H, W)."""
         symbols.reshape(-1)[self.perm] = values
 
-    def encode(self, encoder, symbols: np.ndarray, bins: np.ndarray) -> bytes:
-        """The stream's bytes, from the latent ``symbols`` (C, H, W) and every symbol's bin (C, H·W)."""
+    def encode(self, encoder, symbols: np.ndarray) -> bytes:
+        """The stream's bytes, from the block's ``symbols`` (C, H, W)."""
+        bins, residuals = block_context(self.band, symbols)
         indexes = self.uid.reshape(-1)[self.base + bins.reshape(-1)[self.perm]]
-        return encoder.encode_with_indexes(symbols.reshape(-1)[self.perm].tolist(), indexes.tolist(), *self.tables)
+        return encoder.encode_with_indexes(residuals.reshape(-1)[self.perm].tolist(), indexes.tolist(), *self.tables)
 
-    def decode(self, decoder) -> list[int]:
-        """Decodes the stream from ``decoder`` (its bytes set) stage by stage: per channel, anchors, then the others."""
-        h, w = self.size
-        band = self.band
-        boxes = [np.zeros((band.channels, p.size), dtype=np.int32) for p in self.positions]
-        padded = np.zeros((h + 2, w + 2), dtype=np.int32)  # the channel's magnitudes, zero outside
-        flat = padded.reshape(-1)
-        decoded = []
-        for c in self.channels:
+    def decode(self, decoder) -> np.ndarray:
+        """Decodes the stream from ``decoder`` (its bytes set) stage by stage (per channel, anchors, then the
+        others) into the symbols (coding order)."""
+        state = _DecodeState(self)
+        for c in self.band.order:
             for kind in range(KINDS):
-                own = flat[self.neighbours].sum(0) if kind == 1 else None
-                bins = band.bins_of(c, kind, boxes[kind], own)
-                values = decoder.decode_stream(bins.tolist(), *self.stages[(c, kind)])
-                flat[self.padded_positions[kind]] = magnitudes(np.asarray(values, dtype=np.int32))
-                decoded.extend(values)
-            if self.referenced[c]:
-                rows = padded[:h] + padded[1 : h + 1] + padded[2:]
-                box = (rows[:, :w] + rows[:, 1 : w + 1] + rows[:, 2:]).reshape(-1)
-                for kind, positions in enumerate(self.positions):
-                    boxes[kind][c] = box[positions]
-        return decoded
+                bins, mu = self.band.context(c, kind, *state.stage(c, kind))
+                residuals = decoder.decode_stream(bins.tolist(), *self.stages[(int(c), kind)])
+                state.add(c, kind, np.asarray(residuals, dtype=np.int64) + mu)
+            state.close(c)
+        return np.concatenate(state.decoded)
 
 
-#: Stream plans a :class:`ContextStreamCoder` keeps: both streams of a few sizes and bands.
+class _DecodeState:
+    """What :meth:`StreamPlan.decode` knows of its block so far, per anchor kind at that kind's positions: each
+    decoded channel's features (row C zero), the energy, and the current channel's padded magnitudes and values."""
+
+    def __init__(self, plan: StreamPlan) -> None:
+        c = plan.band.channels
+        h, w = plan.size
+        self.plan = plan
+        self.rows = [{name: np.zeros((c + 1, p.size), dtype=np.int64) for name in ("box", "value", "signed")}
+                     for p in plan.positions]
+        self.energy = np.zeros(h * w, dtype=np.int64)
+        self.padded = np.zeros((2, (h + 2) * (w + 2)), dtype=np.int64)  # magnitudes, clipped values; zero outside
+        self.decoded: list[np.ndarray] = []
+
+    def stage(self, channel: int, kind: int) -> tuple[np.ndarray, np.ndarray]:
+        refs = self.plan.band.refs[channel]
+        r = np.where(refs >= 0, refs, self.plan.band.channels)
+        rows = self.rows[kind]
+        if kind == 1:
+            own, own_signed = self.padded[:, self.plan.neighbours].sum(1)
+        else:
+            own = own_signed = np.zeros(self.plan.positions[0].size, dtype=np.int64)
+        return stage_features(rows["box"][r], rows["value"][r], rows["signed"][r],
+                              self.energy[self.plan.positions[kind]], own, own_signed)
+
+    def add(self, channel: int, kind: int, values: np.ndarray) -> None:
+        self.decoded.append(values)
+        where = self.plan.padded_positions[kind]
+        self.padded[0, where], self.padded[1, where] = magnitudes(values), clipped(values)
+
+    def close(self, channel: int) -> None:
+        """After both kinds of ``channel``: its features for the channels after it; the padding is then reset."""
+        h, w = self.plan.size
+        a = self.padded[0].reshape(h + 2, w + 2)
+        inner = a[1:-1, 1:-1].reshape(-1)
+        box = box3(a[1:-1, 1:-1]).reshape(-1)
+        signed = self.padded[1].reshape(h + 2, w + 2)[1:-1, 1:-1].reshape(-1)
+        for kind, positions in enumerate(self.plan.positions):
+            rows = self.rows[kind]
+            rows["box"][channel], rows["value"][channel], rows["signed"][channel] = (
+                box[positions], inner[positions], signed[positions])
+        self.energy += np.minimum(inner, ENERGY_CLIP)
+        self.padded[:] = 0
+
+
+#: Stream plans a :class:`ContextStreamCoder` keeps: both blocks of a few sizes and bands.
 KEPT_PLANS = 8
 
 
@@ -396,9 +485,9 @@ class ContextStreamCoder:
     """CompressAI's rANS coder driven by the context model: the coder that an IsolatedEntropyCoder wraps.
 
     Its ``encode_with_indexes``/``decode_with_indexes`` take, in place of the
-    index list, a stream's key ``(band, stream, height, width)`` (plain
-    integers: what a request to a decoder child carries) and no tables: the
-    coder holds the tables, and builds and keeps each key's
+    index list, a stream's key ``(band, height, width)`` (plain integers: what
+    a request to a decoder child carries; height and width the block's) and no
+    tables: the coder holds the tables, and builds and keeps each key's
     :class:`StreamPlan`, on either side of the fork. So the isolated decoder
     runs the whole stage-wise decode, and its re-encoding check, in the child.
     """
@@ -417,43 +506,43 @@ class ContextStreamCoder:
         self.tables = tables
         self._plans: dict = {}
 
-    def plan(self, key: tuple[int, int, int, int]) -> StreamPlan:
-        """The plan of stream ``key`` = (band, stream, height, width), built once and kept while it is among the
-        :data:`KEPT_PLANS` used last (a plan holds arrays of the latent's size: files of ever new sizes, hostile or
+    def plan(self, key: tuple[int, int, int]) -> StreamPlan:
+        """The plan of stream ``key`` = (band, height, width), built once and kept while it is among the
+        :data:`KEPT_PLANS` used last (a plan holds arrays of the block's size: files of ever new sizes, hostile or
         not, must not grow a long-lived decoder's memory without bound)."""
         plan = self._plans.pop(key, None)
         if plan is None:
-            band, stream, h, w = key
-            plan = StreamPlan(self.tables.band_coder(band), stream, (h, w))
+            band, h, w = key
+            plan = StreamPlan(self.tables.band_coder(band), (h, w))
         self._plans[key] = plan  # the most recently used last
         while len(self._plans) > KEPT_PLANS:
             self._plans.pop(next(iter(self._plans)))
         return plan
 
-    def symbol_count(self, key: tuple[int, int, int, int]) -> int:
+    def symbol_count(self, key: tuple[int, int, int]) -> int:
         """How many symbols stream ``key`` holds (IsolatedEntropyCoder bounds and checks a decode by it)."""
         return len(self.plan(key))
 
-    def encode_latent(self, symbols: np.ndarray, key: tuple, bins: np.ndarray) -> bytes:
-        """Encodes stream ``key`` of a latent (C, H, W) whose bins (C, H·W) are known."""
-        return self.plan(key).encode(self._ans.RansEncoder(), symbols, bins)
+    def encode_block(self, symbols: np.ndarray, key: tuple) -> bytes:
+        """Encodes a block (C, H, W) as stream ``key``."""
+        return self.plan(key).encode(self._ans.RansEncoder(), symbols)
 
     def encode_with_indexes(self, values: list[int], key: tuple, *_unused) -> bytes:
-        """Encodes a stream's symbols (coding order), the other streams' channels taken as zero."""
+        """Encodes a stream's symbols (coding order)."""
         plan = self.plan(key)
-        symbols = np.zeros((plan.band.channels, *plan.size), dtype=np.int32)
-        plan.place(np.asarray(values, dtype=np.int32), symbols)
-        return self.encode_latent(symbols, key, plan.band.all_bins(symbols, plan.channels))
+        symbols = np.zeros((plan.band.channels, *plan.size), dtype=np.int64)
+        plan.place(np.asarray(values, dtype=np.int64), symbols)
+        return self.encode_block(symbols, key)
 
     def decode_with_indexes(self, string: bytes, key: tuple, *_unused) -> list[int]:
         """Decodes a stream stage by stage (:meth:`StreamPlan.decode`)."""
         decoder = self._ans.RansDecoder()
         decoder.set_stream(string)
-        return self.plan(key).decode(decoder)
+        return self.plan(key).decode(decoder).tolist()
 
 
 class ContextCoder:
-    """Codes latents with :class:`ContextTables`; decodes in isolated child processes, one per stream.
+    """Codes latents with :class:`ContextTables`; decodes in isolated child processes, one per row block.
 
     The symbols are ``round(y - median)`` of the factorized bottleneck
     (:meth:`~pacp_codec.entropy.ScaledEntropyBottleneck.symbols`): the same
@@ -464,40 +553,35 @@ class ContextCoder:
         self.tables = tables
         self._coder = ContextStreamCoder(tables)
         self.entropy_coder = IsolatedEntropyCoder(self._coder)
-        self._keys: dict = {}
 
-    def keys(self, lmbda: float, size: tuple[int, int]) -> list[tuple[int, int, int, int]]:
-        """The stream keys of a latent of spatial ``size`` at float32 ``lmbda`` (the same list each time)."""
+    def keys(self, lmbda: float, size: tuple[int, int]) -> list[tuple[int, int, int]]:
+        """The stream keys (band, block height, width) of a latent of spatial ``size`` at float32 ``lmbda``."""
         band = self.tables.band(lmbda)
-        h, w = size
-        if (band, h, w) not in self._keys:
-            self._keys[(band, h, w)] = [(band, s, h, w) for s in range(self.tables.streams)]
-        return self._keys[(band, h, w)]
-
-    def plans(self, lmbda: float, size: tuple[int, int]) -> list[StreamPlan]:
-        """The stream plans of a latent of spatial ``size`` at float32 ``lmbda``."""
-        return [self._coder.plan(key) for key in self.keys(lmbda, size)]
+        return [(band, end - start, size[1]) for start, end in row_blocks(size[0])]
 
     def compress(self, symbols: np.ndarray, lmbda: float) -> list[bytes]:
         """The streams of one latent's symbols (C, H, W) int32 at float32 ``lmbda``."""
         if not symbols_in_range(symbols):
             raise ValueOutOfRange(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
-        keys = self.keys(lmbda, symbols.shape[-2:])
-        bins = self._coder.plan(keys[0]).band.all_bins(symbols)
-        return [self._coder.encode_latent(symbols, key, bins) for key in keys]
+        blocks = row_blocks(symbols.shape[1])
+        return [self._coder.encode_block(symbols[:, start:end], key)
+                for (start, end), key in zip(blocks, self.keys(lmbda, symbols.shape[-2:]))]
 
     def decompress_then(self, strings: list[bytes], size: tuple[int, int], lmbda: float, then):
         """The symbols (C, H, W) int32 of one latent's streams, handed to ``then``; its result once every stream passed."""
-        plans = self.plans(lmbda, size)
-        if len(strings) != len(plans):
-            raise BitstreamError(f"corrupt payload: a latent at this λ is coded in {len(plans)} streams")
+        keys = self.keys(lmbda, size)
+        if len(strings) != len(keys):
+            raise BitstreamError(f"corrupt payload: a latent of this size is coded in {len(keys)} streams")
+        plans = [self._coder.plan(key) for key in keys]
 
         def consume(values: np.ndarray):
             symbols = np.zeros((self.tables.channels, *size), dtype=np.int32)
             at = 0
-            for plan in plans:
-                plan.place(values[at : at + len(plan)], symbols)
+            for plan, (start, end) in zip(plans, row_blocks(size[0])):
+                block = np.zeros((self.tables.channels, end - start, size[1]), dtype=np.int32)
+                plan.place(values[at : at + len(plan)], block)
+                symbols[:, start:end] = block
                 at += len(plan)
             return then(symbols)
 
-        return self.entropy_coder.decode_then(strings, self.keys(lmbda, size), (), consume)
+        return self.entropy_coder.decode_then(strings, keys, (), consume)

@@ -112,11 +112,8 @@ def decode_stages(codec, data: bytes, repeats: int) -> dict:
         coder = eb.entropy_coder._coder  # CompressAI's own coder, in process
     values = [coder.decode_with_indexes(string, idx, *tables) for string, idx in zip(streams, indexes)]
     symbols = np.frombuffer(b"".join(map(symbols_to_int32, values)), dtype=np.int32)
-    if header.version == bitstream.VERSION:
-        placed = np.zeros((model.config.M, *size), dtype=np.int32)
-        for key, part in zip(indexes, values):
-            coder.plan(key).place(np.array(part, dtype=np.int32), placed)
-        symbols = placed
+    if header.version == bitstream.VERSION:  # the blocks' symbols in the latent's layout
+        symbols = model.context_coder.decompress_then(streams, size, header.lmbda, lambda s: s.copy())
     y_hat = eb.latent(symbols, size, gain)[None]
     with torch.no_grad():
         synthesis = median_time(

@@ -127,16 +127,18 @@ def test_the_context_decoder_runs_without_torch(codec, image, tmp_path):
 import sys, numpy as np
 sys.modules["torch"] = None  # any import of torch fails
 from pacp_codec import bitstream
-from pacp_codec.context import ContextStreamCoder
+from pacp_codec.context import ContextStreamCoder, row_blocks
 from pacp_codec.context_file import load_tables
 tables = load_tables({str(context_path(DEFAULT_CHECKPOINT))!r})
 header, streams = bitstream.unpack(open(sys.argv[1], "rb").read(), bitstream.STRIDE)
 h, w = header.latent_size(bitstream.STRIDE)
 coder = ContextStreamCoder(tables)
 symbols = np.zeros((tables.channels, h, w), dtype=np.int32)
-for s, string in enumerate(streams):
-    key = (tables.band(header.lmbda), s, h, w)
-    coder.plan(key).place(np.array(coder.decode_with_indexes(string, key), dtype=np.int32), symbols)
+for (a, b), string in zip(row_blocks(h), streams):
+    key = (tables.band(header.lmbda), b - a, w)
+    block = np.zeros((tables.channels, b - a, w), dtype=np.int32)
+    coder.plan(key).place(np.array(coder.decode_with_indexes(string, key), dtype=np.int32), block)
+    symbols[:, a:b] = block
 sys.stdout.buffer.write(symbols.tobytes())
 """
     path = tmp_path / "ctx_no_torch.pacp"
@@ -172,9 +174,12 @@ def test_damaged_context_streams_are_refused(codec, image):
     one = bitstream.pack(header, [streams[0] + streams[1]])
     with pytest.raises(BitstreamError, match="coded in 2 streams"):
         codec.decompress(one)
-    swapped = bitstream.pack(header, streams[::-1])
-    with pytest.raises(BitstreamError):
-        codec.decompress(swapped)
+    # the two streams are the latent's row halves (of equal height here): swapped, they are a valid file of the
+    # latent with its halves swapped, and decode as that
+    symbols = _decoded_symbols(codec, data)
+    half = symbols.shape[1] // 2
+    assert np.array_equal(_decoded_symbols(codec, bitstream.pack(header, streams[::-1])),
+                          np.concatenate([symbols[:, half:], symbols[:, :half]], axis=1))
     junk = bitstream.pack(header, [bytes(rng.integers(0, 256, 64, dtype=np.uint8)), b"\xff" * 9])
     with pytest.raises(BitstreamError):
         codec.decompress(junk)
@@ -195,7 +200,7 @@ def test_tables_of_another_model_or_damaged_tables_are_refused(codec, tmp_path, 
         load_tables(broken)
 
 
-def test_context_fit_is_deterministic_and_its_tables_code(tmp_path):
+def test_context_fit_is_deterministic_at_any_thread_count_and_its_tables_code(tmp_path):
     from pacp_training.context_fit import fit_context_tables
 
     model, _ = load_model(DEFAULT_CHECKPOINT)
@@ -203,8 +208,9 @@ def test_context_fit_is_deterministic_and_its_tables_code(tmp_path):
     images = [to_tensor(load_image(SAMPLES / f"dashcam_{k:03d}.png")[:64, :96].copy()) for k in (0, 60, 120)]
     with torch_threads(1):
         a = fit_context_tables(model, model_id(model), images, bands=2, bins=4)
+    with torch_threads(2):
         b = fit_context_tables(model, model_id(model), images, bands=2, bins=4)
-    assert a.coding_id == b.coding_id
+    assert a.coding_id == b.coding_id  # the same tables at any thread count
     save_tables(a, tmp_path / "t.safetensors")
     loaded = load_tables(tmp_path / "t.safetensors")
     assert loaded.coding_id == a.coding_id and loaded.bands == 2
@@ -220,9 +226,9 @@ def test_a_coder_keeps_a_bounded_number_of_stream_plans():
     from pacp_codec.context import KEPT_PLANS, ContextStreamCoder
 
     coder = ContextStreamCoder(load_tables(context_path(DEFAULT_CHECKPOINT)))
-    first = coder.plan((0, 0, 2, 2))
-    assert coder.plan((0, 0, 2, 2)) is first  # kept while used
+    first = coder.plan((0, 2, 2))
+    assert coder.plan((0, 2, 2)) is first  # kept while used
     for h in range(3, 3 + 2 * KEPT_PLANS):
-        coder.plan((0, 0, h, 2))
-    assert len(coder._plans) == KEPT_PLANS and (0, 0, 2, 2) not in coder._plans
-    assert len(coder.plan((0, 0, 2, 2))) == len(first)  # rebuilt the same
+        coder.plan((0, h, 2))
+    assert len(coder._plans) == KEPT_PLANS and (0, 2, 2) not in coder._plans
+    assert len(coder.plan((0, 2, 2))) == len(first)  # rebuilt the same

@@ -1,15 +1,16 @@
 """Adapts a model's causal-context tables (:mod:`pacp_codec.context`) to one camera's frames, for ``pacp finetune``.
 
-The structure of the base's tables stays: λ bands, channel orders, streams,
+The structure of the base's tables stays: λ bands, channel orders,
 reference channels, integer weights and thresholds, and where each CDF lies
 (``cdf_start``, ``cdf_length``, ``cdf_offset``). Only the CDFs' values are
 refitted, on the adapted model's symbols of the adaptation frames:
 
 * each frame's symbols are taken at every band's centre λ (the geometric mean
   of the band's edges, the model's λ range closing the first and the last),
-  and binned by the tables themselves (:meth:`~pacp_codec.context.BandTables.all_bins`,
-  the encoder's view), so each symbol is counted in the CDF that will code it
-  (symbols outside a CDF's range count as its escape); CDFs shared by several
+  and binned and predicted by the tables themselves, block by block
+  (:func:`~pacp_codec.context.block_context`, the encoder's view), so each
+  residual is counted in the CDF that will code it (residuals outside a
+  CDF's range count as its escape); CDFs shared by several
   (band, channel, kind, bin) pool their counts;
 * a CDF's new pmf is ``(counts + prior · base_pmf) / (n + prior)``: the base's
   pmf weighs as ``prior`` symbols, so that a few frames do not overfit;
@@ -31,7 +32,7 @@ import math
 import numpy as np
 import torch
 
-from pacp_codec.context import ContextTables, anchor_masks
+from pacp_codec.context import ContextTables, anchor_masks, block_context, row_blocks
 from pacp_codec.image import pad_to_multiple, to_tensor
 from pacp_codec.models import STRIDE
 
@@ -52,10 +53,10 @@ def band_centres(tables: ContextTables, lmbda_range: tuple[float, float]) -> lis
 
 
 def cdf_counts(tables: ContextTables, model, frames: list[np.ndarray]) -> np.ndarray:
-    """Per entry of ``tables.cdf``, how many of ``model``'s symbols of ``frames`` ((H, W, 3) uint8) it codes.
+    """Per entry of ``tables.cdf``, how many of ``model``'s coded residuals of ``frames`` ((H, W, 3) uint8) it codes.
 
-    A CDF at ``s`` of length ``L`` codes ``L - 2`` symbols and an escape:
-    the count of its symbol ``i`` is at ``s + i``, of its escape at ``s + L - 2``.
+    A CDF at ``s`` of length ``L`` codes ``L - 2`` values and an escape:
+    the count of its value ``i`` is at ``s + i``, of its escape at ``s + L - 2``.
     """
     images = [pad_to_multiple(to_tensor(f), STRIDE)[0] for f in frames]
     counts = np.zeros(tables.cdf.size, dtype=np.int64)
@@ -64,14 +65,16 @@ def cdf_counts(tables: ContextTables, model, frames: list[np.ndarray]) -> np.nda
         coder = tables.band_coder(band)
         start, length, offset = (a[band] for a in (tables.cdf_start, tables.cdf_length, tables.cdf_offset))
         for symbols in latent_symbols(model, images, centre):
-            kind = np.zeros(symbols.shape[1] * symbols.shape[2], dtype=np.int64)
-            kind[anchor_masks(symbols.shape[1:])[1]] = 1
-            bins = coder.all_bins(symbols)
-            key = (channels, kind[None, :], bins)
-            v = symbols.reshape(tables.channels, -1).astype(np.int64) - offset[key]
-            escape = length[key].astype(np.int64) - 2
-            index = start[key] + np.where((v >= 0) & (v < escape), v, escape)
-            counts += np.bincount(index.ravel(), minlength=counts.size)
+            for a, b in row_blocks(symbols.shape[1]):
+                block = symbols[:, a:b]
+                kind = np.zeros(block.shape[1] * block.shape[2], dtype=np.int64)
+                kind[anchor_masks(block.shape[1:])[1]] = 1
+                bins, residuals = block_context(coder, block)
+                key = (channels, kind[None, :], bins)
+                v = residuals - offset[key]
+                escape = length[key].astype(np.int64) - 2
+                index = start[key] + np.where((v >= 0) & (v < escape), v, escape)
+                counts += np.bincount(index.ravel(), minlength=counts.size)
     return counts
 
 

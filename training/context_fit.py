@@ -2,21 +2,23 @@
 
 Used by ``pacp context-fit``. The model's λ range is cut into ``bands``
 log-uniform bands; for each, the latents of every image are taken at the
-band's geometric centre and
+band's geometric centre, cut into the coder's row blocks, and
 
-* the channels are ordered by their mean magnitude (largest first) and dealt
-  to the streams in turn;
-* each channel's two reference channels are the earlier channels of its
-  stream whose 3x3 magnitude sums correlate best with its magnitude;
-* per channel and anchor kind, a least-squares fit of ``|ŷ|`` on the context's
-  features gives the weights (rounded to integers, 2^10 per unit), and the
-  quantiles of the integer context value the ``bins`` bin edges;
-* per bin, the symbols' counts, smoothed towards the channel's marginal with
+* the channels are ordered by their mean magnitude (largest first);
+* each channel's reference channels are the earlier channels whose 3x3
+  magnitude sums correlate best with its magnitude;
+* per channel and anchor kind, a least-squares fit of ``ŷ`` on the mean
+  features gives the mean weights (rounded to integers, 2^MEAN_SHIFT per
+  unit), then one of ``|ŷ - μ|`` on the scale features the scale weights
+  (2^10 per unit), and the quantiles of the integer context value the
+  ``bins`` bin edges;
+* per bin, the residuals' counts, smoothed towards the channel's marginal with
   ``prior`` pseudo-counts, give a pmf, quantised to a 16-bit CDF with
-  CompressAI's ``pmf_to_quantized_cdf`` (symbols outside the channel's
+  CompressAI's ``pmf_to_quantized_cdf`` (residuals outside the channel's
   training range are escape-coded).
 
-Deterministic: the same model and images give the same tables.
+Deterministic: the same model and images give the same tables (tested at
+one and two PyTorch threads).
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ import numpy as np
 import torch
 
 from pacp_codec.context import (
-    CLIP, FEATURES, KINDS, MAX_BIAS, MAX_WEIGHT, REFERENCES, ContextTables, anchor_masks, box3, float32_bits, four_sum, magnitudes,
+    CLIP, ENERGY_CLIP, FEATURES, KINDS, MAX_BIAS, MAX_WEIGHT, MEAN_FEATURES, MEAN_SHIFT, REFERENCES, ContextTables, LatentFeatures,
+    anchor_masks, box3, float32_bits, magnitudes, predicted_mean, row_blocks, scale_value,
 )
 
 #: fixed-point scale of the context weights
@@ -57,17 +60,22 @@ def latent_symbols(model, images: list[torch.Tensor], lmbda: float) -> np.ndarra
     return np.stack(out)
 
 
-def choose_order(symbols: np.ndarray, streams: int) -> tuple[np.ndarray, np.ndarray]:
-    """Coding order (largest mean magnitude first, ties by index) and each channel's stream (dealt in turn)."""
+def coded_blocks(symbols: np.ndarray) -> np.ndarray:
+    """Latents (N, C, H, W) cut into the coder's row blocks (:func:`~pacp_codec.context.row_blocks`), stacked
+    (N·blocks, C, h, W); blocks of unequal height are cut to the smaller one's."""
+    blocks = row_blocks(symbols.shape[2])
+    height = min(end - start for start, end in blocks)
+    return np.concatenate([symbols[:, :, start : start + height] for start, _ in blocks])
+
+
+def choose_order(symbols: np.ndarray) -> np.ndarray:
+    """Coding order: largest mean magnitude first, ties by index."""
     mean = np.abs(symbols).mean(axis=(0, 2, 3))
-    order = np.argsort(-mean, kind="stable")
-    stream = np.empty(symbols.shape[1], dtype=np.int32)
-    stream[order] = np.arange(symbols.shape[1]) % streams
-    return order.astype(np.int32), stream
+    return np.argsort(-mean, kind="stable").astype(np.int32)
 
 
-def choose_refs(mags: np.ndarray, boxes: np.ndarray, order: np.ndarray, stream: np.ndarray) -> np.ndarray:
-    """Per channel, the REFERENCES earlier same-stream channels whose 3x3 sums best correlate with its magnitude."""
+def choose_refs(mags: np.ndarray, boxes: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Per channel, the REFERENCES earlier channels whose 3x3 sums best correlate with its magnitude."""
     c = mags.shape[1]
 
     def standardised(a: np.ndarray) -> np.ndarray:
@@ -78,32 +86,33 @@ def choose_refs(mags: np.ndarray, boxes: np.ndarray, order: np.ndarray, stream: 
     corr = standardised(mags) @ standardised(boxes).T  # corr[c, r]
     refs = np.full((c, REFERENCES), -1, dtype=np.int32)
     for rank, ch in enumerate(order):
-        earlier = [r for r in order[:rank] if stream[r] == stream[ch] and corr[ch, r] > 0]
+        earlier = [r for r in order[:rank] if corr[ch, r] > 0]
         best = sorted(earlier, key=lambda r: (-corr[ch, r], r))[:REFERENCES]
         refs[ch, : len(best)] = best
     return refs
 
 
-def _features(boxes: np.ndarray, own: np.ndarray, refs: np.ndarray, kind: int, positions: np.ndarray) -> np.ndarray:
-    """The context features (n, 3) int64 of one channel's symbols of ``kind`` at ``positions`` of every image."""
-    n = boxes.shape[0]
-    cols = [boxes[:, r].reshape(n, -1)[:, positions].ravel() if r >= 0 else np.zeros(n * positions.size, np.int64)
-            for r in refs]
-    cols.append(own.reshape(n, -1)[:, positions].ravel() if kind == 1 else np.zeros(n * positions.size, np.int64))
-    return np.stack(cols, axis=1)
-
-
-def fit_context(features: np.ndarray, target: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Integer weights (FEATURES,), bin edges (bins-1,) and each sample's bin, from a least-squares fit of ``target``."""
-    used = features.any(axis=0)
-    x = np.concatenate([features[:, used].astype(np.float64), np.ones((len(features), 1))], axis=1)
+def _least_squares(features: np.ndarray, target: np.ndarray, scale: int) -> np.ndarray:
+    """Integer weights (features + 1,) of a least-squares fit of ``target`` on ``features`` (F, n) and a bias,
+    ``scale`` per unit; the weights of features that never vary are 0."""
+    used = features.std(axis=1) > 0
+    x = np.concatenate([features[used].T.astype(np.float64), np.ones((features.shape[1], 1))], axis=1)
     w = np.linalg.lstsq(x, target.astype(np.float64), rcond=None)[0]
-    weights = np.zeros(FEATURES, dtype=np.int64)
-    weights[np.flatnonzero(used)] = np.clip(np.round(w[:-1] * WEIGHT_SCALE), -MAX_WEIGHT, MAX_WEIGHT)
-    weights[-1] = np.clip(round(w[-1] * WEIGHT_SCALE), -MAX_BIAS, MAX_BIAS)
-    v = features.astype(np.int64) @ weights[:-1] + weights[-1]
+    weights = np.zeros(features.shape[0] + 1, dtype=np.int64)
+    weights[:-1][used] = np.clip(np.round(w[:-1] * scale), -MAX_WEIGHT, MAX_WEIGHT)
+    weights[-1] = np.clip(round(w[-1] * scale), -MAX_BIAS, MAX_BIAS)
+    return weights
+
+
+def fit_context(scale: np.ndarray, mean: np.ndarray, values: np.ndarray, bins: int) -> tuple:
+    """Integer scale weights (FEATURES,), mean weights (MEAN_FEATURES,), bin edges (bins-1,), and each symbol's
+    bin and residual ``ŷ - μ``, from the stage's features (:func:`~pacp_codec.context.stage_features`) and symbols."""
+    mean_weights = _least_squares(mean, values, 1 << MEAN_SHIFT)
+    residuals = values.astype(np.int64) - predicted_mean(mean_weights, mean)
+    weights = _least_squares(scale, np.abs(residuals), WEIGHT_SCALE)
+    v = scale_value(weights, scale)
     edges = np.floor(np.quantile(v, np.arange(1, bins) / bins, method="lower")).astype(np.int64)
-    return weights, edges, np.searchsorted(edges, v, side="right")
+    return weights, mean_weights, edges, np.searchsorted(edges, v, side="right"), residuals
 
 
 def quantised_cdfs(symbols: np.ndarray, bin_of: np.ndarray, bins: int, prior: float) -> tuple[list[list[int]], int]:
@@ -129,27 +138,31 @@ def quantised_cdfs(symbols: np.ndarray, bin_of: np.ndarray, bins: int, prior: fl
     return cdfs, lo
 
 
-def fit_band(symbols: np.ndarray, streams: int, bins: int, prior: float) -> dict:
+def fit_band(symbols: np.ndarray, bins: int, prior: float) -> dict:
     """The tables of one band from the training symbols (N, C, H, W) at its centre λ."""
-    n, c, h, w = symbols.shape
-    order, stream = choose_order(symbols, streams)
-    mags = magnitudes(symbols)
-    boxes, own = box3(mags), four_sum(mags)
-    refs = choose_refs(mags, boxes, order, stream)
+    blocks = coded_blocks(symbols)
+    n, c, h, w = blocks.shape
+    order = choose_order(blocks)
+    mags = magnitudes(blocks)
+    refs = choose_refs(mags, box3(mags), order)
+    features = LatentFeatures.of(blocks, order)
+    del mags
     weights = np.zeros((c, KINDS, FEATURES), dtype=np.int64)
+    mean_weights = np.zeros((c, KINDS, MEAN_FEATURES), dtype=np.int64)
     thresholds = np.zeros((c, KINDS, bins - 1), dtype=np.int64)
     cdfs, offsets = [], np.zeros((c, KINDS, bins), dtype=np.int32)
+    tiled = [(np.arange(n)[:, None] * (h * w) + p[None]).ravel() for p in anchor_masks((h, w))]
     for ch in range(c):
         per_kind = []
-        for kind, positions in enumerate(anchor_masks((h, w))):
-            feats = _features(boxes, own[:, ch], refs[ch], kind, positions)
-            values = symbols[:, ch].reshape(n, -1)[:, positions].ravel()
-            weights[ch, kind], thresholds[ch, kind], bin_of = fit_context(feats, np.abs(values), bins)
-            kind_cdfs, offsets[ch, kind] = quantised_cdfs(values, bin_of, bins, prior)
+        for kind, positions in enumerate(tiled):
+            values = blocks[:, ch].reshape(-1)[positions]
+            (weights[ch, kind], mean_weights[ch, kind], thresholds[ch, kind], bin_of,
+             residuals) = fit_context(*features.stage(ch, refs[ch], kind, positions), values, bins)
+            kind_cdfs, offsets[ch, kind] = quantised_cdfs(residuals, bin_of, bins, prior)
             per_kind.append(kind_cdfs)
         cdfs.append(per_kind)
-    return {"order": order, "stream": stream, "refs": refs, "weights": weights, "thresholds": thresholds,
-            "cdfs": cdfs, "cdf_offset": offsets}
+    return {"order": order, "refs": refs, "weights": weights, "mean_weights": mean_weights,
+            "thresholds": thresholds, "cdfs": cdfs, "cdf_offset": offsets}
 
 
 def pack_tables(bands: list[dict], edges: list[float], model_id: bytes, info: dict) -> ContextTables:
@@ -168,8 +181,8 @@ def pack_tables(bands: list[dict], edges: list[float], model_id: bytes, info: di
             starts[(b, *index)], lengths[(b, *index)] = where[cdf], len(cdf)
     tables = ContextTables(
         band_edges=np.array([float32_bits(e) for e in edges], dtype=np.int64),
-        order=np.stack([b["order"] for b in bands]), stream=np.stack([b["stream"] for b in bands]),
-        refs=np.stack([b["refs"] for b in bands]), weights=np.stack([b["weights"] for b in bands]),
+        order=np.stack([b["order"] for b in bands]), refs=np.stack([b["refs"] for b in bands]),
+        weights=np.stack([b["weights"] for b in bands]), mean_weights=np.stack([b["mean_weights"] for b in bands]),
         thresholds=np.stack([b["thresholds"] for b in bands]),
         cdf=np.array([v for cdf in flat for v in cdf], dtype=np.int32), cdf_start=starts, cdf_length=lengths,
         cdf_offset=np.stack([b["cdf_offset"] for b in bands]), model_id=model_id, info=info,
@@ -179,19 +192,19 @@ def pack_tables(bands: list[dict], edges: list[float], model_id: bytes, info: di
 
 
 def fit_context_tables(model, model_id: bytes, images: list[torch.Tensor], bands: int = 16, bins: int = 16,
-                       streams: int = 2, prior: float = 8.0, info: dict | None = None,
+                       prior: float = 8.0, info: dict | None = None,
                        progress: Callable[[int], None] | None = None) -> ContextTables:
     """Context tables of ``model`` fitted to ``images`` (equally sized (1, 3, H, W) tensors in [0, 1])."""
-    if not 1 <= streams <= 16 or model.config.M < 2 * streams:
-        raise ValueError(f"streams must be 1 to 16 with at least 2 channels each, got {streams}")
+    if model.config.M < 2:
+        raise ValueError(f"the context model needs 2 latent channels or more, the model has {model.config.M}")
     if bands < 1 or bins < 2 or prior <= 0:
         raise ValueError(f"need bands ≥ 1, bins ≥ 2 and prior > 0, got {bands}, {bins}, {prior}")
     edges, centres = band_edges(model.lmbda_range, bands)
     fitted = []
     for centre in centres:
-        fitted.append(fit_band(latent_symbols(model, images, centre), streams, bins, prior))
+        fitted.append(fit_band(latent_symbols(model, images, centre), bins, prior))
         if progress:
             progress(1)
-    settings = {"bands": bands, "bins": bins, "streams": streams, "prior": prior, "clip": CLIP,
-                "band_centres": centres}
+    settings = {"bands": bands, "bins": bins, "prior": prior, "clip": CLIP, "references": REFERENCES,
+                "energy_clip": ENERGY_CLIP, "band_centres": centres}
     return pack_tables(fitted, edges, model_id, {**(info or {}), "settings": settings})

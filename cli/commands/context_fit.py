@@ -5,7 +5,9 @@ Writes ``NAME_context.safetensors`` beside the model file ``NAME.safetensors``
 and writes version-3 files with it (:mod:`pacp_codec.context`). The images
 are cropped to one size, the largest that fits all of them in multiples of
 the network's stride. Deterministic: the same model and images give the
-same tables.
+same tables, at any thread count (on another CPU the float analysis may round
+a few symbols otherwise, and so move a few table entries; what a decoder reads
+from given tables never depends on the machine).
 """
 
 from __future__ import annotations
@@ -20,10 +22,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limit", type=int, default=0, help="use only the first N images (in name order)")
     p.add_argument("--bands", type=int, default=16, help="λ bands, log-uniform over the model's range (default %(default)d)")
     p.add_argument("--bins", type=int, default=16, help="context bins per channel and anchor kind (default %(default)d)")
-    p.add_argument("--streams", type=int, default=2, help="independent streams, decoded in parallel (default %(default)d)")
     p.add_argument("--prior", type=float, default=8.0,
                    help="pseudo-counts pulling each bin's pmf towards the channel's (default %(default)g)")
-    p.add_argument("--threads", type=int, default=1, metavar="N", help="CPU threads for PyTorch (default %(default)d)")
+    p.add_argument("--threads", type=int, default=2, metavar="N",
+                   help="CPU threads for PyTorch (default %(default)d; the tables do not depend on it)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,14 +59,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         with torch_threads(args.threads), tqdm(total=args.bands, desc="context-fit", unit="band") as bar:
             tables = fit_context_tables(
-                model, model_id(model), crops, bands=args.bands, bins=args.bins, streams=args.streams,
+                model, model_id(model), crops, bands=args.bands, bins=args.bins,
                 prior=args.prior, progress=bar.update,
                 info={"data": recorded_path(args.data), "images": len(crops), "crop": [h, w],
                       "checkpoint": recorded_path(checkpoint), "limit": args.limit or None})
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     save_tables(tables, out)
-    print(f"{out}: {tables.bands} λ bands, {tables.channels} channels in {tables.streams} streams, "
+    print(f"{out}: {tables.bands} λ bands, {tables.channels} channels, "
           f"{tables.cdf.size:,} CDF entries, model {tables.model_id.hex()}, coding id {tables.coding_id.hex()}, "
           f"{len(crops)} images {w}x{h}, {time.perf_counter() - start:.0f} s")
     return 0

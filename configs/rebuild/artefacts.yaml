@@ -5,7 +5,7 @@
 # model's id is declared here, and tests/test_optimizer_codec.py that the tables carry the shipped id.
 tables:
   - out: pacp_codec/pretrained/mae_default_context.safetensors
-    command: [pacp, context-fit, --data, ../shared/data/cid22/train, --threads, "2"]
+    command: [pacp, context-fit, --data, ../shared/data/cid22/train]
   - out: pacp_codec/pretrained/mae_default_lut.json
     command: [pacp, lut, --data, ../shared/data/cid22/val, --out, pacp_codec/pretrained/mae_default_lut.json,
               --precision, fp32, --threads, "2"]
