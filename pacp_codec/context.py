@@ -48,6 +48,7 @@ from . import compressai_import  # noqa: F401,I001  (first: `compressai.ans` wit
 
 import hashlib
 import os
+from concurrent.futures import ThreadPoolExecutor
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -160,38 +161,45 @@ class LatentFeatures:
 
         return cls(rows(box3(a)), rows(a), rows(s), rows(energy), rows(four_sum(a)), rows(four_sum(s)))
 
-    def stage(self, channel: int, refs: np.ndarray, kind: int, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The scale (FEATURES-1, P) and mean (MEAN_FEATURES-1, P) features of ``channel``'s symbols of ``kind`` at
-        (flat) ``positions``; ``refs`` its references (-1: none)."""
+    def stage(self, channel: int, refs: np.ndarray, kind: int, positions: np.ndarray) -> np.ndarray:
+        """The features (:func:`stage_features`) of ``channel``'s symbols of ``kind`` at (flat) ``positions``;
+        ``refs`` its references (-1: none)."""
         r = np.where(refs >= 0, refs, self.box.shape[0] - 1)
         own = channel if kind == 1 else self.box.shape[0] - 1
-        return stage_features(self.box[r][:, positions], self.value[r][:, positions], self.signed[r][:, positions],
-                              self.energy[channel, positions], self.own[own, positions],
+        rows = np.stack([self.box[r][:, positions], self.value[r][:, positions], self.signed[r][:, positions]], axis=1)
+        return stage_features(rows, self.energy[channel, positions], self.own[own, positions],
                               self.own_signed[own, positions])
 
 
-def stage_features(box, value, signed, energy, own, own_signed) -> tuple[np.ndarray, np.ndarray]:
-    """The scale and mean feature matrices of one stage from its parts (the references' rows, then the rest)."""
-    return (np.concatenate([box, value, energy[None], own[None]]).astype(np.int64),
-            np.concatenate([signed, own_signed[None]]).astype(np.int64))
+#: Rows of a stage's features (:func:`stage_features`) that the scale weights and the mean weights take, in the
+#: order of their stored weights (the bias last, not a row).
+SCALE_ROWS = np.array([3 * r for r in range(REFERENCES)] + [3 * r + 1 for r in range(REFERENCES)]
+                      + [3 * REFERENCES, 3 * REFERENCES + 1])
+MEAN_ROWS = np.array([3 * r + 2 for r in range(REFERENCES)] + [3 * REFERENCES + 2])
 
 
-def scale_value(weights: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """``v = w·scale + w0`` (int64, clipped to int32) of a stage's scale features (FEATURES-1, P)."""
-    return np.clip(weights[:-1].astype(np.int64) @ scale + int(weights[-1]), -(2**31), 2**31 - 1)
+def stage_features(rows: np.ndarray, energy: np.ndarray, own: np.ndarray, own_signed: np.ndarray) -> np.ndarray:
+    """The features (3·REFERENCES + 3, P) int64 of one stage's P symbols: per reference (``rows``, (REFERENCES, 3, P))
+    its 3x3 magnitude sum, magnitude and clipped value; then the energy and the anchors' magnitude and value sums."""
+    return np.concatenate([rows.reshape(-1, rows.shape[-1]), energy[None], own[None], own_signed[None]]).astype(np.int64)
 
 
-def predicted_mean(mean_weights: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """``μ = (m·mean + m0 + 2^(MEAN_SHIFT-1)) >> MEAN_SHIFT`` (int64) of a stage's mean features (MEAN_FEATURES-1, P)."""
-    total = mean_weights[:-1].astype(np.int64) @ mean + (int(mean_weights[-1]) + (1 << (MEAN_SHIFT - 1)))
-    return total >> MEAN_SHIFT
+def stage_matrix(weights: np.ndarray, mean_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One (channel, kind)'s stored scale and mean weights as a matrix (2, 3·REFERENCES + 3) over its features and
+    a bias (2,), int64: row 0 gives the scale value, row 1 the mean's numerator."""
+    matrix = np.zeros((2, 3 * REFERENCES + 3), dtype=np.int64)
+    matrix[0, SCALE_ROWS], matrix[1, MEAN_ROWS] = weights[:-1], mean_weights[:-1]
+    return matrix, np.array([weights[-1], mean_weights[-1] + (1 << (MEAN_SHIFT - 1))], dtype=np.int64)
 
 
-def stage_context(weights: np.ndarray, mean_weights: np.ndarray, thresholds: np.ndarray,
-                  scale: np.ndarray, mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The bins (``v`` among the thresholds) and the predictions μ of one stage's symbols from its features
-    (:func:`stage_features`) and its integer tables."""
-    return np.searchsorted(thresholds, scale_value(weights, scale), side="right"), predicted_mean(mean_weights, mean)
+def stage_context(matrix: np.ndarray, bias: np.ndarray, thresholds: np.ndarray,
+                  features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bins and the predictions μ (int64) of one stage's symbols from their features (:func:`stage_features`)
+    and the (channel, kind)'s integer tables (:func:`stage_matrix`): ``v = w·scale + w0``, clipped to int32, among
+    the thresholds, and ``μ = (m·mean + m0 + 2^(MEAN_SHIFT-1)) >> MEAN_SHIFT``."""
+    total = matrix @ features + bias[:, None]
+    return (np.searchsorted(thresholds, np.clip(total[0], -(2**31), 2**31 - 1), side="right"),
+            total[1] >> MEAN_SHIFT)
 
 
 def _stored_cdfs(stored: np.ndarray, start: np.ndarray, length: np.ndarray) -> np.ndarray:
@@ -342,6 +350,8 @@ class BandTables:
         self.mean_weights = tables.mean_weights[band].astype(np.int64)
         self.thresholds = tables.thresholds[band].astype(np.int64)
         self.bins = self.thresholds.shape[-1] + 1
+        self.matrices = [[stage_matrix(self.weights[c, k], self.mean_weights[c, k]) for k in range(KINDS)]
+                         for c in range(self.channels)]
         self.starts, self.lengths = tables.cdf_start[band], tables.cdf_length[band]
         self.offsets = tables.cdf_offset[band]
         self._cdf = tables.cdf
@@ -351,24 +361,33 @@ class BandTables:
         cdfs = [self._cdf[self.starts[k] : self.starts[k] + self.lengths[k]].tolist() for k in keys]
         return cdfs, [int(self.lengths[k]) for k in keys], [int(self.offsets[k]) for k in keys]
 
-    def context(self, channel: int, kind: int, scale: np.ndarray, mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def context(self, channel: int, kind: int, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bins and predictions of ``channel``'s symbols of ``kind`` from their features (:func:`stage_context`)."""
-        return stage_context(self.weights[channel, kind], self.mean_weights[channel, kind],
-                             self.thresholds[channel, kind], scale, mean)
+        return stage_context(*self.matrices[channel][kind], self.thresholds[channel, kind], features)
 
 
 def block_context(band: BandTables, symbols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Bins (C, H·W) and residuals ``ŷ - μ`` (C, H·W) int64 of a fully known block (C, H, W): the encoder's view
-    of what :meth:`StreamPlan.decode` computes stage by stage."""
+    """Bins (C, H·W) and residuals ``ŷ - μ`` (C, H·W) int64 of a fully known block (C, H, W): the encoder's view,
+    every channel at once, of what :meth:`StreamPlan.decode` computes stage by stage (:func:`stage_context`)."""
     c, h, w = symbols.shape
     features = LatentFeatures.of(symbols[None], band.order)
+    refs = np.where(band.refs >= 0, band.refs, c)
     bins = np.zeros((c, h * w), dtype=np.int64)
     residuals = symbols.reshape(c, -1).astype(np.int64)
+    shift = (np.arange(c, dtype=np.int64) << 32)[:, None]  # row r's values and edges moved by r·2^32: one searchsorted
     for kind, positions in enumerate(anchor_masks((h, w))):
-        for ch in range(c):
-            k, mu = band.context(ch, kind, *features.stage(ch, band.refs[ch], kind, positions))
-            bins[ch, positions] = k
-            residuals[ch, positions] -= mu
+        at = {name: getattr(features, name)[:, positions] for name in ("box", "value", "signed", "energy")}
+        own, own_signed = (features.own[:c, positions], features.own_signed[:c, positions]) if kind else (0, 0)
+        wk, mk = band.weights[:, kind], band.mean_weights[:, kind]
+        v = (np.einsum("crp,cr->cp", at["box"][refs], wk[:, :REFERENCES])
+             + np.einsum("crp,cr->cp", at["value"][refs], wk[:, REFERENCES : 2 * REFERENCES])
+             + wk[:, -3, None] * at["energy"][:c] + wk[:, -2, None] * own + wk[:, -1, None])
+        mu = (np.einsum("crp,cr->cp", at["signed"][refs], mk[:, :REFERENCES]) + mk[:, -2, None] * own_signed
+              + (mk[:, -1, None] + (1 << (MEAN_SHIFT - 1)))) >> MEAN_SHIFT
+        edges = band.thresholds[:, kind] + shift
+        found = np.searchsorted(edges.ravel(), (np.clip(v, -(2**31), 2**31 - 1) + shift).ravel(), side="right")
+        bins[:, positions] = found.reshape(c, -1) - np.arange(c)[:, None] * edges.shape[1]
+        residuals[:, positions] -= mu
     return bins, residuals
 
 
@@ -401,6 +420,10 @@ class StreamPlan:
         #: per (channel, kind): the CDFs, lengths and offsets of its bins, for one decode_stream call
         self.stages = {(c, k): tuple([t[i] for i in self.uid[c, k]] for t in self.tables)
                        for c in range(band.channels) for k in range(KINDS)}
+        #: per channel, the rows of its references in a decode's feature arrays (row C: none)
+        self.ref_rows = np.where(band.refs >= 0, band.refs, band.channels)
+        referenced = set(band.refs.ravel().tolist())
+        self.referenced = [c in referenced for c in range(band.channels)]
         padded = np.arange((h + 2) * (w + 2)).reshape(h + 2, w + 2)[1:-1, 1:-1].ravel()
         self.padded_positions = [padded[p] for p in self.positions]
         others = self.padded_positions[1]
@@ -417,47 +440,49 @@ class StreamPlan:
         """The stream's bytes, from the block's ``symbols`` (C, H, W)."""
         bins, residuals = block_context(self.band, symbols)
         indexes = self.uid.reshape(-1)[self.base + bins.reshape(-1)[self.perm]]
-        return encoder.encode_with_indexes(residuals.reshape(-1)[self.perm].tolist(), indexes.tolist(), *self.tables)
+        return self.encode_residuals(encoder, residuals.reshape(-1)[self.perm], indexes)
 
-    def decode(self, decoder) -> np.ndarray:
+    def encode_residuals(self, encoder, residuals: np.ndarray, indexes: np.ndarray) -> bytes:
+        """The stream's bytes from its residuals and their CDF indexes (coding order)."""
+        return encoder.encode_with_indexes(residuals.tolist(), indexes.tolist(), *self.tables)
+
+    def decode(self, decoder) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Decodes the stream from ``decoder`` (its bytes set) stage by stage (per channel, anchors, then the
-        others) into the symbols (coding order)."""
+        others): the symbols, and the residuals and CDF indexes they were decoded with (coding order)."""
         state = _DecodeState(self)
+        residuals, indexes = [], []
         for c in self.band.order:
             for kind in range(KINDS):
-                bins, mu = self.band.context(c, kind, *state.stage(c, kind))
-                residuals = decoder.decode_stream(bins.tolist(), *self.stages[(int(c), kind)])
-                state.add(c, kind, np.asarray(residuals, dtype=np.int64) + mu)
+                bins, mu = self.band.context(c, kind, state.stage(c, kind))
+                stage = np.asarray(decoder.decode_stream(bins.tolist(), *self.stages[(int(c), kind)]), dtype=np.int64)
+                residuals.append(stage)
+                indexes.append(self.uid[c, kind, bins])
+                state.add(kind, stage + mu)
             state.close(c)
-        return np.concatenate(state.decoded)
+        return np.concatenate(state.decoded), np.concatenate(residuals), np.concatenate(indexes)
 
 
 class _DecodeState:
-    """What :meth:`StreamPlan.decode` knows of its block so far, per anchor kind at that kind's positions: each
-    decoded channel's features (row C zero), the energy, and the current channel's padded magnitudes and values."""
+    """What :meth:`StreamPlan.decode` knows of its block so far: per anchor kind, each decoded channel's 3x3
+    magnitude sums, magnitudes and clipped values at that kind's positions (C + 1, 3, P) (row C zero); the energy;
+    and the current channel's padded magnitudes and clipped values."""
 
     def __init__(self, plan: StreamPlan) -> None:
         c = plan.band.channels
         h, w = plan.size
         self.plan = plan
-        self.rows = [{name: np.zeros((c + 1, p.size), dtype=np.int64) for name in ("box", "value", "signed")}
-                     for p in plan.positions]
-        self.energy = np.zeros(h * w, dtype=np.int64)
+        self.rows = [np.zeros((c + 1, 3, p.size), dtype=np.int64) for p in plan.positions]
+        self.energy = [np.zeros(p.size, dtype=np.int64) for p in plan.positions]
         self.padded = np.zeros((2, (h + 2) * (w + 2)), dtype=np.int64)  # magnitudes, clipped values; zero outside
+        self.none = np.zeros((2, plan.positions[0].size), dtype=np.int64)
         self.decoded: list[np.ndarray] = []
 
-    def stage(self, channel: int, kind: int) -> tuple[np.ndarray, np.ndarray]:
-        refs = self.plan.band.refs[channel]
-        r = np.where(refs >= 0, refs, self.plan.band.channels)
-        rows = self.rows[kind]
-        if kind == 1:
-            own, own_signed = self.padded[:, self.plan.neighbours].sum(1)
-        else:
-            own = own_signed = np.zeros(self.plan.positions[0].size, dtype=np.int64)
-        return stage_features(rows["box"][r], rows["value"][r], rows["signed"][r],
-                              self.energy[self.plan.positions[kind]], own, own_signed)
+    def stage(self, channel: int, kind: int) -> np.ndarray:
+        rows = self.rows[kind][self.plan.ref_rows[channel]]  # (REFERENCES, 3, P)
+        own = self.padded[:, self.plan.neighbours].sum(1) if kind == 1 else self.none
+        return stage_features(rows, self.energy[kind], own[0], own[1])
 
-    def add(self, channel: int, kind: int, values: np.ndarray) -> None:
+    def add(self, kind: int, values: np.ndarray) -> None:
         self.decoded.append(values)
         where = self.plan.padded_positions[kind]
         self.padded[0, where], self.padded[1, where] = magnitudes(values), clipped(values)
@@ -467,13 +492,16 @@ class _DecodeState:
         h, w = self.plan.size
         a = self.padded[0].reshape(h + 2, w + 2)
         inner = a[1:-1, 1:-1].reshape(-1)
-        box = box3(a[1:-1, 1:-1]).reshape(-1)
-        signed = self.padded[1].reshape(h + 2, w + 2)[1:-1, 1:-1].reshape(-1)
+        share = np.minimum(inner, ENERGY_CLIP)
+        if self.plan.referenced[channel]:
+            rows = a[:-2] + a[1:-1] + a[2:]  # the 3x3 sums, from the zero-padded magnitudes
+            box = (rows[:, :-2] + rows[:, 1:-1] + rows[:, 2:]).reshape(-1)
+            signed = self.padded[1].reshape(h + 2, w + 2)[1:-1, 1:-1].reshape(-1)
+            stacked = np.stack([box, inner, signed])
+            for kind, positions in enumerate(self.plan.positions):
+                self.rows[kind][channel] = stacked[:, positions]
         for kind, positions in enumerate(self.plan.positions):
-            rows = self.rows[kind]
-            rows["box"][channel], rows["value"][channel], rows["signed"][channel] = (
-                box[positions], inner[positions], signed[positions])
-        self.energy += np.minimum(inner, ENERGY_CLIP)
+            self.energy[kind] += share[positions]
         self.padded[:] = 0
 
 
@@ -505,6 +533,7 @@ class ContextStreamCoder:
         self._ans = ans
         self.tables = tables
         self._plans: dict = {}
+        self._last_decode: tuple | None = None
 
     def plan(self, key: tuple[int, int, int]) -> StreamPlan:
         """The plan of stream ``key`` = (band, height, width), built once and kept while it is among the
@@ -528,8 +557,13 @@ class ContextStreamCoder:
         return self.plan(key).encode(self._ans.RansEncoder(), symbols)
 
     def encode_with_indexes(self, values: list[int], key: tuple, *_unused) -> bytes:
-        """Encodes a stream's symbols (coding order)."""
+        """Encodes a stream's symbols (coding order). The re-encoding check of a decode (``values`` the very list
+        :meth:`decode_with_indexes` returned last) codes the residuals with the CDFs the decode used: what the encoder
+        computes from those symbols (tests/test_context.py compares the two paths' bytes)."""
         plan = self.plan(key)
+        last = self._last_decode
+        if last is not None and last[0] is values and last[1] == key:
+            return plan.encode_residuals(self._ans.RansEncoder(), last[2], last[3])
         symbols = np.zeros((plan.band.channels, *plan.size), dtype=np.int64)
         plan.place(np.asarray(values, dtype=np.int64), symbols)
         return self.encode_block(symbols, key)
@@ -538,11 +572,15 @@ class ContextStreamCoder:
         """Decodes a stream stage by stage (:meth:`StreamPlan.decode`)."""
         decoder = self._ans.RansDecoder()
         decoder.set_stream(string)
-        return self.plan(key).decode(decoder).tolist()
+        symbols, residuals, indexes = self.plan(key).decode(decoder)
+        values = symbols.tolist()
+        self._last_decode = (values, key, residuals, indexes)
+        return values
 
 
 class ContextCoder:
-    """Codes latents with :class:`ContextTables`; decodes in isolated child processes, one per row block.
+    """Codes latents with :class:`ContextTables`: the row blocks encoded in parallel threads, decoded in isolated
+    child processes, one per block.
 
     The symbols are ``round(y - median)`` of the factorized bottleneck
     (:meth:`~pacp_codec.entropy.ScaledEntropyBottleneck.symbols`): the same
@@ -563,9 +601,18 @@ class ContextCoder:
         """The streams of one latent's symbols (C, H, W) int32 at float32 ``lmbda``."""
         if not symbols_in_range(symbols):
             raise ValueOutOfRange(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
-        blocks = row_blocks(symbols.shape[1])
-        return [self._coder.encode_block(symbols[:, start:end], key)
-                for (start, end), key in zip(blocks, self.keys(lmbda, symbols.shape[-2:]))]
+        jobs = list(zip(row_blocks(symbols.shape[1]), self.keys(lmbda, symbols.shape[-2:])))
+
+        def encode(job) -> bytes:
+            (start, end), key = job
+            return self._coder.encode_block(symbols[:, start:end], key)
+
+        if len(jobs) == 1:
+            return [encode(jobs[0])]
+        # the blocks in threads of their own (numpy lets go of the GIL): independent, so the same bytes in any order;
+        # the threads end with the call (none is left to a later fork of the isolated decoder)
+        with ThreadPoolExecutor(len(jobs)) as pool:
+            return list(pool.map(encode, jobs))
 
     def decompress_then(self, strings: list[bytes], size: tuple[int, int], lmbda: float, then):
         """The symbols (C, H, W) int32 of one latent's streams, handed to ``then``; its result once every stream passed."""

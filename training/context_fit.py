@@ -31,7 +31,7 @@ import torch
 
 from pacp_codec.context import (
     CLIP, ENERGY_CLIP, FEATURES, KINDS, MAX_BIAS, MAX_WEIGHT, MEAN_FEATURES, MEAN_SHIFT, REFERENCES, ContextTables, LatentFeatures,
-    anchor_masks, box3, float32_bits, magnitudes, predicted_mean, row_blocks, scale_value,
+    MEAN_ROWS, SCALE_ROWS, anchor_masks, box3, float32_bits, magnitudes, row_blocks, stage_context, stage_matrix,
 )
 
 #: fixed-point scale of the context weights
@@ -104,13 +104,15 @@ def _least_squares(features: np.ndarray, target: np.ndarray, scale: int) -> np.n
     return weights
 
 
-def fit_context(scale: np.ndarray, mean: np.ndarray, values: np.ndarray, bins: int) -> tuple:
+def fit_context(features: np.ndarray, values: np.ndarray, bins: int) -> tuple:
     """Integer scale weights (FEATURES,), mean weights (MEAN_FEATURES,), bin edges (bins-1,), and each symbol's
     bin and residual ``ŷ - μ``, from the stage's features (:func:`~pacp_codec.context.stage_features`) and symbols."""
-    mean_weights = _least_squares(mean, values, 1 << MEAN_SHIFT)
-    residuals = values.astype(np.int64) - predicted_mean(mean_weights, mean)
-    weights = _least_squares(scale, np.abs(residuals), WEIGHT_SCALE)
-    v = scale_value(weights, scale)
+    mean_weights = _least_squares(features[MEAN_ROWS], values, 1 << MEAN_SHIFT)
+    no_scale = np.zeros(FEATURES, dtype=np.int64)
+    residuals = values.astype(np.int64) - stage_context(*stage_matrix(no_scale, mean_weights), no_scale[:0], features)[1]
+    weights = _least_squares(features[SCALE_ROWS], np.abs(residuals), WEIGHT_SCALE)
+    matrix, bias = stage_matrix(weights, mean_weights)
+    v = np.clip(matrix[0] @ features + bias[0], -(2**31), 2**31 - 1)
     edges = np.floor(np.quantile(v, np.arange(1, bins) / bins, method="lower")).astype(np.int64)
     return weights, mean_weights, edges, np.searchsorted(edges, v, side="right"), residuals
 
@@ -157,7 +159,7 @@ def fit_band(symbols: np.ndarray, bins: int, prior: float) -> dict:
         for kind, positions in enumerate(tiled):
             values = blocks[:, ch].reshape(-1)[positions]
             (weights[ch, kind], mean_weights[ch, kind], thresholds[ch, kind], bin_of,
-             residuals) = fit_context(*features.stage(ch, refs[ch], kind, positions), values, bins)
+             residuals) = fit_context(features.stage(ch, refs[ch], kind, positions), values, bins)
             kind_cdfs, offsets[ch, kind] = quantised_cdfs(residuals, bin_of, bins, prior)
             per_kind.append(kind_cdfs)
         cdfs.append(per_kind)
