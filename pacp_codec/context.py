@@ -181,7 +181,8 @@ MEAN_ROWS = np.array([3 * r + 2 for r in range(REFERENCES)] + [3 * REFERENCES + 
 def stage_features(rows: np.ndarray, energy: np.ndarray, own: np.ndarray, own_signed: np.ndarray) -> np.ndarray:
     """The features (3·REFERENCES + 3, P) int64 of one stage's P symbols: per reference (``rows``, (REFERENCES, 3, P))
     its 3x3 magnitude sum, magnitude and clipped value; then the energy and the anchors' magnitude and value sums."""
-    return np.concatenate([rows.reshape(-1, rows.shape[-1]), energy[None], own[None], own_signed[None]]).astype(np.int64)
+    return np.concatenate([rows.reshape(-1, rows.shape[-1]), energy[None], own[None], own_signed[None]]).astype(
+        np.int64, copy=False)
 
 
 def stage_matrix(weights: np.ndarray, mean_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -195,11 +196,11 @@ def stage_matrix(weights: np.ndarray, mean_weights: np.ndarray) -> tuple[np.ndar
 def stage_context(matrix: np.ndarray, bias: np.ndarray, thresholds: np.ndarray,
                   features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The bins and the predictions μ (int64) of one stage's symbols from their features (:func:`stage_features`)
-    and the (channel, kind)'s integer tables (:func:`stage_matrix`): ``v = w·scale + w0``, clipped to int32, among
-    the thresholds, and ``μ = (m·mean + m0 + 2^(MEAN_SHIFT-1)) >> MEAN_SHIFT``."""
+    and the (channel, kind)'s integer tables (:func:`stage_matrix`): ``v = w·scale + w0`` among
+    the thresholds, and ``μ = (m·mean + m0 + 2^(MEAN_SHIFT-1)) >> MEAN_SHIFT``. (The thresholds lie within int32,
+    so ``v`` clipped to int32 falls in the same bin: :func:`block_context` clips.)"""
     total = matrix @ features + bias[:, None]
-    return (np.searchsorted(thresholds, np.clip(total[0], -(2**31), 2**31 - 1), side="right"),
-            total[1] >> MEAN_SHIFT)
+    return np.searchsorted(thresholds, total[0], side="right"), total[1] >> MEAN_SHIFT
 
 
 def _stored_cdfs(stored: np.ndarray, start: np.ndarray, length: np.ndarray) -> np.ndarray:
@@ -426,8 +427,6 @@ class StreamPlan:
         self.referenced = [c in referenced for c in range(band.channels)]
         padded = np.arange((h + 2) * (w + 2)).reshape(h + 2, w + 2)[1:-1, 1:-1].ravel()
         self.padded_positions = [padded[p] for p in self.positions]
-        others = self.padded_positions[1]
-        self.neighbours = np.stack([others - 1, others + 1, others - (w + 2), others + (w + 2)])
 
     def __len__(self) -> int:
         return self.perm.size
@@ -474,13 +473,17 @@ class _DecodeState:
         self.rows = [np.zeros((c + 1, 3, p.size), dtype=np.int64) for p in plan.positions]
         self.energy = [np.zeros(p.size, dtype=np.int64) for p in plan.positions]
         self.padded = np.zeros((2, (h + 2) * (w + 2)), dtype=np.int64)  # magnitudes, clipped values; zero outside
+        self.grid = (h + 2, w + 2)
         self.none = np.zeros((2, plan.positions[0].size), dtype=np.int64)
         self.decoded: list[np.ndarray] = []
 
     def stage(self, channel: int, kind: int) -> np.ndarray:
         rows = self.rows[kind][self.plan.ref_rows[channel]]  # (REFERENCES, 3, P)
-        own = self.padded[:, self.plan.neighbours].sum(1) if kind == 1 else self.none
-        return stage_features(rows, self.energy[kind], own[0], own[1])
+        if kind == 0:
+            return stage_features(rows, self.energy[0], *self.none)
+        a = self.padded.reshape(2, *self.grid)  # the four neighbours' sums, from shifted views
+        own = (a[:, :-2, 1:-1] + a[:, 2:, 1:-1] + a[:, 1:-1, :-2] + a[:, 1:-1, 2:]).reshape(2, -1)[:, self.plan.positions[1]]
+        return stage_features(rows, self.energy[1], own[0], own[1])
 
     def add(self, kind: int, values: np.ndarray) -> None:
         self.decoded.append(values)
