@@ -76,6 +76,9 @@ MEAN_SHIFT = 10
 KINDS = 2
 #: Row blocks (streams) of a latent of 2 rows or more.
 STREAMS = 2
+#: Channels decoded together, in one stage per anchor kind: consecutive channels of the order; a channel's
+#: references and energy come from the groups before its own.
+GROUP = 2
 _TENSORS = ("band_edges", "order", "refs", "weights", "mean_weights", "thresholds",
             "cdf", "cdf_start", "cdf_length", "cdf_offset")
 
@@ -151,8 +154,9 @@ class LatentFeatures:
         n, c, h, w = symbols.shape
         a, s = magnitudes(symbols), clipped(symbols)
         shares = np.minimum(a[:, order], ENERGY_CLIP)
+        before = np.cumsum(shares, axis=1) - shares  # the channels before each in the order
         energy = np.empty_like(a)
-        energy[:, order] = np.cumsum(shares, axis=1) - shares  # exclusive: the channels before each
+        energy[:, order] = before[:, np.arange(c) // GROUP * GROUP]  # those before its group
 
         def rows(x: np.ndarray) -> np.ndarray:
             out = np.zeros((c + 1, n * h * w), dtype=np.int64)
@@ -317,8 +321,8 @@ class ContextTables:
             rank[self.order[k]] = np.arange(self.channels)
             for ch in range(self.channels):
                 for r in self.refs[k, ch]:
-                    if r != -1 and not (0 <= r < self.channels and rank[r] < rank[ch]):
-                        fail(f"band {k} channel {ch}: reference {r} is not an earlier channel")
+                    if r != -1 and not (0 <= r < self.channels and rank[r] // GROUP < rank[ch] // GROUP):
+                        fail(f"band {k} channel {ch}: reference {r} is not a channel of an earlier group")
 
     def _validate_cdfs(self, fail) -> None:
         start, length = self.cdf_start.astype(np.int64), self.cdf_length.astype(np.int64)
@@ -403,11 +407,14 @@ class StreamPlan:
         self.band, self.size = band, tuple(size)
         h, w = self.size
         self.positions = anchor_masks(self.size)
-        #: flat positions (C·H·W) of the block's symbols in coding order, and where their (channel, kind)'s
-        #: bins start in ``uid`` (flat)
-        self.perm = np.concatenate([c * h * w + p for c in band.order for p in self.positions])
-        self.base = np.concatenate([np.full(p.size, (c * KINDS + k) * band.bins, dtype=np.int64)
-                                    for c in band.order for k, p in enumerate(self.positions)])
+        #: the groups of channels decoded together (:data:`GROUP`), in coding order
+        self.groups = [band.order[i : i + GROUP] for i in range(0, band.channels, GROUP)]
+        #: flat positions (C·H·W) of the block's symbols in coding order (per group, per kind, per channel), and
+        #: where their (channel, kind)'s bins start in ``uid`` (flat)
+        order = [(c, k) for g in self.groups for k in range(KINDS) for c in g]
+        self.perm = np.concatenate([c * h * w + self.positions[k] for c, k in order])
+        self.base = np.concatenate([np.full(self.positions[k].size, (c * KINDS + k) * band.bins, dtype=np.int64)
+                                    for c, k in order])
         # the distinct CDFs, and uid[c, kind, bin], the index of each (channel, kind, bin)'s among them
         keys = [(c, k, b) for c in range(band.channels) for k in range(KINDS) for b in range(band.bins)]
         ids = {}
@@ -418,9 +425,19 @@ class StreamPlan:
         for key in keys:
             firsts.setdefault(int(self.uid[key]), key)
         self.tables = band.cdf_lists([firsts[i] for i in range(len(ids))])
-        #: per (channel, kind): the CDFs, lengths and offsets of its bins, for one decode_stream call
-        self.stages = {(c, k): tuple([t[i] for i in self.uid[c, k]] for t in self.tables)
-                       for c in range(band.channels) for k in range(KINDS)}
+        #: per (group, kind): the CDFs, lengths and offsets of its channels' bins one after the other, for one
+        #: decode_stream call (a symbol of the group's j-th channel in bin b takes entry j·bins + b)
+        self.stages = {(i, k): tuple([t[u] for c in g for u in self.uid[c, k]] for t in self.tables)
+                       for i, g in enumerate(self.groups) for k in range(KINDS)}
+        #: per (group, kind): its channels' stage matrices (n, 2, F), biases (n, 2, 1) and thresholds (n, K-1),
+        #: each channel's thresholds moved by j·2^32 (j its row: one searchsorted for the group)
+        self.row_shift = (np.arange(GROUP, dtype=np.int64) << 32)[:, None]
+        self.row_base = (np.arange(GROUP, dtype=np.int64) * (band.bins - 1))[:, None]
+        self.bin_shift = (np.arange(GROUP, dtype=np.int64) * band.bins)[:, None]
+        self.group_tables = {
+            (i, k): (np.stack([band.matrices[c][k][0] for c in g]), np.stack([band.matrices[c][k][1] for c in g])[..., None],
+                     band.thresholds[g, k] + self.row_shift[: len(g)])
+            for i, g in enumerate(self.groups) for k in range(KINDS)}
         #: per channel, the rows of its references in a decode's feature arrays (row C: none)
         self.ref_rows = np.where(band.refs >= 0, band.refs, band.channels)
         referenced = set(band.refs.ravel().tolist())
@@ -446,25 +463,35 @@ class StreamPlan:
         return encoder.encode_with_indexes(residuals.tolist(), indexes.tolist(), *self.tables)
 
     def decode(self, decoder) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Decodes the stream from ``decoder`` (its bytes set) stage by stage (per channel, anchors, then the
-        others): the symbols, and the residuals and CDF indexes they were decoded with (coding order)."""
+        """Decodes the stream from ``decoder`` (its bytes set) stage by stage (per group of channels, anchors, then
+        the others): the symbols, and the residuals and CDF indexes they were decoded with (coding order)."""
         state = _DecodeState(self)
         residuals, indexes = [], []
-        for c in self.band.order:
+        for i, group in enumerate(self.groups):
             for kind in range(KINDS):
-                bins, mu = self.band.context(c, kind, state.stage(c, kind))
-                stage = np.asarray(decoder.decode_stream(bins.tolist(), *self.stages[(int(c), kind)]), dtype=np.int64)
+                bins, mu = self.group_context(i, kind, state.stage(group, kind))
+                stage = np.asarray(decoder.decode_stream((bins + self.bin_shift[: len(group)]).ravel().tolist(),
+                                                         *self.stages[(i, kind)]), dtype=np.int64)
                 residuals.append(stage)
-                indexes.append(self.uid[c, kind, bins])
-                state.add(kind, stage + mu)
-            state.close(c)
+                indexes.append(self.uid[group[:, None], kind, bins].ravel())
+                state.add(kind, stage.reshape(len(group), -1) + mu)
+            state.close(group)
         return np.concatenate(state.decoded), np.concatenate(residuals), np.concatenate(indexes)
+
+    def group_context(self, group: int, kind: int, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bins and predictions (n, P) of a group's n channels of ``kind`` from their features (n, F, P):
+        :func:`stage_context` of each channel, in one matrix product."""
+        matrices, bias, edges = self.group_tables[(group, kind)]
+        total = np.matmul(matrices, features) + bias
+        v = np.clip(total[:, 0], -(2**31), 2**31 - 1) + self.row_shift[: len(edges)]
+        found = np.searchsorted(edges.ravel(), v.ravel(), side="right").reshape(len(edges), -1)
+        return found - self.row_base[: len(edges)], total[:, 1] >> MEAN_SHIFT
 
 
 class _DecodeState:
     """What :meth:`StreamPlan.decode` knows of its block so far: per anchor kind, each decoded channel's 3x3
-    magnitude sums, magnitudes and clipped values at that kind's positions (C + 1, 3, P) (row C zero); the energy;
-    and the current channel's padded magnitudes and clipped values."""
+    magnitude sums, magnitudes and clipped values at that kind's positions (C + 1, 3, P) (row C zero); the energy
+    of the groups decoded; and the current group's padded magnitudes and clipped values."""
 
     def __init__(self, plan: StreamPlan) -> None:
         c = plan.band.channels
@@ -472,38 +499,43 @@ class _DecodeState:
         self.plan = plan
         self.rows = [np.zeros((c + 1, 3, p.size), dtype=np.int64) for p in plan.positions]
         self.energy = [np.zeros(p.size, dtype=np.int64) for p in plan.positions]
-        self.padded = np.zeros((2, (h + 2) * (w + 2)), dtype=np.int64)  # magnitudes, clipped values; zero outside
         self.grid = (h + 2, w + 2)
-        self.none = np.zeros((2, plan.positions[0].size), dtype=np.int64)
+        # per channel of the group: magnitudes, clipped values; zero outside
+        self.padded = np.zeros((GROUP, 2, (h + 2) * (w + 2)), dtype=np.int64)
+        self.none = np.zeros((GROUP, 2, plan.positions[0].size), dtype=np.int64)
         self.decoded: list[np.ndarray] = []
 
-    def stage(self, channel: int, kind: int) -> np.ndarray:
-        rows = self.rows[kind][self.plan.ref_rows[channel]]  # (REFERENCES, 3, P)
+    def stage(self, group: np.ndarray, kind: int) -> np.ndarray:
+        """The features (n, F, P) (:func:`stage_features`, per channel) of ``group``'s n channels at ``kind``'s positions."""
+        n = len(group)
+        rows = self.rows[kind][self.plan.ref_rows[group]]  # (n, REFERENCES, 3, P)
         if kind == 0:
-            return stage_features(rows, self.energy[0], *self.none)
-        a = self.padded.reshape(2, *self.grid)  # the four neighbours' sums, from shifted views
-        own = (a[:, :-2, 1:-1] + a[:, 2:, 1:-1] + a[:, 1:-1, :-2] + a[:, 1:-1, 2:]).reshape(2, -1)[:, self.plan.positions[1]]
-        return stage_features(rows, self.energy[1], own[0], own[1])
+            own = self.none[:n]
+        else:
+            a = self.padded[:n].reshape(n, 2, *self.grid)  # the four anchors' sums, from shifted views
+            own = (a[..., :-2, 1:-1] + a[..., 2:, 1:-1] + a[..., 1:-1, :-2] + a[..., 1:-1, 2:]).reshape(
+                n, 2, -1)[..., self.plan.positions[1]]
+        energy = np.broadcast_to(self.energy[kind], (n, 1, rows.shape[-1]))
+        return np.concatenate([rows.reshape(n, -1, rows.shape[-1]), energy, own], axis=1)
 
     def add(self, kind: int, values: np.ndarray) -> None:
-        self.decoded.append(values)
+        """The decoded ``values`` (n, P) of the group's channels at the positions of ``kind``."""
+        self.decoded.append(values.ravel())
         where = self.plan.padded_positions[kind]
-        self.padded[0, where], self.padded[1, where] = magnitudes(values), clipped(values)
+        n = len(values)
+        self.padded[:n, 0, where], self.padded[:n, 1, where] = magnitudes(values), clipped(values)
 
-    def close(self, channel: int) -> None:
-        """After both kinds of ``channel``: its features for the channels after it; the padding is then reset."""
-        h, w = self.plan.size
-        a = self.padded[0].reshape(h + 2, w + 2)
-        inner = a[1:-1, 1:-1].reshape(-1)
-        share = np.minimum(inner, ENERGY_CLIP)
-        if self.plan.referenced[channel]:
-            rows = a[:-2] + a[1:-1] + a[2:]  # the 3x3 sums, from the zero-padded magnitudes
-            box = (rows[:, :-2] + rows[:, 1:-1] + rows[:, 2:]).reshape(-1)
-            signed = self.padded[1].reshape(h + 2, w + 2)[1:-1, 1:-1].reshape(-1)
-            stacked = np.stack([box, inner, signed])
-            for kind, positions in enumerate(self.plan.positions):
-                self.rows[kind][channel] = stacked[:, positions]
+    def close(self, group: np.ndarray) -> None:
+        """After both kinds of ``group``: its channels' features for the groups after it; the padding is then reset."""
+        n = len(group)
+        a = self.padded[:n].reshape(n, 2, *self.grid)
+        inner = a[:, 0, 1:-1, 1:-1].reshape(n, -1)
+        rows = a[:, 0, :-2] + a[:, 0, 1:-1] + a[:, 0, 2:]  # the 3x3 sums, from the zero-padded magnitudes
+        box = (rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]).reshape(n, -1)
+        stacked = np.stack([box, inner, a[:, 1, 1:-1, 1:-1].reshape(n, -1)], axis=1)  # (n, 3, H·W)
+        share = np.minimum(inner, ENERGY_CLIP).sum(0)
         for kind, positions in enumerate(self.plan.positions):
+            self.rows[kind][group] = stacked[..., positions]
             self.energy[kind] += share[positions]
         self.padded[:] = 0
 

@@ -195,6 +195,11 @@ def test_tables_of_another_model_or_damaged_tables_are_refused(codec, tmp_path, 
     bad = dataclasses.replace(t, refs=np.full_like(t.refs, t.channels - 1))
     with pytest.raises(CheckpointError, match="invalid context tables"):
         bad.validate()
+    # a channel may not take the other channel of its group (decoded in the same stage) as a reference
+    refs = t.refs.copy()
+    refs[0, t.order[0, 1], 0] = t.order[0, 0]
+    with pytest.raises(CheckpointError, match="not a channel of an earlier group"):
+        dataclasses.replace(t, refs=refs).validate()
     broken.write_bytes(b"not safetensors")
     with pytest.raises(CheckpointError, match="unreadable context tables|not a pacp context-table file"):
         load_tables(broken)

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from pacp_codec.context import (
-    CLIP, ENERGY_CLIP, FEATURES, KINDS, MAX_BIAS, MAX_WEIGHT, MEAN_FEATURES, MEAN_SHIFT, REFERENCES, ContextTables, LatentFeatures,
+    CLIP, ENERGY_CLIP, FEATURES, GROUP, KINDS, MAX_BIAS, MAX_WEIGHT, MEAN_FEATURES, MEAN_SHIFT, REFERENCES, ContextTables, LatentFeatures,
     MEAN_ROWS, SCALE_ROWS, anchor_masks, box3, float32_bits, magnitudes, row_blocks, stage_context, stage_matrix,
 )
 
@@ -39,7 +39,7 @@ WEIGHT_SCALE = 1 << 10
 #: smallest probability of the escape (out-of-range) symbol
 ESCAPE_MASS = 2.0**-14
 #: widest symbol range a CDF covers; beyond it symbols are escape-coded
-MAX_SUPPORT = 255
+MAX_SUPPORT = 511
 
 
 def band_edges(lmbda_range: tuple[float, float], bands: int) -> tuple[list[float], list[float]]:
@@ -75,7 +75,7 @@ def choose_order(symbols: np.ndarray) -> np.ndarray:
 
 
 def choose_refs(mags: np.ndarray, boxes: np.ndarray, order: np.ndarray) -> np.ndarray:
-    """Per channel, the REFERENCES earlier channels whose 3x3 sums best correlate with its magnitude."""
+    """Per channel, the REFERENCES channels of earlier groups whose 3x3 sums best correlate with its magnitude."""
     c = mags.shape[1]
 
     def standardised(a: np.ndarray) -> np.ndarray:
@@ -86,7 +86,7 @@ def choose_refs(mags: np.ndarray, boxes: np.ndarray, order: np.ndarray) -> np.nd
     corr = standardised(mags) @ standardised(boxes).T  # corr[c, r]
     refs = np.full((c, REFERENCES), -1, dtype=np.int32)
     for rank, ch in enumerate(order):
-        earlier = [r for r in order[:rank] if corr[ch, r] > 0]
+        earlier = [r for r in order[: rank // GROUP * GROUP] if corr[ch, r] > 0]
         best = sorted(earlier, key=lambda r: (-corr[ch, r], r))[:REFERENCES]
         refs[ch, : len(best)] = best
     return refs
@@ -207,6 +207,6 @@ def fit_context_tables(model, model_id: bytes, images: list[torch.Tensor], bands
         fitted.append(fit_band(latent_symbols(model, images, centre), bins, prior))
         if progress:
             progress(1)
-    settings = {"bands": bands, "bins": bins, "prior": prior, "clip": CLIP, "references": REFERENCES,
+    settings = {"bands": bands, "bins": bins, "prior": prior, "clip": CLIP, "references": REFERENCES, "group": GROUP,
                 "energy_clip": ENERGY_CLIP, "band_centres": centres}
     return pack_tables(fitted, edges, model_id, {**(info or {}), "settings": settings})
