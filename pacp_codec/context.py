@@ -474,7 +474,7 @@ class StreamPlan:
                                                          *self.stages[(i, kind)]), dtype=np.int64)
                 residuals.append(stage)
                 indexes.append(self.uid[group[:, None], kind, bins].ravel())
-                state.add(kind, stage.reshape(len(group), -1) + mu)
+                state.add(kind, stage.reshape(mu.shape) + mu)
             state.close(group)
         return np.concatenate(state.decoded), np.concatenate(residuals), np.concatenate(indexes)
 
@@ -484,7 +484,7 @@ class StreamPlan:
         matrices, bias, edges = self.group_tables[(group, kind)]
         total = np.matmul(matrices, features) + bias
         v = np.clip(total[:, 0], -(2**31), 2**31 - 1) + self.row_shift[: len(edges)]
-        found = np.searchsorted(edges.ravel(), v.ravel(), side="right").reshape(len(edges), -1)
+        found = np.searchsorted(edges.ravel(), v.ravel(), side="right").reshape(v.shape)
         return found - self.row_base[: len(edges)], total[:, 1] >> MEAN_SHIFT
 
 
@@ -516,7 +516,7 @@ class _DecodeState:
             own = (a[..., :-2, 1:-1] + a[..., 2:, 1:-1] + a[..., 1:-1, :-2] + a[..., 1:-1, 2:]).reshape(
                 n, 2, -1)[..., self.plan.positions[1]]
         energy = np.broadcast_to(self.energy[kind], (n, 1, rows.shape[-1]))
-        return np.concatenate([rows.reshape(n, -1, rows.shape[-1]), energy, own], axis=1)
+        return np.concatenate([rows.reshape(n, 3 * REFERENCES, rows.shape[-1]), energy, own], axis=1)
 
     def add(self, kind: int, values: np.ndarray) -> None:
         """The decoded ``values`` (n, P) of the group's channels at the positions of ``kind``."""
