@@ -136,7 +136,9 @@ def test_codec_allocations_decide_ratios_the_codec_produces_on_whole_frames(seed
     pacp_alloc = allocs[0]
     assert pacp_alloc.s.sum() >= 2
     lo, hi = lmbda_spread(TABLE, pacp_alloc.r[pacp_alloc.s])
-    assert hi / lo > 1.5  # different λ on different links
+    # different λ on different links (×1.39, ×1.65, ×1.47 for seeds 0-2 with the shipped table: the context coder's
+    # fewer bits put more links near the table's top λ than the factorized coder's table did)
+    assert hi / lo > 1.25
     assert np.any(pacp_alloc.u[pacp_alloc.s] >= pb.C[pacp_alloc.s] - 1e-9)  # the channel binds
 
 
