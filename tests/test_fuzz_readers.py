@@ -103,3 +103,28 @@ def test_a_crafted_manifest_is_refused_by_the_standalone_decoder_in_one_line(rea
     outcome = judge(reader, json.dumps(manifest).encode(), tmp_path)
     assert outcome.refused and re.search(message, outcome.message), outcome.message
     assert judge_main(reader, json.dumps(manifest).encode(), tmp_path).refused
+
+
+def test_a_damaged_npy_header_in_the_context_tables_is_refused_in_one_line(readers, tmp_path):
+    """A .npy header numpy cannot parse as a literal, which its fallback then fails to tokenize (an open bracket):
+    the case the slow run drew once (a flipped byte in ``weights.npy``'s header), refused by name."""
+    import io
+    import zipfile
+
+    import numpy as np
+
+    reader = readers["export context tables"]
+    with np.load(io.BytesIO(reader.seed)) as npz:
+        arrays = {name: npz[name] for name in npz.files}
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)  # uncompressed: the headers lie in the file as written
+    with zipfile.ZipFile(buffer) as archive:
+        members = {info.filename: archive.read(info) for info in archive.infolist()}
+    header = members["weights.npy"]
+    members["weights.npy"] = header.replace(b"'shape': (", b"'shape': ((", 1).replace(b"), }", b",  }", 1)
+    crafted = io.BytesIO()
+    with zipfile.ZipFile(crafted, "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    outcome = judge(reader, crafted.getvalue(), tmp_path)
+    assert outcome.refused and "not pacp context tables" in outcome.message, outcome.message

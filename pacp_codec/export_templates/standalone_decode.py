@@ -30,6 +30,7 @@ import argparse
 import hashlib
 import importlib
 import sys
+import tokenize
 import warnings
 import zipfile
 import zlib
@@ -146,7 +147,9 @@ def read_npz(path: Path, what: str, limit: int = MAX_ENTROPY_MODEL_BYTES) -> dic
         with np.load(path, allow_pickle=False) as npz:
             return {name: npz[name] for name in npz.files}
     except (OSError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError, KeyError, ValueError,
-            TypeError) as exc:  # NotImplementedError: a compression method zipfile does not read
+            TypeError, SyntaxError, tokenize.TokenError) as exc:
+        # NotImplementedError: a compression method zipfile does not read; SyntaxError, TokenError: a damaged
+        # .npy header (numpy parses it as a Python literal, and its fallback tokenizes it)
         raise Refused(f"{path}: not {what} ({excerpt(str(exc))})") from None
 
 
