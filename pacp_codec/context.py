@@ -366,10 +366,6 @@ class BandTables:
         cdfs = [self._cdf[self.starts[k] : self.starts[k] + self.lengths[k]].tolist() for k in keys]
         return cdfs, [int(self.lengths[k]) for k in keys], [int(self.offsets[k]) for k in keys]
 
-    def context(self, channel: int, kind: int, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bins and predictions of ``channel``'s symbols of ``kind`` from their features (:func:`stage_context`)."""
-        return stage_context(*self.matrices[channel][kind], self.thresholds[channel, kind], features)
-
 
 def block_context(band: BandTables, symbols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bins (C, H·W) and residuals ``ŷ - μ`` (C, H·W) int64 of a fully known block (C, H, W): the encoder's view,
@@ -440,8 +436,6 @@ class StreamPlan:
             for i, g in enumerate(self.groups) for k in range(KINDS)}
         #: per channel, the rows of its references in a decode's feature arrays (row C: none)
         self.ref_rows = np.where(band.refs >= 0, band.refs, band.channels)
-        referenced = set(band.refs.ravel().tolist())
-        self.referenced = [c in referenced for c in range(band.channels)]
         padded = np.arange((h + 2) * (w + 2)).reshape(h + 2, w + 2)[1:-1, 1:-1].ravel()
         self.padded_positions = [padded[p] for p in self.positions]
 
