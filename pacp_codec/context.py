@@ -36,10 +36,12 @@ model's id; :attr:`ContextTables.coding_id` (model id and tables) is what a
 version-3 file carries.
 
 Decoding is stage-wise: CompressAI's ``RansDecoder`` reads one stream in
-consecutive ``decode_stream`` calls, one per channel and anchor kind, each
-given only that stage's CDFs, with the stage's bins and predictions computed
-vectorised from the symbols decoded before it (:class:`StreamPlan`); the
-encoder computes the same from the whole block at once (:func:`block_context`).
+consecutive ``decode_stream`` calls, one per group of :data:`GROUP` channels
+and anchor kind, each given only that stage's CDFs, with the stage's bins and
+predictions computed from the symbols decoded before it (:class:`StreamPlan`);
+the encoder computes the same from the whole block at once
+(:func:`block_context`). Both, and the fit, take the arithmetic from one place,
+the compiled kernels of :mod:`pacp_codec.context_kernels`.
 """
 
 from __future__ import annotations
@@ -48,7 +50,6 @@ from . import compressai_import  # noqa: F401,I001  (first: `compressai.ans` wit
 
 import hashlib
 import os
-from concurrent.futures import ThreadPoolExecutor
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,22 +57,17 @@ from pathlib import Path
 import numpy as np
 from compressai import ans
 
+from . import context_kernels as kernels
+from .context_kernels import CLIP, ENERGY_CLIP, MEAN_SHIFT, REFERENCES  # noqa: F401  (this module's contract too)
 from .errors import BitstreamError, CheckpointError, ValueOutOfRange
 from .isolated_coder import MAX_SYMBOL, IsolatedEntropyCoder, symbols_in_range
 
-#: Magnitudes above this count as this much in a context, signed values are clipped to ±this.
-CLIP = 255
-#: A channel's share of the energy feature: min(|ŷ|, ENERGY_CLIP).
-ENERGY_CLIP = 3
 MAX_WEIGHT = 2**15 - 1
 MAX_BIAS = 2**24
-#: Reference channels per channel.
-REFERENCES = 6
 #: Scale features (each reference's 3x3 sum and its value, the energy, the anchors' sum) and a bias.
 FEATURES = 2 * REFERENCES + 3
-#: Mean features (each reference's signed value, the anchors' signed sum) and a bias; μ's fixed point.
+#: Mean features (each reference's signed value, the anchors' signed sum) and a bias.
 MEAN_FEATURES = REFERENCES + 2
-MEAN_SHIFT = 10
 #: Anchor kinds: 0 anchors (row + column even), 1 the others.
 KINDS = 2
 #: Row blocks (streams) of a latent of 2 rows or more.
@@ -108,103 +104,6 @@ def anchor_masks(size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     rows, cols = np.indices((h, w))
     flat = ((rows + cols) % 2).ravel()
     return np.flatnonzero(flat == 0), np.flatnonzero(flat == 1)
-
-
-def box3(a: np.ndarray) -> np.ndarray:
-    """3x3 sums of ``a`` (..., H, W), zero outside."""
-    p = np.pad(a, [(0, 0)] * (a.ndim - 2) + [(1, 1), (1, 1)])
-    h, w = a.shape[-2:]
-    rows = p[..., :h, :] + p[..., 1 : h + 1, :] + p[..., 2:, :]
-    return rows[..., :w] + rows[..., 1 : w + 1] + rows[..., 2:]
-
-
-def four_sum(a: np.ndarray) -> np.ndarray:
-    """Sums of ``a`` (..., H, W) over the four edge neighbours, zero outside."""
-    p = np.pad(a, [(0, 0)] * (a.ndim - 2) + [(1, 1), (1, 1)])
-    h, w = a.shape[-2:]
-    return p[..., :h, 1:-1] + p[..., 2:, 1:-1] + p[..., 1:-1, :w] + p[..., 1:-1, 2:]
-
-
-def magnitudes(symbols: np.ndarray) -> np.ndarray:
-    """``min(|symbols|, CLIP)`` as int64: what a scale feature counts (symbols are within ±2^20)."""
-    return np.minimum(np.abs(symbols.astype(np.int64)), CLIP)
-
-
-def clipped(symbols: np.ndarray) -> np.ndarray:
-    """``clip(symbols, ±CLIP)`` as int64: what a mean feature counts."""
-    return np.clip(symbols.astype(np.int64), -CLIP, CLIP)
-
-
-@dataclass
-class LatentFeatures:
-    """What the context of every symbol of equally sized latents (N, C, H, W) is made of, as (C + 1, N·H·W) int64
-    arrays (row C is zero: the row of a missing reference): ``box`` 3x3 magnitude sums, ``value`` magnitudes,
-    ``signed`` clipped values, ``energy`` the energy of the channels before each in ``order``, ``own`` and
-    ``own_signed`` the four-neighbour sums of magnitudes and of clipped values."""
-
-    box: np.ndarray
-    value: np.ndarray
-    signed: np.ndarray
-    energy: np.ndarray
-    own: np.ndarray
-    own_signed: np.ndarray
-
-    @classmethod
-    def of(cls, symbols: np.ndarray, order: np.ndarray) -> LatentFeatures:
-        n, c, h, w = symbols.shape
-        a, s = magnitudes(symbols), clipped(symbols)
-        shares = np.minimum(a[:, order], ENERGY_CLIP)
-        before = np.cumsum(shares, axis=1) - shares  # the channels before each in the order
-        energy = np.empty_like(a)
-        energy[:, order] = before[:, np.arange(c) // GROUP * GROUP]  # those before its group
-
-        def rows(x: np.ndarray) -> np.ndarray:
-            out = np.zeros((c + 1, n * h * w), dtype=np.int64)
-            out[:c] = x.transpose(1, 0, 2, 3).reshape(c, -1)
-            return out
-
-        return cls(rows(box3(a)), rows(a), rows(s), rows(energy), rows(four_sum(a)), rows(four_sum(s)))
-
-    def stage(self, channel: int, refs: np.ndarray, kind: int, positions: np.ndarray) -> np.ndarray:
-        """The features (:func:`stage_features`) of ``channel``'s symbols of ``kind`` at (flat) ``positions``;
-        ``refs`` its references (-1: none)."""
-        r = np.where(refs >= 0, refs, self.box.shape[0] - 1)
-        own = channel if kind == 1 else self.box.shape[0] - 1
-        rows = np.stack([self.box[r][:, positions], self.value[r][:, positions], self.signed[r][:, positions]], axis=1)
-        return stage_features(rows, self.energy[channel, positions], self.own[own, positions],
-                              self.own_signed[own, positions])
-
-
-#: Rows of a stage's features (:func:`stage_features`) that the scale weights and the mean weights take, in the
-#: order of their stored weights (the bias last, not a row).
-SCALE_ROWS = np.array([3 * r for r in range(REFERENCES)] + [3 * r + 1 for r in range(REFERENCES)]
-                      + [3 * REFERENCES, 3 * REFERENCES + 1])
-MEAN_ROWS = np.array([3 * r + 2 for r in range(REFERENCES)] + [3 * REFERENCES + 2])
-
-
-def stage_features(rows: np.ndarray, energy: np.ndarray, own: np.ndarray, own_signed: np.ndarray) -> np.ndarray:
-    """The features (3·REFERENCES + 3, P) int64 of one stage's P symbols: per reference (``rows``, (REFERENCES, 3, P))
-    its 3x3 magnitude sum, magnitude and clipped value; then the energy and the anchors' magnitude and value sums."""
-    return np.concatenate([rows.reshape(-1, rows.shape[-1]), energy[None], own[None], own_signed[None]]).astype(
-        np.int64, copy=False)
-
-
-def stage_matrix(weights: np.ndarray, mean_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One (channel, kind)'s stored scale and mean weights as a matrix (2, 3·REFERENCES + 3) over its features and
-    a bias (2,), int64: row 0 gives the scale value, row 1 the mean's numerator."""
-    matrix = np.zeros((2, 3 * REFERENCES + 3), dtype=np.int64)
-    matrix[0, SCALE_ROWS], matrix[1, MEAN_ROWS] = weights[:-1], mean_weights[:-1]
-    return matrix, np.array([weights[-1], mean_weights[-1] + (1 << (MEAN_SHIFT - 1))], dtype=np.int64)
-
-
-def stage_context(matrix: np.ndarray, bias: np.ndarray, thresholds: np.ndarray,
-                  features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The bins and the predictions μ (int64) of one stage's symbols from their features (:func:`stage_features`)
-    and the (channel, kind)'s integer tables (:func:`stage_matrix`): ``v = w·scale + w0`` among
-    the thresholds, and ``μ = (m·mean + m0 + 2^(MEAN_SHIFT-1)) >> MEAN_SHIFT``. (The thresholds lie within int32,
-    so ``v`` clipped to int32 falls in the same bin: :func:`block_context` clips.)"""
-    total = matrix @ features + bias[:, None]
-    return np.searchsorted(thresholds, total[0], side="right"), total[1] >> MEAN_SHIFT
 
 
 def _stored_cdfs(stored: np.ndarray, start: np.ndarray, length: np.ndarray) -> np.ndarray:
@@ -344,19 +243,18 @@ class ContextTables:
 
 
 class BandTables:
-    """One band's tables, arranged for coding: its order, references, integer weights and edges, and CDFs."""
+    """One band's tables, arranged for coding (:mod:`pacp_codec.context_kernels`' layout, int64): its order,
+    reference rows (``ref_rows``: -1 stored, the zero row C here), integer weights and edges, and CDFs."""
 
     def __init__(self, tables: ContextTables, band: int) -> None:
         self.band = band
         self.channels = tables.channels
-        self.order = tables.order[band]
-        self.refs = tables.refs[band].astype(np.int64)
+        self.order = tables.order[band].astype(np.int64)
+        self.ref_rows = np.where(tables.refs[band] >= 0, tables.refs[band], self.channels).astype(np.int64)
         self.weights = tables.weights[band].astype(np.int64)
         self.mean_weights = tables.mean_weights[band].astype(np.int64)
         self.thresholds = tables.thresholds[band].astype(np.int64)
         self.bins = self.thresholds.shape[-1] + 1
-        self.matrices = [[stage_matrix(self.weights[c, k], self.mean_weights[c, k]) for k in range(KINDS)]
-                         for c in range(self.channels)]
         self.starts, self.lengths = tables.cdf_start[band], tables.cdf_length[band]
         self.offsets = tables.cdf_offset[band]
         self._cdf = tables.cdf
@@ -369,27 +267,10 @@ class BandTables:
 
 def block_context(band: BandTables, symbols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bins (C, H·W) and residuals ``ŷ - μ`` (C, H·W) int64 of a fully known block (C, H, W): the encoder's view,
-    every channel at once, of what :meth:`StreamPlan.decode` computes stage by stage (:func:`stage_context`)."""
+    every channel at once, of what :meth:`StreamPlan.decode` finds stage by stage (the same kernels)."""
     c, h, w = symbols.shape
-    features = LatentFeatures.of(symbols[None], band.order)
-    refs = np.where(band.refs >= 0, band.refs, c)
-    bins = np.zeros((c, h * w), dtype=np.int64)
-    residuals = symbols.reshape(c, -1).astype(np.int64)
-    shift = (np.arange(c, dtype=np.int64) << 32)[:, None]  # row r's values and edges moved by r·2^32: one searchsorted
-    for kind, positions in enumerate(anchor_masks((h, w))):
-        at = {name: getattr(features, name)[:, positions] for name in ("box", "value", "signed", "energy")}
-        own, own_signed = (features.own[:c, positions], features.own_signed[:c, positions]) if kind else (0, 0)
-        wk, mk = band.weights[:, kind], band.mean_weights[:, kind]
-        v = (np.einsum("crp,cr->cp", at["box"][refs], wk[:, :REFERENCES])
-             + np.einsum("crp,cr->cp", at["value"][refs], wk[:, REFERENCES : 2 * REFERENCES])
-             + wk[:, -3, None] * at["energy"][:c] + wk[:, -2, None] * own + wk[:, -1, None])
-        mu = (np.einsum("crp,cr->cp", at["signed"][refs], mk[:, :REFERENCES]) + mk[:, -2, None] * own_signed
-              + (mk[:, -1, None] + (1 << (MEAN_SHIFT - 1)))) >> MEAN_SHIFT
-        edges = band.thresholds[:, kind] + shift
-        found = np.searchsorted(edges.ravel(), (np.clip(v, -(2**31), 2**31 - 1) + shift).ravel(), side="right")
-        bins[:, positions] = found.reshape(c, -1) - np.arange(c)[:, None] * edges.shape[1]
-        residuals[:, positions] -= mu
-    return bins, residuals
+    return kernels.block_contexts(np.ascontiguousarray(symbols.reshape(c, -1), dtype=np.int64), band.order, GROUP, w, *anchor_masks((h, w)),
+                                  band.ref_rows, band.weights, band.mean_weights, band.thresholds)
 
 
 class StreamPlan:
@@ -421,23 +302,19 @@ class StreamPlan:
         for key in keys:
             firsts.setdefault(int(self.uid[key]), key)
         self.tables = band.cdf_lists([firsts[i] for i in range(len(ids))])
-        #: per (group, kind): the CDFs, lengths and offsets of its channels' bins one after the other, for one
-        #: decode_stream call (a symbol of the group's j-th channel in bin b takes entry j·bins + b)
-        self.stages = {(i, k): tuple([t[u] for c in g for u in self.uid[c, k]] for t in self.tables)
-                       for i, g in enumerate(self.groups) for k in range(KINDS)}
-        #: per (group, kind): its channels' stage matrices (n, 2, F), biases (n, 2, 1) and thresholds (n, K-1),
-        #: each channel's thresholds moved by j·2^32 (j its row: one searchsorted for the group)
-        self.row_shift = (np.arange(GROUP, dtype=np.int64) << 32)[:, None]
-        self.row_base = (np.arange(GROUP, dtype=np.int64) * (band.bins - 1))[:, None]
-        self.bin_shift = (np.arange(GROUP, dtype=np.int64) * band.bins)[:, None]
-        self.group_tables = {
-            (i, k): (np.stack([band.matrices[c][k][0] for c in g]), np.stack([band.matrices[c][k][1] for c in g])[..., None],
-                     band.thresholds[g, k] + self.row_shift[: len(g)])
-            for i, g in enumerate(self.groups) for k in range(KINDS)}
-        #: per channel, the rows of its references in a decode's feature arrays (row C: none)
-        self.ref_rows = np.where(band.refs >= 0, band.refs, band.channels)
-        padded = np.arange((h + 2) * (w + 2)).reshape(h + 2, w + 2)[1:-1, 1:-1].ravel()
-        self.padded_positions = [padded[p] for p in self.positions]
+        #: the decode's stages, one per group and kind: (kind, group, the group after it, positions, the CDFs,
+        #: lengths and offsets of the group's bins one after the other for one decode_stream call (a symbol of the
+        #: group's j-th channel in bin b takes entry j·bins + b), where its symbols lie in coding order)
+        self.schedule, at = [], 0
+        for i, group in enumerate(self.groups):
+            following = self.groups[i + 1] if i + 1 < len(self.groups) else group[:0]
+            for kind, positions in enumerate(self.positions):
+                tables = tuple([t[u] for c in group for u in self.uid[c, kind]] for t in self.tables)
+                self.schedule.append((kind, group, following, positions, tables, at, at + group.size * positions.size))
+                at += group.size * positions.size
+        #: per symbol (coding order), what turns a stage's CDF index (j·bins + bin) into its index in ``uid`` (flat)
+        self.stage_base = self.base - np.concatenate([np.repeat(np.arange(g.size) * band.bins, self.positions[k].size)
+                                                      for g in self.groups for k in range(KINDS)])
 
     def __len__(self) -> int:
         return self.perm.size
@@ -458,80 +335,20 @@ class StreamPlan:
 
     def decode(self, decoder) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Decodes the stream from ``decoder`` (its bytes set) stage by stage (per group of channels, anchors, then
-        the others): the symbols, and the residuals and CDF indexes they were decoded with (coding order)."""
-        state = _DecodeState(self)
-        residuals, indexes = [], []
-        for i, group in enumerate(self.groups):
-            for kind in range(KINDS):
-                bins, mu = self.group_context(i, kind, state.stage(group, kind))
-                stage = np.asarray(decoder.decode_stream((bins + self.bin_shift[: len(group)]).ravel().tolist(),
-                                                         *self.stages[(i, kind)]), dtype=np.int64)
-                residuals.append(stage)
-                indexes.append(self.uid[group[:, None], kind, bins].ravel())
-                state.add(kind, stage.reshape(mu.shape) + mu)
-            state.close(group)
-        return np.concatenate(state.decoded), np.concatenate(residuals), np.concatenate(indexes)
-
-    def group_context(self, group: int, kind: int, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bins and predictions (n, P) of a group's n channels of ``kind`` from their features (n, F, P):
-        :func:`stage_context` of each channel, in one matrix product."""
-        matrices, bias, edges = self.group_tables[(group, kind)]
-        total = np.matmul(matrices, features) + bias
-        v = np.clip(total[:, 0], -(2**31), 2**31 - 1) + self.row_shift[: len(edges)]
-        found = np.searchsorted(edges.ravel(), v.ravel(), side="right").reshape(v.shape)
-        return found - self.row_base[: len(edges)], total[:, 1] >> MEAN_SHIFT
-
-
-class _DecodeState:
-    """What :meth:`StreamPlan.decode` knows of its block so far: per anchor kind, each decoded channel's 3x3
-    magnitude sums, magnitudes and clipped values at that kind's positions (C + 1, 3, P) (row C zero); the energy
-    of the groups decoded; and the current group's padded magnitudes and clipped values."""
-
-    def __init__(self, plan: StreamPlan) -> None:
-        c = plan.band.channels
-        h, w = plan.size
-        self.plan = plan
-        self.rows = [np.zeros((c + 1, 3, p.size), dtype=np.int64) for p in plan.positions]
-        self.energy = [np.zeros(p.size, dtype=np.int64) for p in plan.positions]
-        self.grid = (h + 2, w + 2)
-        # per channel of the group: magnitudes, clipped values; zero outside
-        self.padded = np.zeros((GROUP, 2, (h + 2) * (w + 2)), dtype=np.int64)
-        self.none = np.zeros((GROUP, 2, plan.positions[0].size), dtype=np.int64)
-        self.decoded: list[np.ndarray] = []
-
-    def stage(self, group: np.ndarray, kind: int) -> np.ndarray:
-        """The features (n, F, P) (:func:`stage_features`, per channel) of ``group``'s n channels at ``kind``'s positions."""
-        n = len(group)
-        rows = self.rows[kind][self.plan.ref_rows[group]]  # (n, REFERENCES, 3, P)
-        if kind == 0:
-            own = self.none[:n]
-        else:
-            a = self.padded[:n].reshape(n, 2, *self.grid)  # the four anchors' sums, from shifted views
-            own = (a[..., :-2, 1:-1] + a[..., 2:, 1:-1] + a[..., 1:-1, :-2] + a[..., 1:-1, 2:]).reshape(
-                n, 2, -1)[..., self.plan.positions[1]]
-        energy = np.broadcast_to(self.energy[kind], (n, 1, rows.shape[-1]))
-        return np.concatenate([rows.reshape(n, 3 * REFERENCES, rows.shape[-1]), energy, own], axis=1)
-
-    def add(self, kind: int, values: np.ndarray) -> None:
-        """The decoded ``values`` (n, P) of the group's channels at the positions of ``kind``."""
-        self.decoded.append(values.ravel())
-        where = self.plan.padded_positions[kind]
-        n = len(values)
-        self.padded[:n, 0, where], self.padded[:n, 1, where] = magnitudes(values), clipped(values)
-
-    def close(self, group: np.ndarray) -> None:
-        """After both kinds of ``group``: its channels' features for the groups after it; the padding is then reset."""
-        n = len(group)
-        a = self.padded[:n].reshape(n, 2, *self.grid)
-        inner = a[:, 0, 1:-1, 1:-1].reshape(n, -1)
-        rows = a[:, 0, :-2] + a[:, 0, 1:-1] + a[:, 0, 2:]  # the 3x3 sums, from the zero-padded magnitudes
-        box = (rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]).reshape(n, -1)
-        stacked = np.stack([box, inner, a[:, 1, 1:-1, 1:-1].reshape(n, -1)], axis=1)  # (n, 3, H·W)
-        share = np.minimum(inner, ENERGY_CLIP).sum(0)
-        for kind, positions in enumerate(self.plan.positions):
-            self.rows[kind][group] = stacked[..., positions]
-            self.energy[kind] += share[positions]
-        self.padded[:] = 0
+        the others; :func:`~pacp_codec.context_kernels.place_stage` builds the features as they come): the symbols,
+        and the residuals and CDF indexes they were decoded with (coding order)."""
+        band, c, (h, w) = self.band, self.band.channels, self.size
+        features = np.zeros((kernels.PLANES, c + 1, h * w), dtype=np.int64)
+        symbols, energy = np.zeros((c, h * w), dtype=np.int64), np.zeros(h * w, dtype=np.int64)
+        residuals, stage_indexes = np.empty(len(self), dtype=np.int64), np.empty(len(self), dtype=np.int64)
+        means = np.empty(GROUP * self.positions[0].size, dtype=np.int64)
+        for kind, group, following, positions, tables, start, end in self.schedule:
+            kernels.context_bins(features, group, kind, positions, band.ref_rows, band.weights, band.mean_weights,
+                                 band.thresholds, band.bins, stage_indexes[start:end], means)
+            residuals[start:end] = decoder.decode_stream(stage_indexes[start:end].tolist(), *tables)
+            kernels.place_stage(features, symbols, energy, group, following, kind, positions, w, residuals[start:end],
+                                means)
+        return symbols.reshape(-1)[self.perm], residuals, self.uid.reshape(-1)[self.stage_base + stage_indexes]
 
 
 #: Stream plans a :class:`ContextStreamCoder` keeps: both blocks of a few sizes and bands.
@@ -608,7 +425,7 @@ class ContextStreamCoder:
 
 
 class ContextCoder:
-    """Codes latents with :class:`ContextTables`: the row blocks encoded in parallel threads, decoded in isolated
+    """Codes latents with :class:`ContextTables`: the row blocks encoded one after the other, decoded in isolated
     child processes, one per block.
 
     The symbols are ``round(y - median)`` of the factorized bottleneck
@@ -630,18 +447,10 @@ class ContextCoder:
         """The streams of one latent's symbols (C, H, W) int32 at float32 ``lmbda``."""
         if not symbols_in_range(symbols):
             raise ValueOutOfRange(f"latent symbol beyond ±{MAX_SYMBOL}: the input is not an image this model can code")
-        jobs = list(zip(row_blocks(symbols.shape[1]), self.keys(lmbda, symbols.shape[-2:])))
-
-        def encode(job) -> bytes:
-            (start, end), key = job
-            return self._coder.encode_block(symbols[:, start:end], key)
-
-        if len(jobs) == 1:
-            return [encode(jobs[0])]
-        # the blocks in threads of their own (numpy lets go of the GIL): independent, so the same bytes in any order;
-        # the threads end with the call (none is left to a later fork of the isolated decoder)
-        with ThreadPoolExecutor(len(jobs)) as pool:
-            return list(pool.map(encode, jobs))
+        # one block after the other: most of a block's encoding holds the GIL (CompressAI's coder, the lists it
+        # takes), so threads gained nothing measurable (docs/benchmarks.md)
+        return [self._coder.encode_block(symbols[:, start:end], key)
+                for (start, end), key in zip(row_blocks(symbols.shape[1]), self.keys(lmbda, symbols.shape[-2:]))]
 
     def decompress_then(self, strings: list[bytes], size: tuple[int, int], lmbda: float, then):
         """The symbols (C, H, W) int32 of one latent's streams, handed to ``then``; its result once every stream passed."""

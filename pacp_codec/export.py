@@ -18,7 +18,7 @@ An export folder holds
   standalone decoder checks;
 * ``standalone_decode.py`` and ``standalone_encode.py`` (copies of
   :mod:`pacp_codec.export_templates`), which import only torch, numpy,
-  Pillow, CompressAI's rANS coder and ``pacp_modules/``: the modules of this
+  Pillow, numba, CompressAI's rANS coder and ``pacp_modules/``: the modules of this
   package that :data:`STANDALONE_MODULES` lists, copied at export time (the
   bitstream, the range coder's tables, the isolated range decoder, image
   reading and writing), so the scripts run pacp's own code, not a twin of it,
@@ -73,10 +73,10 @@ HERE = Path(__file__).resolve().parent
 TEMPLATES = HERE / "export_templates"
 SCRIPTS = ("standalone_decode.py", "standalone_encode.py")
 #: The modules of pacp_codec the standalone scripts import, copied into the export's package MODULES_PACKAGE
-#: (their relative imports hold there). Each imports only the standard library, torch, numpy, Pillow and the
+#: (their relative imports hold there). Each imports only the standard library, torch, numpy, Pillow, numba and the
 #: others listed (tests/test_export.py checks it); a module a new bitstream format needs is added here.
 STANDALONE_MODULES = ("errors.py", "fileio.py", "bitstream.py", "image.py", "entropy_tables.py", "isolated_coder.py",
-                      "compressai_import.py", "untrusted.py", "context.py")
+                      "compressai_import.py", "untrusted.py", "context.py", "context_kernels.py")
 #: the model's causal-context tables in an export of a model that has them (ContextTables.stored_arrays, and model_id)
 CONTEXT_FILE = "context_tables.npz"
 MODULES_PACKAGE = "pacp_modules"

@@ -330,7 +330,7 @@ def test_scripts_and_their_modules_import_only_torch_numpy_pillow_compressai_and
 
     from test_layering import imported_names
 
-    allowed = {"torch", "numpy", "PIL", "compressai", "standalone_decode", MODULES_PACKAGE} | set(sys.stdlib_module_names)
+    allowed = {"torch", "numpy", "numba", "PIL", "compressai", "standalone_decode", MODULES_PACKAGE} | set(sys.stdlib_module_names)
     for script in SCRIPTS:
         assert imported_names(TEMPLATES / script) - allowed == set(), script
     copied = {name.removesuffix(".py") for name in STANDALONE_MODULES}

@@ -29,9 +29,10 @@ from typing import Callable
 import numpy as np
 import torch
 
+from pacp_codec import context_kernels as kernels
 from pacp_codec.context import (
-    CLIP, ENERGY_CLIP, FEATURES, GROUP, KINDS, MAX_BIAS, MAX_WEIGHT, MEAN_FEATURES, MEAN_SHIFT, REFERENCES, ContextTables, LatentFeatures,
-    MEAN_ROWS, SCALE_ROWS, anchor_masks, box3, float32_bits, magnitudes, row_blocks, stage_context, stage_matrix,
+    CLIP, ENERGY_CLIP, FEATURES, GROUP, KINDS, MAX_BIAS, MAX_WEIGHT, MEAN_FEATURES, MEAN_SHIFT, REFERENCES, ContextTables,
+    anchor_masks, float32_bits, row_blocks,
 )
 
 #: fixed-point scale of the context weights
@@ -74,22 +75,47 @@ def choose_order(symbols: np.ndarray) -> np.ndarray:
     return np.argsort(-mean, kind="stable").astype(np.int32)
 
 
-def choose_refs(mags: np.ndarray, boxes: np.ndarray, order: np.ndarray) -> np.ndarray:
-    """Per channel, the REFERENCES channels of earlier groups whose 3x3 sums best correlate with its magnitude."""
-    c = mags.shape[1]
+def choose_refs(features: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Per channel, the REFERENCES channels of earlier groups whose 3x3 sums best correlate with its magnitude,
+    from the blocks' features (:func:`block_features`)."""
+    c = order.size
 
     def standardised(a: np.ndarray) -> np.ndarray:
-        flat = a.transpose(1, 0, 2, 3).reshape(c, -1).astype(np.float64)
+        flat = a.astype(np.float64)
         flat -= flat.mean(1, keepdims=True)
         return flat / np.maximum(np.linalg.norm(flat, axis=1, keepdims=True), 1e-12)
 
-    corr = standardised(mags) @ standardised(boxes).T  # corr[c, r]
+    corr = standardised(features[kernels.VALUE, :c]) @ standardised(features[kernels.BOX, :c]).T  # corr[c, r]
     refs = np.full((c, REFERENCES), -1, dtype=np.int32)
     for rank, ch in enumerate(order):
         earlier = [r for r in order[: rank // GROUP * GROUP] if corr[ch, r] > 0]
         best = sorted(earlier, key=lambda r: (-corr[ch, r], r))[:REFERENCES]
         refs[ch, : len(best)] = best
     return refs
+
+
+def block_features(blocks: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """The features (PLANES, C + 1, N·h·w) of blocks (N, C, h, w) coded in ``order``, block after block
+    (:func:`~pacp_codec.context_kernels.block_features`: what the coder sees)."""
+    n, c, h, w = blocks.shape
+    anchors, others = anchor_masks((h, w))
+    features = np.empty((kernels.PLANES, c + 1, n * h * w), dtype=np.int64)
+    for i, block in enumerate(blocks):
+        features[..., i * h * w : (i + 1) * h * w] = kernels.block_features(
+            np.ascontiguousarray(block.reshape(c, -1), dtype=np.int64), order.astype(np.int64), GROUP, w, anchors, others)
+    return features
+
+
+def regression_features(features: np.ndarray, channel: int, refs: np.ndarray, kind: int,
+                        positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The scale features (FEATURES - 1, P) and mean features (MEAN_FEATURES - 1, P) of ``channel``'s symbols of
+    ``kind`` at ``positions``, in the order of their weights; ``refs`` its reference rows (C: none)."""
+    own = channel if kind == 1 else features.shape[1] - 1  # the anchors' own-channel features count as 0
+    at = (refs[:, None], positions[None])
+    scale = np.concatenate([features[kernels.BOX][at], features[kernels.VALUE][at],
+                            features[kernels.ENERGY, channel, positions][None], features[kernels.OWN, own, positions][None]])
+    mean = np.concatenate([features[kernels.SIGNED][at], features[kernels.OWN_SIGNED, own, positions][None]])
+    return scale, mean
 
 
 def _least_squares(features: np.ndarray, target: np.ndarray, scale: int) -> np.ndarray:
@@ -104,17 +130,38 @@ def _least_squares(features: np.ndarray, target: np.ndarray, scale: int) -> np.n
     return weights
 
 
-def fit_context(features: np.ndarray, values: np.ndarray, bins: int) -> tuple:
-    """Integer scale weights (FEATURES,), mean weights (MEAN_FEATURES,), bin edges (bins-1,), and each symbol's
-    bin and residual ``ŷ - μ``, from the stage's features (:func:`~pacp_codec.context.stage_features`) and symbols."""
-    mean_weights = _least_squares(features[MEAN_ROWS], values, 1 << MEAN_SHIFT)
-    no_scale = np.zeros(FEATURES, dtype=np.int64)
-    residuals = values.astype(np.int64) - stage_context(*stage_matrix(no_scale, mean_weights), no_scale[:0], features)[1]
-    weights = _least_squares(features[SCALE_ROWS], np.abs(residuals), WEIGHT_SCALE)
-    matrix, bias = stage_matrix(weights, mean_weights)
-    v = np.clip(matrix[0] @ features + bias[0], -(2**31), 2**31 - 1)
-    edges = np.floor(np.quantile(v, np.arange(1, bins) / bins, method="lower")).astype(np.int64)
-    return weights, mean_weights, edges, np.searchsorted(edges, v, side="right"), residuals
+class BandFit:
+    """One band's tables as the fit fills them, channel after channel (:mod:`pacp_codec.context_kernels`' layout)."""
+
+    def __init__(self, features: np.ndarray, refs: np.ndarray, bins: int) -> None:
+        c = refs.shape[0]
+        self.features, self.refs = features, refs
+        self.ref_rows = np.where(refs >= 0, refs, c).astype(np.int64)
+        self.weights = np.zeros((c, KINDS, FEATURES), dtype=np.int64)
+        self.mean_weights = np.zeros((c, KINDS, MEAN_FEATURES), dtype=np.int64)
+        self.thresholds = np.zeros((c, KINDS, bins - 1), dtype=np.int64)
+
+    def _values(self, channel: int, kind: int, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        values, means = np.empty((2, positions.size), dtype=np.int64)
+        kernels.context_values(self.features, np.array([channel]), kind, positions, self.ref_rows, self.weights,
+                               self.mean_weights, values, means)
+        return values, means
+
+    def fit(self, channel: int, kind: int, positions: np.ndarray, symbols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fits (channel, kind)'s mean weights (a least-squares fit of ``ŷ``, 2^MEAN_SHIFT per unit), then its scale
+        weights (of ``|ŷ - μ|``, WEIGHT_SCALE per unit) and its bin edges (quantiles of the context value), from its
+        ``symbols`` at ``positions``; each symbol's bin and residual ``ŷ - μ``, as the coder finds them."""
+        scale, mean = regression_features(self.features, channel, self.ref_rows[channel], kind, positions)
+        self.mean_weights[channel, kind] = _least_squares(mean, symbols, 1 << MEAN_SHIFT)
+        residuals = symbols.astype(np.int64) - self._values(channel, kind, positions)[1]
+        self.weights[channel, kind] = _least_squares(scale, np.abs(residuals), WEIGHT_SCALE)
+        values = self._values(channel, kind, positions)[0]
+        bins = self.thresholds.shape[-1] + 1
+        self.thresholds[channel, kind] = np.floor(np.quantile(values, np.arange(1, bins) / bins, method="lower"))
+        bin_of, means = np.empty((2, positions.size), dtype=np.int64)
+        kernels.context_bins(self.features, np.array([channel]), kind, positions, self.ref_rows, self.weights,
+                             self.mean_weights, self.thresholds, 0, bin_of, means)
+        return bin_of, residuals
 
 
 def quantised_cdfs(symbols: np.ndarray, bin_of: np.ndarray, bins: int, prior: float) -> tuple[list[list[int]], int]:
@@ -145,26 +192,19 @@ def fit_band(symbols: np.ndarray, bins: int, prior: float) -> dict:
     blocks = coded_blocks(symbols)
     n, c, h, w = blocks.shape
     order = choose_order(blocks)
-    mags = magnitudes(blocks)
-    refs = choose_refs(mags, box3(mags), order)
-    features = LatentFeatures.of(blocks, order)
-    del mags
-    weights = np.zeros((c, KINDS, FEATURES), dtype=np.int64)
-    mean_weights = np.zeros((c, KINDS, MEAN_FEATURES), dtype=np.int64)
-    thresholds = np.zeros((c, KINDS, bins - 1), dtype=np.int64)
+    features = block_features(blocks, order)
+    band = BandFit(features, choose_refs(features, order), bins)
     cdfs, offsets = [], np.zeros((c, KINDS, bins), dtype=np.int32)
     tiled = [(np.arange(n)[:, None] * (h * w) + p[None]).ravel() for p in anchor_masks((h, w))]
     for ch in range(c):
         per_kind = []
         for kind, positions in enumerate(tiled):
-            values = blocks[:, ch].reshape(-1)[positions]
-            (weights[ch, kind], mean_weights[ch, kind], thresholds[ch, kind], bin_of,
-             residuals) = fit_context(features.stage(ch, refs[ch], kind, positions), values, bins)
+            bin_of, residuals = band.fit(ch, kind, positions, blocks[:, ch].reshape(-1)[positions])
             kind_cdfs, offsets[ch, kind] = quantised_cdfs(residuals, bin_of, bins, prior)
             per_kind.append(kind_cdfs)
         cdfs.append(per_kind)
-    return {"order": order, "refs": refs, "weights": weights, "mean_weights": mean_weights,
-            "thresholds": thresholds, "cdfs": cdfs, "cdf_offset": offsets}
+    return {"order": order, "refs": band.refs, "weights": band.weights, "mean_weights": band.mean_weights,
+            "thresholds": band.thresholds, "cdfs": cdfs, "cdf_offset": offsets}
 
 
 def pack_tables(bands: list[dict], edges: list[float], model_id: bytes, info: dict) -> ContextTables:

@@ -2,7 +2,7 @@
 """Decode a ``.pacp`` file with a pacp export, without pacp: ``python standalone_decode.py IN.pacp OUT.png``.
 
 Part of a folder written by ``pacp export``; imports only torch, numpy,
-Pillow, CompressAI's rANS coder (``compressai.ans``, loaded without
+Pillow, numba, CompressAI's rANS coder (``compressai.ans``, loaded without
 CompressAI's Python) and ``pacp_modules/`` beside it: the modules of
 ``pacp_codec`` that ``pacp export`` copied there (the bitstream, the range
 coder's tables, the isolated range decoder, image reading and writing), so

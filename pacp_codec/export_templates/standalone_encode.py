@@ -2,7 +2,7 @@
 """Encode an image with a pacp export, without pacp: ``python standalone_encode.py IN.png OUT.pacp --lmbda L``.
 
 Part of a folder written by ``pacp export``; imports only torch, numpy,
-Pillow, CompressAI's rANS coder, ``standalone_decode.py`` beside it (the
+Pillow, numba, CompressAI's rANS coder, ``standalone_decode.py`` beside it (the
 export's loading, the entropy model) and the pacp modules it copied
 (``pacp_modules/``), never pacp itself. It writes exactly the bytes ``pacp
 encode IN OUT --lmbda L --precision fp32`` writes: the image is read by pacp's
