@@ -285,36 +285,23 @@ class StreamPlan:
         h, w = self.size
         self.positions = anchor_masks(self.size)
         #: the groups of channels decoded together (:data:`GROUP`), in coding order
-        self.groups = [band.order[i : i + GROUP] for i in range(0, band.channels, GROUP)]
+        groups = [band.order[i : i + GROUP] for i in range(0, band.channels, GROUP)]
         #: flat positions (C·H·W) of the block's symbols in coding order (per group, per kind, per channel), and
-        #: where their (channel, kind)'s bins start in ``uid`` (flat)
-        order = [(c, k) for g in self.groups for k in range(KINDS) for c in g]
-        self.perm = np.concatenate([c * h * w + self.positions[k] for c, k in order])
-        self.base = np.concatenate([np.full(self.positions[k].size, (c * KINDS + k) * band.bins, dtype=np.int64)
-                                    for c, k in order])
-        # the distinct CDFs, and uid[c, kind, bin], the index of each (channel, kind, bin)'s among them
-        keys = [(c, k, b) for c in range(band.channels) for k in range(KINDS) for b in range(band.bins)]
-        ids = {}
-        self.uid = np.zeros((band.channels, KINDS, band.bins), dtype=np.int64)
-        for key in keys:
-            self.uid[key] = ids.setdefault((int(band.starts[key]), int(band.offsets[key])), len(ids))
-        firsts = {}
-        for key in keys:
-            firsts.setdefault(int(self.uid[key]), key)
-        self.tables = band.cdf_lists([firsts[i] for i in range(len(ids))])
-        #: the decode's stages, one per group and kind: (kind, group, the group after it, positions, the CDFs,
-        #: lengths and offsets of the group's bins one after the other for one decode_stream call (a symbol of the
-        #: group's j-th channel in bin b takes entry j·bins + b), where its symbols lie in coding order)
+        #: per symbol j·bins, j its channel's place in its group (a stage's CDF index is j·bins + bin)
+        order = [(j, c, k) for g in groups for k in range(KINDS) for j, c in enumerate(g)]
+        self.perm = np.concatenate([c * h * w + self.positions[k] for _, c, k in order])
+        self.stage_shift = np.concatenate([np.full(self.positions[k].size, j * band.bins, dtype=np.int64)
+                                           for j, _, k in order])
+        #: the stages, one per group and kind: (kind, group, the group after it, positions, the CDFs, lengths and
+        #: offsets of the group's bins one after the other (one decode_stream call), where its symbols lie in
+        #: coding order)
         self.schedule, at = [], 0
-        for i, group in enumerate(self.groups):
-            following = self.groups[i + 1] if i + 1 < len(self.groups) else group[:0]
+        for i, group in enumerate(groups):
+            following = groups[i + 1] if i + 1 < len(groups) else group[:0]
             for kind, positions in enumerate(self.positions):
-                tables = tuple([t[u] for c in group for u in self.uid[c, kind]] for t in self.tables)
+                tables = band.cdf_lists([(int(c), kind, b) for c in group for b in range(band.bins)])
                 self.schedule.append((kind, group, following, positions, tables, at, at + group.size * positions.size))
                 at += group.size * positions.size
-        #: per symbol (coding order), what turns a stage's CDF index (j·bins + bin) into its index in ``uid`` (flat)
-        self.stage_base = self.base - np.concatenate([np.repeat(np.arange(g.size) * band.bins, self.positions[k].size)
-                                                      for g in self.groups for k in range(KINDS)])
 
     def __len__(self) -> int:
         return self.perm.size
@@ -324,19 +311,23 @@ class StreamPlan:
         symbols.reshape(-1)[self.perm] = values
 
     def encode(self, encoder, symbols: np.ndarray) -> bytes:
-        """The stream's bytes, from the block's ``symbols`` (C, H, W)."""
+        """The stream's bytes, from the block's ``symbols`` (C, H, W), with a fresh ``BufferedRansEncoder``."""
         bins, residuals = block_context(self.band, symbols)
-        indexes = self.uid.reshape(-1)[self.base + bins.reshape(-1)[self.perm]]
-        return self.encode_residuals(encoder, residuals.reshape(-1)[self.perm], indexes)
+        return self.encode_residuals(encoder, residuals.reshape(-1)[self.perm],
+                                     bins.reshape(-1)[self.perm] + self.stage_shift)
 
-    def encode_residuals(self, encoder, residuals: np.ndarray, indexes: np.ndarray) -> bytes:
-        """The stream's bytes from its residuals and their CDF indexes (coding order)."""
-        return encoder.encode_with_indexes(residuals.tolist(), indexes.tolist(), *self.tables)
+    def encode_residuals(self, encoder, residuals: np.ndarray, stage_indexes: np.ndarray) -> bytes:
+        """The stream's bytes from its residuals and their stages' CDF indexes (coding order), stage by stage with a
+        fresh ``BufferedRansEncoder``: the bytes of one ``encode_with_indexes`` call over the whole stream
+        (CompressAI's is that), with each stage's few CDFs converted, not the band's."""
+        for _, _, _, _, tables, start, end in self.schedule:
+            encoder.encode_with_indexes(residuals[start:end].tolist(), stage_indexes[start:end].tolist(), *tables)
+        return encoder.flush()
 
     def decode(self, decoder) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Decodes the stream from ``decoder`` (its bytes set) stage by stage (per group of channels, anchors, then
         the others; :func:`~pacp_codec.context_kernels.place_stage` builds the features as they come): the symbols,
-        and the residuals and CDF indexes they were decoded with (coding order)."""
+        and the residuals and stage CDF indexes they were decoded with (coding order)."""
         band, c, (h, w) = self.band, self.band.channels, self.size
         features = np.zeros((kernels.PLANES, c + 1, h * w), dtype=np.int64)
         symbols, energy = np.zeros((c, h * w), dtype=np.int64), np.zeros(h * w, dtype=np.int64)
@@ -348,7 +339,7 @@ class StreamPlan:
             residuals[start:end] = decoder.decode_stream(stage_indexes[start:end].tolist(), *tables)
             kernels.place_stage(features, symbols, energy, group, following, kind, positions, w, residuals[start:end],
                                 means)
-        return symbols.reshape(-1)[self.perm], residuals, self.uid.reshape(-1)[self.stage_base + stage_indexes]
+        return symbols.reshape(-1)[self.perm], residuals, stage_indexes
 
 
 #: Stream plans a :class:`ContextStreamCoder` keeps: both blocks of a few sizes and bands.
@@ -400,28 +391,31 @@ class ContextStreamCoder:
 
     def encode_block(self, symbols: np.ndarray, key: tuple) -> bytes:
         """Encodes a block (C, H, W) as stream ``key``."""
-        return self.plan(key).encode(self._ans.RansEncoder(), symbols)
+        return self.plan(key).encode(self._ans.BufferedRansEncoder(), symbols)
 
-    def encode_with_indexes(self, values: list[int], key: tuple, *_unused) -> bytes:
-        """Encodes a stream's symbols (coding order). The re-encoding check of a decode (``values`` the very list
-        :meth:`decode_with_indexes` returned last) codes the residuals with the CDFs the decode used: what the encoder
-        computes from those symbols (tests/test_context.py compares the two paths' bytes)."""
+    def encode_with_indexes(self, values, key: tuple, *_unused) -> bytes:
+        """Encodes a stream's symbols (coding order; a list or an array). The re-encoding check of a decode
+        (``values`` the very array :meth:`decode_with_indexes` returned last) codes the residuals with the CDFs the
+        decode used: what the encoder computes from those symbols (tests/test_context.py compares the two paths'
+        bytes)."""
         plan = self.plan(key)
         last = self._last_decode
         if last is not None and last[0] is values and last[1] == key:
-            return plan.encode_residuals(self._ans.RansEncoder(), last[2], last[3])
+            return plan.encode_residuals(self._ans.BufferedRansEncoder(), last[2], last[3])
         symbols = np.zeros((plan.band.channels, *plan.size), dtype=np.int64)
         plan.place(np.asarray(values, dtype=np.int64), symbols)
         return self.encode_block(symbols, key)
 
-    def decode_with_indexes(self, string: bytes, key: tuple, *_unused) -> list[int]:
-        """Decodes a stream stage by stage (:meth:`StreamPlan.decode`)."""
+    def decode_with_indexes(self, string: bytes, key: tuple, *_unused) -> np.ndarray:
+        """Decodes a stream stage by stage (:meth:`StreamPlan.decode`): its symbols (coding order) as an int64
+        array; BitstreamError if one lies beyond ±MAX_SYMBOL (no encoder writes it)."""
         decoder = self._ans.RansDecoder()
         decoder.set_stream(string)
         symbols, residuals, indexes = self.plan(key).decode(decoder)
-        values = symbols.tolist()
-        self._last_decode = (values, key, residuals, indexes)
-        return values
+        if not symbols_in_range(symbols):
+            raise BitstreamError(f"corrupt payload: a decoded symbol lies beyond ±{MAX_SYMBOL}")
+        self._last_decode = (symbols, key, residuals, indexes)
+        return symbols
 
 
 class ContextCoder:

@@ -69,8 +69,11 @@ def symbols_in_range(symbols: np.ndarray) -> bool:
     return symbols.size == 0 or (int(symbols.min()) >= -MAX_SYMBOL and int(symbols.max()) <= MAX_SYMBOL)
 
 
-def symbols_to_int32(values: list) -> bytes:
-    """The range decoder's symbol list as little-endian int32 bytes (struct.pack: the quickest copy)."""
+def symbols_to_int32(values: list | np.ndarray) -> bytes:
+    """The range decoder's symbols, a list (struct.pack: the quickest copy; it fails on a value beyond int32) or an
+    integer array already checked to lie within ±MAX_SYMBOL, as little-endian int32 bytes."""
+    if isinstance(values, np.ndarray):
+        return values.astype("<i4").tobytes()
     return struct.pack(f"<{len(values)}i", *values)
 
 
