@@ -237,3 +237,29 @@ def test_a_coder_keeps_a_bounded_number_of_stream_plans():
         coder.plan((0, h, 2))
     assert len(coder._plans) == KEPT_PLANS and (0, 2, 2) not in coder._plans
     assert len(coder.plan((0, 2, 2))) == len(first)  # rebuilt the same
+
+
+def test_a_stream_that_decodes_to_a_symbol_beyond_the_range_is_refused(codec, image):
+    """A crafted stream whose residual puts a symbol past ±MAX_SYMBOL (no encoder writes one) is refused in the
+    decoder, not handed on as a wrapped int32."""
+    from compressai import ans
+
+    from pacp_codec.context import block_context, row_blocks
+    from pacp_codec.isolated_coder import MAX_SYMBOL
+
+    lmbda = 0.02
+    data = codec.compress(image, lmbda)
+    header, streams = bitstream.unpack(data, bitstream.STRIDE)
+    coder = codec.model.context_coder
+    symbols = _symbols(codec, image, lmbda)
+    (start, end), key = row_blocks(symbols.shape[1])[0], coder.keys(lmbda, symbols.shape[-2:])[0]
+    plan = coder._coder.plan(key)
+    bins, residuals = block_context(plan.band, symbols[:, start:end])
+    residuals, indexes = residuals.reshape(-1)[plan.perm], bins.reshape(-1)[plan.perm] + plan.stage_shift
+    assert plan.encode_residuals(ans.BufferedRansEncoder(), residuals, indexes) == streams[0]  # the encoder's bytes
+    residuals[0] += 2 * MAX_SYMBOL
+    crafted = plan.encode_residuals(ans.BufferedRansEncoder(), residuals, indexes)
+    with pytest.raises(BitstreamError, match="beyond"):
+        coder._coder.decode_with_indexes(crafted, key)
+    with pytest.raises(BitstreamError):
+        codec.decompress(bitstream.pack(header, [crafted, streams[1]]))
