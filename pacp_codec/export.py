@@ -581,6 +581,7 @@ def write_export(model: ModulatedAutoencoder, out: str | os.PathLike, source: st
             os.chmod(tmp / script, 0o777 & ~umask)
         os.chmod(tmp, 0o777 & ~umask)
         self_check(tmp, model, context)
+        shutil.rmtree(tmp / MODULES_PACKAGE / "__pycache__", ignore_errors=True)  # the check's compiled modules
         if old_export:
             aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
             os.rename(out, aside / out.name)

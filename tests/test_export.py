@@ -217,6 +217,9 @@ def test_cli_export_writes_what_the_manifest_says(export_dir, codec):
         assert os.access(export_dir / script, os.X_OK)
     for name in STANDALONE_MODULES:  # pacp's own modules, not twins
         assert (export_dir / MODULES_PACKAGE / name).read_bytes() == (REPO / "pacp_codec" / name).read_bytes()
+    # only what the manifest lists: no caches the self-check's run of the scripts left (numba's, Python's)
+    assert sorted(p.name for p in (export_dir / MODULES_PACKAGE).iterdir()) == sorted(
+        name.split("/")[1] for name in FILES if name.startswith(MODULES_PACKAGE + "/"))
     assert [p.name for p in export_dir.parent.iterdir()] == ["mae"]  # no temporary folder left
     assert manifest["standalone_decoder"]["does_not_check"]
 
