@@ -161,8 +161,8 @@ def place_stage(features, symbols, energy, group, following, kind, positions, wi
             features[ENERGY, following[i]] = energy
 
 
-@_jit
-def _block_features(symbols, order, group, width, anchors, others):
+@_entry(_matrix, _vector, _i8, _i8, _vector, _vector, returns=_cube)
+def block_features(symbols, order, group, width, anchors, others):
     """The features (PLANES, C + 1, P) of a fully known block's ``symbols`` (C, P): what the decoder's
     :func:`place_stage` has built when it has decoded them all (channels in ``order``, ``group`` at a time)."""
     c, size = symbols.shape
@@ -183,15 +183,12 @@ def _block_features(symbols, order, group, width, anchors, others):
     return features
 
 
-block_features = _entry(_matrix, _vector, _i8, _i8, _vector, _vector, returns=_cube)(_block_features.py_func)
-
-
 @_entry(_matrix, _vector, _i8, _i8, _vector, _vector, _matrix, _cube, _cube, _cube,
         returns=numba.types.UniTuple(_matrix, 2))
 def block_contexts(symbols, order, group, width, anchors, others, refs, weights, mean_weights, thresholds):
     """Bins and residuals ``ŷ - μ`` (C, P) of a fully known block's ``symbols`` (C, P): the encoder's view, all at
     once, of what the decoder finds stage by stage."""
-    features = _block_features(symbols, order, group, width, anchors, others)
+    features = block_features(symbols, order, group, width, anchors, others)
     c = symbols.shape[0]
     bins, residuals = np.empty_like(symbols), np.empty_like(symbols)
     for kind in range(2):
