@@ -26,7 +26,7 @@ fi
 .venv/bin/python -m pip install --quiet "torch==2.14.1" "torchvision==0.29.1"
 .venv/bin/python -m pip install --quiet -e ".[test]"
 # -W: torch_geometric, which CompressAI imports, warns that torch.jit.script is deprecated.
-# pacp_codec.context_kernels: the context coder's kernels are compiled here, once (numba's cache, ~10 s),
+# pacp_codec.context_kernels: the context coder's kernels are compiled here, once (numba's cache, ~14 s),
 # not in the first command that codes an image.
 .venv/bin/python -W "ignore::FutureWarning" -c "import pacp_codec.context_kernels, pacp_cli, pacp_training, pacp_eval, pacp_optimizer, pacp_pipeline, compressai" \
   && echo "pacp is set up in .venv (run .venv/bin/pacp --help)"
