@@ -269,7 +269,8 @@ def block_context(band: BandTables, symbols: np.ndarray) -> tuple[np.ndarray, np
     """Bins (C, H·W) and residuals ``ŷ - μ`` (C, H·W) int64 of a fully known block (C, H, W): the encoder's view,
     every channel at once, of what :meth:`StreamPlan.decode` finds stage by stage (the same kernels)."""
     c, h, w = symbols.shape
-    return kernels.block_contexts(np.ascontiguousarray(symbols.reshape(c, -1), dtype=np.int64), band.order, GROUP, w, *anchor_masks((h, w)),
+    flat = np.ascontiguousarray(symbols.reshape(c, -1), dtype=np.int64)
+    return kernels.block_contexts(flat, band.order, GROUP, w, *anchor_masks((h, w)),
                                   band.ref_rows, band.weights, band.mean_weights, band.thresholds)
 
 

@@ -31,8 +31,8 @@ import torch
 
 from pacp_codec import context_kernels as kernels
 from pacp_codec.context import (
-    CLIP, ENERGY_CLIP, FEATURES, GROUP, KINDS, MAX_BIAS, MAX_WEIGHT, MEAN_FEATURES, MEAN_SHIFT, REFERENCES, ContextTables,
-    anchor_masks, float32_bits, row_blocks,
+    CLIP, ENERGY_CLIP, FEATURES, GROUP, KINDS, MAX_BIAS, MAX_WEIGHT, MEAN_FEATURES, MEAN_SHIFT, REFERENCES,
+    ContextTables, anchor_masks, float32_bits, row_blocks,
 )
 
 #: fixed-point scale of the context weights
@@ -100,9 +100,10 @@ def block_features(blocks: np.ndarray, order: np.ndarray) -> np.ndarray:
     n, c, h, w = blocks.shape
     anchors, others = anchor_masks((h, w))
     features = np.empty((kernels.PLANES, c + 1, n * h * w), dtype=np.int64)
+    order = order.astype(np.int64)
     for i, block in enumerate(blocks):
-        features[..., i * h * w : (i + 1) * h * w] = kernels.block_features(
-            np.ascontiguousarray(block.reshape(c, -1), dtype=np.int64), order.astype(np.int64), GROUP, w, anchors, others)
+        flat = np.ascontiguousarray(block.reshape(c, -1), dtype=np.int64)
+        features[..., i * h * w : (i + 1) * h * w] = kernels.block_features(flat, order, GROUP, w, anchors, others)
     return features
 
 
@@ -112,8 +113,8 @@ def regression_features(features: np.ndarray, channel: int, refs: np.ndarray, ki
     ``kind`` at ``positions``, in the order of their weights; ``refs`` its reference rows (C: none)."""
     own = channel if kind == 1 else features.shape[1] - 1  # the anchors' own-channel features count as 0
     at = (refs[:, None], positions[None])
-    scale = np.concatenate([features[kernels.BOX][at], features[kernels.VALUE][at],
-                            features[kernels.ENERGY, channel, positions][None], features[kernels.OWN, own, positions][None]])
+    energy, own_sum = features[kernels.ENERGY, channel, positions], features[kernels.OWN, own, positions]
+    scale = np.concatenate([features[kernels.BOX][at], features[kernels.VALUE][at], energy[None], own_sum[None]])
     mean = np.concatenate([features[kernels.SIGNED][at], features[kernels.OWN_SIGNED, own, positions][None]])
     return scale, mean
 
