@@ -69,13 +69,49 @@ def test_same_symbols_same_pixels_fewer_bytes(codec, factorized, image, lmbda):
     assert np.array_equal(pixels, codec.decompress(v2))  # version 2 still decodes with the context model loaded
 
 
-def test_a_version_2_file_of_the_previous_release_decodes(codec):
-    """Written by the factorized coder before version 3 existed (its decode then, fp32, beside it)."""
+def test_a_version_2_file_of_the_previous_release_decodes_to_its_pixels_or_is_refused(codec):
+    """Written by the factorized coder before version 3 existed, on an AMD EPYC (its fp32 decode there beside it).
+
+    Version 2's CDFs are built from the float32 prior, whose last bits differ between CPUs (on an Intel Xeon
+    8 channels' tables differ from the EPYC's): where they differ the file is refused, never decoded to other
+    pixels (docs/codec.md)."""
     data = (DATA / "dashcam_64x64_v2.pacp").read_bytes()
     assert codec.read_header(data).version == 2
     expected = load_image(DATA / "dashcam_64x64_v2_decoded.png")
     fp32 = Codec.from_checkpoint(precision="fp32")
-    assert np.array_equal(fp32.decompress(data), expected)
+    try:
+        pixels = fp32.decompress(data)
+    except BitstreamError as error:
+        assert "does not decode to a valid latent" in str(error)
+    else:
+        assert np.array_equal(pixels, expected)
+
+
+def _off_by_one(tables: tuple[list, list, list]) -> tuple[list, list, list]:
+    """``tables`` with each channel's CDF entry nearest half the mass one count higher: what another CPU's
+    rounding of the float32 prior gives (one count moved between two bins)."""
+    cdfs, lengths, offsets = tables
+    moved = []
+    for cdf, length in zip(cdfs, lengths):
+        cdf = list(cdf)
+        k = min(range(1, length - 1), key=lambda i: abs(cdf[i] - (cdf[length - 1] >> 1)))
+        cdf[k] += cdf[k] + 1 < cdf[k + 1]
+        moved.append(cdf)
+    return moved, lengths, offsets
+
+
+def test_a_version_2_file_coded_with_other_tables_is_refused_not_decoded_to_other_pixels(factorized, image):
+    bottleneck = factorized.model.entropy_bottleneck
+    build = bottleneck._build_tables
+    try:
+        bottleneck._build_tables, bottleneck._tables_cache = (lambda s: _off_by_one(build(s))), None
+        data = factorized.compress(image, 0.02)
+    finally:
+        del bottleneck._build_tables
+        bottleneck._tables_cache = None
+    assert data != factorized.compress(image, 0.02)  # the tables differ where the symbols are
+    with pytest.raises(BitstreamError, match="does not decode to a valid latent"):
+        factorized.decompress(data)
 
 
 def test_a_version_3_file_needs_the_tables_it_was_coded_with(codec, factorized, image):
