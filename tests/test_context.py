@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 import struct
 import subprocess
 import sys
@@ -26,6 +27,9 @@ REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "samples"
 DATA = REPO / "tests" / "data"
 LMBDAS = (0.0006, 0.004, 0.03, 0.3)
+#: What the isolated decoder says of a payload coded with other tables: out-of-range symbols, or symbols whose
+#: re-encoding is not the payload (which one depends on where the first wrong symbol falls).
+REFUSED = "returned symbols that do not fit|does not decode to a valid latent"
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +86,7 @@ def test_a_version_2_file_of_the_previous_release_decodes_to_its_pixels_or_is_re
     try:
         pixels = fp32.decompress(data)
     except BitstreamError as error:
-        assert "does not decode to a valid latent" in str(error)
+        assert re.search(REFUSED, str(error))
     else:
         assert np.array_equal(pixels, expected)
 
@@ -110,7 +114,7 @@ def test_a_version_2_file_coded_with_other_tables_is_refused_not_decoded_to_othe
         del bottleneck._build_tables
         bottleneck._tables_cache = None
     assert data != factorized.compress(image, 0.02)  # the tables differ where the symbols are
-    with pytest.raises(BitstreamError, match="does not decode to a valid latent"):
+    with pytest.raises(BitstreamError, match=REFUSED):
         factorized.decompress(data)
 
 
