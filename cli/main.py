@@ -31,7 +31,7 @@ COMMANDS = {
     "export": "the codec as TorchScript / torch.export files and standalone encode/decode scripts that run without pacp",
     "lut": "measure the λ table G(r) of a model on a calibration folder or a scenario's cameras",
     "rebuild": "rebuild every shipped file stamped with the model's id (λ tables, measurements) from its declared inputs",
-    "eval": "R-D evaluation against JPEG, WebP, AVIF, JPEG 2000: rd.json, plots, report.html",
+    "eval": "R-D evaluation against JPEG, WebP, AVIF, JPEG XL, JPEG 2000: rd.json, plots, report.html",
     "compare": "compare two R-D evaluations (rd.json): BD-rate and BD-quality of B against A",
     "crossovers": "where the MAE's mean R-D curve crosses JPEG's, and the gaps at given rates",
     "demo": "compress the bundled sample images and report quality beside JPEG",
