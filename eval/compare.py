@@ -92,10 +92,11 @@ class Crossing:
         return (lo, hi) if lo < hi else None
 
 
-def crossovers(rd: str | Path, codec: str = "mae", anchor: str = "jpeg", at: list[float] = ()) -> list[Crossing]:
-    """For each metric of :data:`METRICS`: where ``codec`` crosses ``anchor`` in the run ``rd``, and both at the rates ``at``
-    (and at the codec's highest rate) that lie in the range both cover."""
-    test, ref = mean_curve(rd, codec), mean_curve(rd, anchor)
+def crossovers(rd: str | Path, codec: str = "mae", anchor: str = "jpeg", at: list[float] = (),
+               anchor_rd: str | Path | None = None) -> list[Crossing]:
+    """For each metric of :data:`METRICS`: where ``codec`` of the run ``rd`` crosses ``anchor`` of the run ``anchor_rd``
+    (default: ``rd``), and both at the rates ``at`` (and at the codec's highest rate) that lie in the range both cover."""
+    test, ref = mean_curve(rd, codec), mean_curve(anchor_rd or rd, anchor)
     result = []
     for key, label in METRICS:
         (f, f_lo, f_hi), (g, g_lo, g_hi) = _fit(test, key), _fit(ref, key)

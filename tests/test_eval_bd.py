@@ -99,6 +99,11 @@ def test_crossovers_finds_where_two_codecs_curves_cross(tmp_path):
     assert out.count("0.400 bpp: mae 31.00, jpeg 28.00 (+3.00)") == 1, out
     assert out.count("3.200 bpp: mae 40.00, jpeg 46.00 (-6.00)") == 1, out
     assert out.count("5.000 bpp: outside the range both cover") == 2, out
+    (tmp_path / "mae.json").write_text(json.dumps({"codecs": {"mae": record["codecs"]["mae"]}}))
+    (tmp_path / "jpeg.json").write_text(json.dumps({"codecs": {"jpeg": record["codecs"]["jpeg"]}}))
+    split = subprocess.run([*PACP, "crossovers", str(tmp_path / "mae.json"), "--anchor-rd", str(tmp_path / "jpeg.json"),
+                            "--at", "0.4", "5"], capture_output=True, text=True, check=True).stdout
+    assert split == out  # the anchor's curve from another run
     read_end, write_end = os.pipe()
     os.close(read_end)  # `pacp crossovers ... | head -0` ends quietly
     with os.fdopen(write_end, "wb") as stdout:
