@@ -27,6 +27,16 @@ measurements:
   - out: results/cid22_val/rd.json
     also: [results/cid22_val/report.html]
     command: [pacp, eval, --data, ../shared/data/cid22/val, --out, results/cid22_val, --threads, "1"]
+  - out: results/cid22_val_context/rd.json
+    also: [results/cid22_val_context/report.html]
+    command: [pacp, eval, --data, ../shared/data/cid22/val, --out, results/cid22_val_context, --codecs, mae,
+              --threads, "1"]
+  - out: runs/dash_val/solidWhiteRight_00200.png  # the frames the next entry measures (not tracked)
+    command: [pacp, frames, ../shared/data/dashcam/solidWhiteRight.mp4, runs/dash_val, --start, "130", --step, "10",
+              --count, "8"]
+  - out: results/dashcam_frames/rd.json
+    also: [results/dashcam_frames/report.html]
+    command: [pacp, eval, --data, runs/dash_val, --out, results/dashcam_frames, --threads, "1"]
   - out: results/rate_control_kodak.json
     command: [python, scripts/bench_rate_control.py, --data, ../shared/data/kodak, --json, results/rate_control_kodak.json]
   - out: results/rsu_dashcam/context_tables.json
