@@ -13,15 +13,17 @@ from pathlib import Path
 CODEC_NAMES = ("mae", "jpeg", "jpeg-cv", "webp", "avif", "jxl", "jpeg2000")
 
 
-def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None, lmbdas=None, n_lmbdas: int = 8, limit=None,
-                    reference=None, crops: int = 3, keep_mae: bool = False, report_non_images: bool = True):
+def evaluate_folder(data, out, *, checkpoint=None, precision="auto", factorized: bool = False, codecs=None, lmbdas=None,
+                    n_lmbdas: int = 8, limit=None, reference=None, crops: int = 3, keep_mae: bool = False,
+                    report_non_images: bool = True):
     """Runs the whole evaluation and writes the report files; returns (Evaluation, rd.json record).
 
     Without ``lmbdas`` the MAE is run at ``n_lmbdas`` log-spaced λ over its range.
     ``keep_mae`` keeps every decoded MAE image in the returned evaluation (the
     demo writes them out); otherwise only those the crops need are kept.
     ``report_non_images`` is passed to :func:`pacp_eval.data.load_eval_images`;
-    ``precision`` to :meth:`pacp_codec.codec.Codec.from_checkpoint`.
+    ``precision`` to :meth:`pacp_codec.codec.Codec.from_checkpoint`; ``factorized`` codes the MAE without its
+    context tables (format version 2: the same symbols and pixels, what the context coder saves).
     """
     from pacp_codec.codec import Codec
     from pacp_codec.errors import ConfigError
@@ -40,7 +42,7 @@ def evaluate_folder(data, out, *, checkpoint=None, precision="auto", codecs=None
         raise ConfigError(f"--crops must be 0 or more, got {crops}")
     ref = load_reference(reference) if reference else None
     images, skipped = load_eval_images(data, limit, report_non_images)
-    codec = Codec.from_checkpoint(checkpoint, precision) if MAE in names else None
+    codec = Codec.from_checkpoint(checkpoint, precision, context=not factorized) if MAE in names else None
     if codec is not None:
         try:
             lmbdas = sorted({codec.check_lmbda(l) for l in lmbdas}) if lmbdas else default_lmbdas(codec, n_lmbdas)

@@ -57,11 +57,12 @@ def software_versions() -> dict:
 
 
 def checkpoint_info(codec: Codec) -> dict:
-    """Which model made the MAE points: file, SHA-256 of the file, model id, provenance, λ range, precision."""
+    """Which model made the MAE points: file, SHA-256 of the file, model id, coder, provenance, λ range, precision."""
     path = codec.checkpoint_path
     digest = hashlib.sha256(path.read_bytes()).hexdigest() if path is not None and path.is_file() else None
     return {"path": recorded_path(path) if path else None, "sha256": digest, "model_id": codec.model_id.hex(),
-            "provenance": codec.provenance, "lmbda_range": list(codec.lmbda_range), "precision": codec.precision}
+            "coder": "factorized" if codec.context is None else "context", "provenance": codec.provenance,
+            "lmbda_range": list(codec.lmbda_range), "precision": codec.precision}
 
 
 def load_reference(path: str | Path) -> dict:

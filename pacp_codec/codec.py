@@ -63,16 +63,18 @@ class Codec:
         self.checkpoint_path: Path | None = None
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike | None = None, precision: str = "auto") -> Codec:
+    def from_checkpoint(cls, path: str | os.PathLike | None = None, precision: str = "auto",
+                        context: bool = True) -> Codec:
         """Loads a model file or training checkpoint; ``None`` means the shipped default model.
 
         The model's context tables are loaded from beside it
-        (:func:`~pacp_codec.context.context_path`) if they are there.
+        (:func:`~pacp_codec.context.context_path`) if they are there and ``context`` is true; without them the
+        codec writes the factorized coder's format version 2.
         """
         path = Path(DEFAULT_CHECKPOINT if path is None else path)
         model, provenance = load_model(path)
         tables = context_path(path)
-        codec = cls(model, provenance, precision, load_tables(tables) if tables.is_file() else None)
+        codec = cls(model, provenance, precision, load_tables(tables) if context and tables.is_file() else None)
         codec.checkpoint_path = path
         return codec
 

@@ -79,6 +79,21 @@ def test_every_output_is_written_and_parses(report):
             assert img.format == "PNG" and img.width > 400
 
 
+def test_factorized_codes_the_same_pixels_in_more_bits(report, data, tmp_path):
+    """``--factorized``: the MAE without its context tables (version 2), the same λ, PSNR and MS-SSIM, more bytes."""
+    out = tmp_path / "factorized"
+    with pytest.warns(UserWarning):
+        assert main(["eval", "--data", str(data), "--out", str(out), "--codecs", "mae", "--lmbdas", *LMBDAS,
+                     "--crops", "0", "--precision", "fp32", "--factorized"]) == 0
+    context, factorized = (json.loads((d / "rd.json").read_text()) for d in (report, out))
+    assert (context["checkpoint"]["coder"], factorized["checkpoint"]["coder"]) == ("context", "factorized")
+    assert context["checkpoint"]["model_id"] != factorized["checkpoint"]["model_id"]
+    pairs = list(zip(context["codecs"]["mae"]["points"], factorized["codecs"]["mae"]["points"], strict=True))
+    for c, f in pairs:
+        assert (c["image"], c["param"], c["psnr"], c["ms_ssim"]) == (f["image"], f["param"], f["psnr"], f["ms_ssim"])
+        assert c["bytes"] < f["bytes"]
+
+
 def test_report_html_is_self_contained(report):
     page = (report / "report.html").read_text()
     assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")

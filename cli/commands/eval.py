@@ -18,6 +18,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="folder of images (PNG, JPEG, ...; any sizes, greyscale allowed)")
     p.add_argument("--out", required=True, help="output folder (created if missing)")
     add_model_arguments(p)
+    p.add_argument("--factorized", action="store_true",
+                   help="code the MAE without its context tables (format version 2): the same pixels, the bits the "
+                        "context coder saves")
     p.add_argument("--limit", type=int, help="evaluate only the first N images (in name order)")
     p.add_argument("--codecs", nargs="+", metavar="NAME",
                    help=f"codecs to run (default: all available): {', '.join(CODEC_NAMES)}")
@@ -35,7 +38,8 @@ def run(args: argparse.Namespace) -> int:
     from pacp_eval.folder import evaluate_folder
 
     with torch_threads(args.threads):
-        ev, record = evaluate_folder(args.data, args.out, checkpoint=args.checkpoint, precision=args.precision, codecs=args.codecs,
+        ev, record = evaluate_folder(args.data, args.out, checkpoint=args.checkpoint, precision=args.precision,
+                                     factorized=args.factorized, codecs=args.codecs,
                                      lmbdas=args.lmbdas, limit=args.limit, reference=args.reference, crops=args.crops)
     out = Path(args.out)
     print(f"{len(ev.images)} images, {len(ev.points)} R-D points; wrote "

@@ -37,6 +37,10 @@ measurements:
   - out: results/dashcam_frames/rd.json
     also: [results/dashcam_frames/report.html]
     command: [pacp, eval, --data, runs/dash_val, --out, results/dashcam_frames, --threads, "1"]
+  - out: results/dashcam_frames_factorized/rd.json
+    also: [results/dashcam_frames_factorized/report.html]
+    command: [pacp, eval, --data, runs/dash_val, --out, results/dashcam_frames_factorized, --codecs, mae, --factorized,
+              --threads, "1"]
   - out: results/rate_control_kodak.json
     command: [python, scripts/bench_rate_control.py, --data, ../shared/data/kodak, --json, results/rate_control_kodak.json]
   - out: results/rsu_dashcam/context_tables.json
