@@ -356,7 +356,7 @@ def write_scripts(folder: Path) -> None:
     """The standalone scripts and the pacp modules they import (:data:`STANDALONE_MODULES`), copied into ``folder``."""
     package = folder / MODULES_PACKAGE
     package.mkdir(exist_ok=True)
-    (package / "__init__.py").write_text(f'"""Copies of pacp_codec modules, made by pacp export for the standalone scripts."""\n',
+    (package / "__init__.py").write_text('"""Copies of pacp_codec modules, made by pacp export for the standalone scripts."""\n',
                                          encoding="utf-8")
     for name in STANDALONE_MODULES:
         shutil.copyfile(HERE / name, package / name)

@@ -70,7 +70,6 @@ import os
 import struct
 import zlib
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 import torch

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_codec import KODIM01, REPO, load_768x512, median_time  # noqa: E402  (the codec benchmark's test image and timer)
+from bench_codec import KODIM01, load_768x512, median_time  # noqa: E402  (the codec benchmark's test image and timer)
 
 warnings.filterwarnings("ignore")
 

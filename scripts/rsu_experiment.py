@@ -344,7 +344,7 @@ def tables(r: dict) -> str:
     for name, row in r["runs"].items():
         lines.append(f"| {name} | " + " | ".join(f"{_f(row['psnr_gap_to_jpeg_db'][b], '+.2f')} / "
                                                f"{_f(row['ms_ssim_gap_to_jpeg_db'][b], '+.2f')}" for b in bpps) + " |")
-    lines.append(f"| paper (fine-tuned PACP) | PSNR +2 to +5 dB at every rate; MS-SSIM >= +1 dB at high rates |")
+    lines.append("| paper (fine-tuned PACP) | PSNR +2 to +5 dB at every rate; MS-SSIM >= +1 dB at high rates |")
     lines += ["", "| λ | base bpp / PSNR / MS-SSIM dB | " + " | ".join(r["runs"]) + " |",
               "|---|---|" + "---|" * len(r["runs"])]
     for i, pt in enumerate(r["base"]):

@@ -17,7 +17,7 @@ import torch
 from pacp_codec import bitstream
 from pacp_codec.checkpoint import load_model, model_id
 from pacp_codec.codec import DEFAULT_CHECKPOINT, Codec
-from pacp_codec.context import ContextTables, context_path
+from pacp_codec.context import context_path
 from pacp_codec.context_file import load_tables, save_tables
 from pacp_codec.errors import BitstreamError, CheckpointError
 from pacp_codec.image import load_image, pad_to_multiple, to_tensor

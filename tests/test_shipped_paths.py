@@ -3,11 +3,9 @@ pacp_codec.fileio.recorded_path(s), and no tracked text file or model file's met
 
 from __future__ import annotations
 
-import json
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest

@@ -19,7 +19,7 @@ from pacp_codec.errors import ConfigError
 from pacp_codec.image import load_image
 from pacp_training import data
 from pacp_training.config import load_config
-from pacp_training.data import MAX_NAMED, Batches, CropPlanner, CropReader, Plan, index_images, load_image_tensors
+from pacp_training.data import MAX_NAMED, Batches, CropPlanner, CropReader, Plan, index_images
 from pacp_training.frames import read_frames
 from pacp_training.train import CHECKPOINT_NAME, Trainer
 
